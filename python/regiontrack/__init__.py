@@ -1,0 +1,26 @@
+"""regiontrack: robust adaptive time-varying region tracking control of robot swarms.
+
+A Rust core (``regiontrack._core``) integrates the closed loop exactly; this package builds
+scenarios, validates them and plots results. NumPy in, NumPy out.
+"""
+from ._core import CollisionError, SimulationError, __version__
+from ._scenario import Ball, Ellipsoid, Halfspace, Keyframes, Motion, Region, Ring, Scenario
+from ._simulation import FIELDS, Result, Simulation, Terms, load, simulate
+from . import scenarios
+
+__all__ = [
+    "Ball", "CollisionError", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion", "Region",
+    "Result", "Ring", "Scenario", "Simulation", "SimulationError", "Terms", "__version__", "load",
+    "scenarios", "simulate",
+]
+
+
+def __getattr__(name: str):
+    # matplotlib is imported only when plotting is asked for.
+    if name == "plot":
+        from . import plot
+        return plot
+    if name == "sweep":
+        from ._sweep import sweep
+        return sweep
+    raise AttributeError(f"module 'regiontrack' has no attribute {name!r}")

@@ -1,0 +1,388 @@
+"""Scenario description: keyframed motion, base shapes, the region and the swarm with its gains.
+
+Plain Python objects (they pickle and serialise to JSON); `Simulation` hands them to the Rust core.
+"""
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from . import _validate as v
+
+#: Per-agent arguments of `Scenario`: each a scalar or an (N,) array. (name, default, minimum, strict)
+AGENT_PARAMETERS = (
+    ("k_g", 0.2, 0.0, False),
+    ("k_s", 1.0, 0.0, False),
+    ("k_theta", 0.1, 0.0, False),
+    ("k_beta", 0.1, 0.0, False),
+    ("k_delta", 0.5, 0.0, False),
+    ("alpha", 1.0, 0.0, False),
+    ("mass", 1.0, 0.0, True),
+    ("damping", 0.5, 0.0, False),
+    ("mass_hat", 0.5, None, False),
+    ("damping_hat", 0.0, None, False),
+    ("beta_hat", 0.0, None, False),
+    ("delta", 10.0, 0.0, False),
+    ("disturbance_amplitude", 0.1, None, False),
+    ("disturbance_frequency", 1.0, None, False),
+)
+
+POTENTIALS = ("logcosh", "quadratic")
+
+
+class Keyframes:
+    """Piecewise-linear keyframes: `times` (K,) strictly increasing, `values` (K,) or (K, m).
+
+    The first value holds before the first time and the last after the last; the rate is the
+    segment's slope on [t_k, t_k+1) and 0 from the last time on.
+    """
+
+    def __init__(self, times: Any, values: Any, *, name: str = "Keyframes"):
+        times = v.float_array(f"{name}.times", times, (None,))
+        if times.size == 0:
+            raise ValueError(f"{name}.times: expected at least one time, got none")
+        if np.any(np.diff(times) <= 0):
+            k = int(np.argmax(np.diff(times) <= 0))
+            raise ValueError(f"{name}.times: expected strictly increasing times, got {times[k + 1]} after {times[k]}")
+        try:
+            nd = np.ndim(values)
+        except ValueError as exc:  # ragged nested lists
+            raise ValueError(f"{name}.values: expected shape ({times.size},) or ({times.size}, m), got a ragged sequence") from exc
+        if nd not in (1, 2):
+            raise ValueError(f"{name}.values: expected shape ({times.size},) or ({times.size}, m), got {np.shape(values)}")
+        shape = (times.size,) if nd == 1 else (times.size, None)
+        self.times = times
+        self.values = v.float_array(f"{name}.values", values, shape)
+
+    @classmethod
+    def constant(cls, value: Any) -> "Keyframes":
+        value = np.asarray(value, dtype=float)
+        return cls([0.0], value[None] if value.ndim else [float(value)])
+
+    @property
+    def width(self) -> int:
+        return 1 if self.values.ndim == 1 else self.values.shape[1]
+
+    def __call__(self, t: Any) -> np.ndarray:
+        """The value at time(s) t, interpolated per component (held outside the keyframes)."""
+        t = np.asarray(t, dtype=float)
+        if self.values.ndim == 1:
+            return np.interp(t, self.times, self.values)
+        return np.stack([np.interp(t, self.times, self.values[:, c]) for c in range(self.width)], axis=-1)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {"times": self.times.tolist(), "values": self.values.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "Keyframes":
+        return cls(d["times"], d["values"])
+
+    def __eq__(self, other: Any) -> bool:
+        return isinstance(other, Keyframes) and np.array_equal(self.times, other.times) and np.array_equal(self.values, other.values)
+
+    def __repr__(self) -> str:
+        return f"Keyframes(times={self.times.tolist()}, values={self.values.tolist()})"
+
+
+def _keyframes(name: str, value: Any) -> Optional[Keyframes]:
+    if value is None or isinstance(value, Keyframes):
+        return value
+    raise TypeError(f"Motion.{name}: expected a Keyframes or None, got {type(value).__name__}")
+
+
+class Motion:
+    """The region's motion: centre x_o(t) (K, n), per-axis scale s(t) (K, n), angle phi(t) (K,) in
+    radians about z. A missing one is constant: centre 0, scale 1, angle 0."""
+
+    def __init__(self, center: Optional[Keyframes] = None, scale: Optional[Keyframes] = None, angle: Optional[Keyframes] = None):
+        self.center = _keyframes("center", center)
+        self.scale = _keyframes("scale", scale)
+        self.angle = _keyframes("angle", angle)
+        if self.angle is not None and self.angle.values.ndim != 1:
+            raise ValueError(f"Motion.angle: expected values of shape (K,), got {self.angle.values.shape}")
+        for label, kf in (("center", self.center), ("scale", self.scale)):
+            if kf is not None and kf.values.ndim != 2:
+                raise ValueError(f"Motion.{label}: expected values of shape (K, n), got {kf.values.shape}")
+        if self.scale is not None and np.any(self.scale.values <= 0):
+            raise ValueError(f"Motion.scale: expected every scale > 0, got {self.scale.values.min()}")
+        widths = {kf.width for kf in (self.center, self.scale) if kf is not None}
+        if len(widths) > 1:
+            raise ValueError(f"Motion: center and scale must have the same dimension, got {sorted(widths)}")
+        self.dim: Optional[int] = widths.pop() if widths else None
+
+    def resolved(self, n: int) -> "Motion":
+        """This motion with every missing part filled in for dimension n."""
+        if self.dim is not None and self.dim != n:
+            raise ValueError(f"region.motion: expected a motion of dimension {n} (the agents'), got dimension {self.dim}")
+        return Motion(
+            self.center if self.center is not None else Keyframes.constant(np.zeros(n)),
+            self.scale if self.scale is not None else Keyframes.constant(np.ones(n)),
+            self.angle if self.angle is not None else Keyframes.constant(0.0),
+        )
+
+    def knots(self) -> np.ndarray:
+        """Every keyframe time, where the rates may jump."""
+        parts = [kf.times for kf in (self.center, self.scale, self.angle) if kf is not None]
+        return np.unique(np.concatenate(parts)) if parts else np.zeros(0)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {k: (getattr(self, k).to_dict() if getattr(self, k) is not None else None) for k in ("center", "scale", "angle")}
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "Motion":
+        return cls(**{k: (Keyframes.from_dict(d[k]) if d.get(k) is not None else None) for k in ("center", "scale", "angle")})
+
+    def __eq__(self, other: Any) -> bool:
+        return isinstance(other, Motion) and all(getattr(self, k) == getattr(other, k) for k in ("center", "scale", "angle"))
+
+    def __repr__(self) -> str:
+        return f"Motion(center={self.center!r}, scale={self.scale!r}, angle={self.angle!r})"
+
+
+class _Shape:
+    kind = ""
+    _fields: Sequence[str] = ()
+
+    def _center(self, center: Any) -> Optional[np.ndarray]:
+        return None if center is None else v.float_array(f"{type(self).__name__}.center", center, (None,))
+
+    def dim(self) -> Optional[int]:
+        """The shape's dimension, or None when it fits any."""
+        sizes = {np.size(getattr(self, f)) for f in self._fields if isinstance(getattr(self, f), np.ndarray)}
+        if len(sizes) > 1:
+            raise ValueError(f"{type(self).__name__}: expected its vectors to have one length, got {sorted(sizes)}")
+        return sizes.pop() if sizes else None
+
+    def parameters(self, n: int) -> List[float]:
+        """The flat parameter list the Rust core reads for this shape kind."""
+        raise NotImplementedError
+
+    def _center_or_origin(self, n: int) -> List[float]:
+        c = getattr(self, "center", None)
+        return [0.0] * n if c is None else [float(x) for x in c]
+
+    def to_dict(self) -> Dict[str, Any]:
+        out: Dict[str, Any] = {"kind": self.kind}
+        for f in self._fields:
+            val = getattr(self, f)
+            out[f] = val.tolist() if isinstance(val, np.ndarray) else val
+        return out
+
+    def __eq__(self, other: Any) -> bool:
+        return type(self) is type(other) and all(np.array_equal(np.asarray(getattr(self, f), dtype=object), np.asarray(getattr(other, f), dtype=object)) for f in self._fields)
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{f}={getattr(self, f).tolist() if isinstance(getattr(self, f), np.ndarray) else getattr(self, f)!r}" for f in self._fields)
+        return f"{type(self).__name__}({args})"
+
+
+class Ball(_Shape):
+    """f = |T - c|^2 - radius^2."""
+
+    kind, _fields = "ball", ("radius", "center")
+
+    def __init__(self, radius: float, center: Any = None):
+        self.radius = v.scalar("Ball.radius", radius, minimum=0.0, strict=True)
+        self.center = self._center(center)
+
+    def parameters(self, n: int) -> List[float]:
+        return [self.radius, *self._center_or_origin(n)]
+
+
+class Ellipsoid(_Shape):
+    """f = sum_k ((T_k - c_k) / a_k)^2 - 1."""
+
+    kind, _fields = "ellipsoid", ("semi_axes", "center")
+
+    def __init__(self, semi_axes: Any, center: Any = None):
+        self.semi_axes = v.float_array("Ellipsoid.semi_axes", semi_axes, (None,))
+        if np.any(self.semi_axes <= 0):
+            raise ValueError(f"Ellipsoid.semi_axes: expected every semi-axis > 0, got {self.semi_axes.tolist()}")
+        self.center = self._center(center)
+
+    def parameters(self, n: int) -> List[float]:
+        return [*map(float, self.semi_axes), *self._center_or_origin(n)]
+
+
+class Ring(_Shape):
+    """inner <= |T - c| <= outer: f1 = |T - c|^2 - outer^2, f2 = inner^2 - |T - c|^2."""
+
+    kind, _fields = "ring", ("inner", "outer", "center")
+
+    def __init__(self, inner: float, outer: float, center: Any = None):
+        self.inner = v.scalar("Ring.inner", inner, minimum=0.0, strict=True)
+        self.outer = v.scalar("Ring.outer", outer, minimum=0.0, strict=True)
+        if self.inner >= self.outer:
+            raise ValueError(f"Ring.inner: expected inner < outer = {self.outer}, got {self.inner}")
+        self.center = self._center(center)
+
+    def parameters(self, n: int) -> List[float]:
+        return [self.inner, self.outer, *self._center_or_origin(n)]
+
+
+class Halfspace(_Shape):
+    """f = normal . T - offset (the side normal points away from is inside)."""
+
+    kind, _fields = "halfspace", ("normal", "offset")
+
+    def __init__(self, normal: Any, offset: float):
+        self.normal = v.float_array("Halfspace.normal", normal, (None,))
+        if not np.any(self.normal != 0):
+            raise ValueError("Halfspace.normal: expected a non-zero vector, got the zero vector")
+        self.offset = v.scalar("Halfspace.offset", offset)
+
+    def parameters(self, n: int) -> List[float]:
+        return [*map(float, self.normal), self.offset]
+
+
+SHAPES = {cls.kind: cls for cls in (Ball, Ellipsoid, Ring, Halfspace)}
+
+
+def shape_from_dict(d: Dict[str, Any]) -> _Shape:
+    d = dict(d)
+    return SHAPES[d.pop("kind")](**d)
+
+
+class Region:
+    """The intersection of the shapes' constraints, carried by `motion`."""
+
+    def __init__(self, shapes: Sequence[_Shape], motion: Optional[Motion] = None):
+        if isinstance(shapes, _Shape):
+            shapes = [shapes]
+        shapes = list(shapes)
+        if not shapes:
+            raise ValueError("Region.shapes: expected at least one shape, got none")
+        for k, s in enumerate(shapes):
+            if not isinstance(s, _Shape):
+                raise TypeError(f"Region.shapes[{k}]: expected Ball, Ellipsoid, Ring or Halfspace, got {type(s).__name__}")
+        if motion is not None and not isinstance(motion, Motion):
+            raise TypeError(f"Region.motion: expected a Motion, got {type(motion).__name__}")
+        self.shapes = shapes
+        self.motion = motion if motion is not None else Motion()
+
+    def dim(self) -> Optional[int]:
+        dims = {d for d in [s.dim() for s in self.shapes] + [self.motion.dim] if d is not None}
+        if len(dims) > 1:
+            raise ValueError(f"Region: shapes and motion disagree on the dimension: {sorted(dims)}")
+        return dims.pop() if dims else None
+
+    def resolved(self, n: int) -> "Region":
+        d = self.dim()
+        if d is not None and d != n:
+            raise ValueError(f"region: expected shapes and motion of dimension {n} (the agents'), got dimension {d}")
+        return Region(self.shapes, self.motion.resolved(n))
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {"shapes": [s.to_dict() for s in self.shapes], "motion": self.motion.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "Region":
+        return cls([shape_from_dict(s) for s in d["shapes"]], Motion.from_dict(d["motion"]))
+
+    def __eq__(self, other: Any) -> bool:
+        return isinstance(other, Region) and self.shapes == other.shapes and self.motion == other.motion
+
+    def __repr__(self) -> str:
+        return f"Region(shapes={self.shapes!r}, motion={self.motion!r})"
+
+
+class Scenario:
+    """A swarm of N agents in dimension n = 2 or 3, its region, potentials, gains, plant and initial
+    estimates. Every gain, plant and estimate argument is a scalar or an (N,) array; k_p,
+    sensing_range and min_distance parametrise the symmetric pair potential and are one number."""
+
+    def __init__(
+        self,
+        positions: Any,
+        region: Region,
+        velocities: Any = None,
+        potential: str = "logcosh",
+        k_g: Any = 0.2,
+        k_p: Any = 0.5,
+        sensing_range: Any = 1.0,
+        min_distance: Any = 0.4,
+        k_s: Any = 1.0,
+        k_theta: Any = 0.1,
+        k_beta: Any = 0.1,
+        k_delta: Any = 0.5,
+        alpha: Any = 1.0,
+        mass: Any = 1.0,
+        damping: Any = 0.5,
+        mass_hat: Any = 0.5,
+        damping_hat: Any = 0.0,
+        beta_hat: Any = 0.0,
+        delta: Any = 10.0,
+        disturbance_amplitude: Any = 0.1,
+        disturbance_frequency: Any = 1.0,
+    ):
+        positions = v.float_array("positions", positions, (None, None))
+        n_agents, dim = positions.shape
+        if n_agents < 1:
+            raise ValueError("positions: expected at least one agent (shape (N, n) with N >= 1), got N = 0")
+        if dim not in (2, 3):
+            raise ValueError(f"positions: expected shape (N, 2) or (N, 3), got {positions.shape}")
+        if not isinstance(region, Region):
+            raise TypeError(f"region: expected a Region, got {type(region).__name__}")
+        self.positions = positions
+        self.velocities = np.zeros_like(positions) if velocities is None else v.float_array("velocities", velocities, (n_agents, dim))
+        self.region = region.resolved(dim)
+        self.potential = v.choice("potential", potential, POTENTIALS)
+        self.k_p = v.uniform("k_p", k_p, n_agents, minimum=0.0, strict=False)
+        self.sensing_range = v.uniform("sensing_range", sensing_range, n_agents, minimum=0.0, strict=True)
+        self.min_distance = v.uniform("min_distance", min_distance, n_agents, minimum=0.0, strict=True)
+        if self.min_distance >= self.sensing_range:
+            raise ValueError(
+                f"min_distance: expected 0 < min_distance < sensing_range = {self.sensing_range}, got {self.min_distance}"
+            )
+        given = dict(k_g=k_g, k_s=k_s, k_theta=k_theta, k_beta=k_beta, k_delta=k_delta, alpha=alpha, mass=mass,
+                     damping=damping, mass_hat=mass_hat, damping_hat=damping_hat, beta_hat=beta_hat, delta=delta,
+                     disturbance_amplitude=disturbance_amplitude, disturbance_frequency=disturbance_frequency)
+        for name, _default, minimum, strict in AGENT_PARAMETERS:
+            setattr(self, name, v.per_agent(name, given[name], n_agents, minimum=minimum, strict=strict))
+
+    @property
+    def n_agents(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.positions.shape[1]
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """A copy with some arguments changed, e.g. `sc.replace(k_s=0.1)`."""
+        args = self.arguments()
+        unknown = set(changes) - set(args)
+        if unknown:
+            raise TypeError(f"replace: unknown argument(s) {sorted(unknown)}")
+        args.update(changes)
+        return Scenario(**args)
+
+    def arguments(self) -> Dict[str, Any]:
+        """The constructor arguments that rebuild this scenario."""
+        out: Dict[str, Any] = dict(positions=self.positions, region=self.region, velocities=self.velocities,
+                                   potential=self.potential, k_p=self.k_p, sensing_range=self.sensing_range,
+                                   min_distance=self.min_distance)
+        out.update({name: getattr(self, name) for name, *_ in AGENT_PARAMETERS})
+        return out
+
+    def to_dict(self) -> Dict[str, Any]:
+        """JSON-ready description (lists and floats)."""
+        out = {k: (val.tolist() if isinstance(val, np.ndarray) else val) for k, val in self.arguments().items()}
+        out["region"] = self.region.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "Scenario":
+        d = dict(d)
+        d["region"] = Region.from_dict(d["region"])
+        return cls(**d)
+
+    def __eq__(self, other: Any) -> bool:
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        a, b = self.arguments(), other.arguments()
+        return all(np.array_equal(a[k], b[k]) if isinstance(a[k], np.ndarray) else a[k] == b[k] for k in a)
+
+    def __repr__(self) -> str:
+        return f"Scenario(N={self.n_agents}, dim={self.dim}, potential={self.potential!r}, region={self.region!r})"

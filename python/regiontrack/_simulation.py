@@ -1,0 +1,279 @@
+"""Running a scenario: the `Simulation` driving the Rust core in chunks (progress, Ctrl-C), the
+evaluated `Terms` and the recorded `Result`."""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from typing import Any, Dict, Iterable, Optional
+
+import numpy as np
+
+from . import _core
+from . import _validate as v
+from ._scenario import Scenario
+
+#: Per-agent fields a run can record; time and the diagnostics are always recorded.
+FIELDS = ("x", "v", "tau", "zeta", "theta_hat", "beta_hat", "delta")
+
+# A chunk of steps runs without the GIL; between chunks Python sees Ctrl-C and updates progress.
+_CHUNK_SECONDS = 0.1
+
+
+class Terms:
+    """The closed loop evaluated at one state; all arrays are per agent.
+
+    zeta, xr_dot, xr_ddot, s, tau, v_dot: (N, n); theta_hat_dot: (N, 2) [M_hat', eta_hat'];
+    beta_hat_dot, delta_dot: (N,); region_energy: (N,) the region potential P_G^i.
+    """
+
+    zeta: np.ndarray
+    xr_dot: np.ndarray
+    xr_ddot: np.ndarray
+    s: np.ndarray
+    tau: np.ndarray
+    v_dot: np.ndarray
+    theta_hat_dot: np.ndarray
+    beta_hat_dot: np.ndarray
+    delta_dot: np.ndarray
+    region_energy: np.ndarray
+
+    def __init__(self, arrays: Dict[str, np.ndarray]):
+        self.__dict__.update(arrays)
+
+    def __repr__(self) -> str:
+        return f"Terms({', '.join(sorted(self.__dict__))})"
+
+
+class Result:
+    """A recorded run. t: (K,); x, v, tau, zeta: (K, N, n); theta_hat: (K, N, 2) [mass, damping];
+    beta_hat, delta: (K, N); step: (K,) step numbers; lyapunov, min_distance, inside_fraction: (K,)
+    the Lyapunov function V, the smallest pairwise T-distance (inf when no pair is near) and the
+    fraction of agents inside the region. Fields not recorded are None."""
+
+    _ARRAYS = ("step", "t", *FIELDS, "lyapunov", "min_distance", "inside_fraction")
+
+    def __init__(self, scenario: Scenario, dt: float, arrays: Dict[str, np.ndarray], complete: bool = True):
+        self.scenario = scenario
+        self.dt = float(dt)
+        self.complete = complete
+        for name in self._ARRAYS:
+            setattr(self, name, arrays.get(name))
+
+    @property
+    def tau_norm(self) -> np.ndarray:
+        """|tau_i|(t), (K, N)."""
+        return np.linalg.norm(self.tau, axis=-1)
+
+    @property
+    def zeta_norm(self) -> np.ndarray:
+        """|zeta_i|(t), (K, N)."""
+        return np.linalg.norm(self.zeta, axis=-1)
+
+    def arrays(self) -> Dict[str, np.ndarray]:
+        return {k: getattr(self, k) for k in self._ARRAYS if getattr(self, k) is not None}
+
+    def save(self, path: "os.PathLike[str] | str") -> None:
+        """Writes one .npz (arrays plus the scenario as JSON) atomically: a temporary file in the same
+        folder, then a rename, so a reader never sees half a file."""
+        path = os.fspath(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        meta = json.dumps({"scenario": self.scenario.to_dict(), "dt": self.dt, "complete": self.complete})
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".regiontrack-", suffix=".npz.tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, __meta__=np.array(meta), **self.arrays())
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    def __eq__(self, other: Any) -> bool:
+        if not isinstance(other, Result):
+            return NotImplemented
+        mine, theirs = self.arrays(), other.arrays()
+        return (self.scenario == other.scenario and self.dt == other.dt and mine.keys() == theirs.keys()
+                and all(np.array_equal(mine[k], theirs[k]) for k in mine))
+
+    def __repr__(self) -> str:
+        t_last = self.t[-1] if self.t is not None and len(self.t) else 0.0
+        return f"Result(N={self.scenario.n_agents}, dim={self.scenario.dim}, records={len(self.t)}, t_end={t_last})"
+
+
+def load(path: "os.PathLike[str] | str") -> Result:
+    """Reads a `Result.save` file back."""
+    with np.load(os.fspath(path), allow_pickle=False) as data:
+        meta = json.loads(str(data["__meta__"]))
+        arrays = {k: data[k] for k in data.files if k != "__meta__"}
+    return Result(Scenario.from_dict(meta["scenario"]), meta["dt"], arrays, meta.get("complete", True))
+
+
+def _core_for(scenario: Scenario) -> "_core.Core":
+    sc = scenario
+    motion = sc.region.motion
+    params = np.column_stack([getattr(sc, name) for name in _core.AGENT_PARAM_NAMES])
+    return _core.Core(
+        positions=sc.positions,
+        velocities=sc.velocities,
+        potential=sc.potential,
+        shapes=[(s.kind, s.parameters(sc.dim)) for s in sc.region.shapes],
+        center=(motion.center.times, motion.center.values),
+        scale=(motion.scale.times, motion.scale.values),
+        angle=(motion.angle.times, motion.angle.values),
+        k_p=sc.k_p,
+        sensing_range=sc.sensing_range,
+        min_distance=sc.min_distance,
+        agent_params=np.ascontiguousarray(params),
+        theta_hat=np.column_stack([sc.mass_hat, sc.damping_hat]),
+        beta_hat=sc.beta_hat,
+        delta=sc.delta,
+    )
+
+
+class Simulation:
+    """A scenario's closed loop with its current state. `run` continues from that state, so a run
+    stopped by an error or Ctrl-C keeps its last good state and what it recorded (`result()`), and
+    calling `run` again with the same dt goes on from there."""
+
+    def __init__(self, scenario: Scenario):
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"scenario: expected a regiontrack.Scenario, got {type(scenario).__name__}")
+        for name in ("mass_hat", "damping_hat", "beta_hat", "disturbance_amplitude", "disturbance_frequency"):
+            getattr(scenario, name)  # present on every Scenario; a clear AttributeError otherwise
+        self.scenario = scenario
+        self._core = _core_for(scenario)
+        self._dt: Optional[float] = None
+
+    def __reduce__(self):
+        return (_restore, (self.scenario, self._dt, self._core.step, self.state()))
+
+    @property
+    def n_agents(self) -> int:
+        return self._core.n_agents
+
+    @property
+    def step(self) -> int:
+        """Steps taken; the state is at time step * dt."""
+        return self._core.step
+
+    @property
+    def time(self) -> float:
+        return self._core.time
+
+    @property
+    def neighbour_builds(self) -> int:
+        """How often the Verlet neighbour list was rebuilt from scratch."""
+        return self._core.neighbour_builds
+
+    def state(self) -> Dict[str, np.ndarray]:
+        """The current state: x, v (N, n), theta_hat (N, 2), beta_hat, delta (N,)."""
+        return dict(self._core.state())
+
+    def _state_arrays(self, x, v_, theta_hat, beta_hat, delta):
+        n, d = self.scenario.n_agents, self.scenario.dim
+        return (v.float_array("x", x, (n, d)), v.float_array("v", v_, (n, d)),
+                v.float_array("theta_hat", theta_hat, (n, 2)), v.float_array("beta_hat", beta_hat, (n,)),
+                v.float_array("delta", delta, (n,)))
+
+    def evaluate(self, t: float, x: Any, v: Any, theta_hat: Any, beta_hat: Any, delta: Any) -> Terms:
+        """The closed loop at any state (the simulation's own state is not changed)."""
+        t = _validate_time(t)
+        return Terms(self._core.evaluate(t, *self._state_arrays(x, v, theta_hat, beta_hat, delta)))
+
+    def lyapunov(self, t: float, x: Any, v: Any, theta_hat: Any, beta_hat: Any, delta: Any) -> float:
+        """The Lyapunov function V (B5) at any state."""
+        t = _validate_time(t)
+        return self._core.lyapunov(t, *self._state_arrays(x, v, theta_hat, beta_hat, delta))
+
+    def reset(self) -> None:
+        """Back to the scenario's initial state; nothing recorded."""
+        self._core.reset()
+        self._dt = None
+
+    def result(self) -> Result:
+        """Everything recorded so far."""
+        return Result(self.scenario, self._dt or 0.0, dict(self._core.recording()), complete=self._core.finished)
+
+    def run(self, t_end: float, dt: float, record_every: int = 1, progress: bool = False,
+            record: Optional[Iterable[str]] = None) -> Result:
+        """Integrates to t_end with round(t_end / dt) RK4 steps, step k at time k * dt, recording steps
+        0, record_every, 2 record_every, ... and the last. `record` picks the per-agent fields (default:
+        all of x, v, tau, zeta, theta_hat, beta_hat, delta). On an error or Ctrl-C the exception carries
+        `.result`, what was recorded up to the last good step."""
+        t_end = v.scalar("t_end", t_end, minimum=0.0)
+        dt = v.scalar("dt", dt, minimum=0.0, strict=True)
+        record_every = v.count("record_every", record_every)
+        fields = list(FIELDS) if record is None else [v.choice("record", f, FIELDS) for f in ([record] if isinstance(record, str) else record)]
+        if round(t_end / dt) > 10**12:
+            raise ValueError(f"t_end / dt: expected at most 1e12 steps, got {t_end / dt:.3g}")
+        self._core.start(t_end, dt, record_every, fields)
+        self._dt = dt
+        total = self._core.total_steps
+        bar = _progress_bar(total, self._core.step) if progress else None
+        chunk = 1
+        try:
+            while not self._core.finished:
+                began = time.perf_counter()
+                taken = self._core.advance(chunk)
+                elapsed = time.perf_counter() - began
+                if bar is not None:
+                    bar.update(taken)
+                # Aim each chunk at ~0.1 s so Ctrl-C and the bar answer quickly, whatever N is.
+                chunk = max(1, min(4 * chunk, int(taken * _CHUNK_SECONDS / max(elapsed, 1e-9))))
+        except BaseException as exc:
+            exc.result = self.result()  # type: ignore[attr-defined]
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+        return self.result()
+
+
+def _restore(scenario: Scenario, dt: Optional[float], step: int, state: Dict[str, np.ndarray]) -> Simulation:
+    sim = Simulation(scenario)
+    if step:
+        # Re-plan with zero steps to set dt and the step count, then put the state back.
+        sim._core.restore(dt, step, state["x"], state["v"], state["theta_hat"], state["beta_hat"], state["delta"])
+        sim._dt = dt
+    return sim
+
+
+def _validate_time(t: Any) -> float:
+    return v.scalar("t", t)
+
+
+class _PlainProgress:
+    """A minimal progress line on stderr for when tqdm is not installed."""
+
+    def __init__(self, total: int, initial: int):
+        import sys
+        self.total, self.done, self.stream, self.last = total, initial, sys.stderr, 0.0
+
+    def update(self, n: int) -> None:
+        self.done += n
+        now = time.perf_counter()
+        if now - self.last > 0.5 or self.done >= self.total:
+            self.last = now
+            self.stream.write(f"\rregiontrack: step {self.done}/{self.total} ({100.0 * self.done / max(self.total, 1):.0f}%)")
+            self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.write("\n")
+
+
+def _progress_bar(total: int, initial: int):
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+        return _PlainProgress(total, initial)
+    return tqdm(total=total, initial=initial, unit="step", desc="regiontrack")
+
+
+def simulate(scenario: Scenario, t_end: float, dt: float, record_every: int = 1, progress: bool = False,
+             record: Optional[Iterable[str]] = None) -> Result:
+    """Runs `scenario` from its initial state: `Simulation(scenario).run(...)`."""
+    return Simulation(scenario).run(t_end, dt, record_every=record_every, progress=progress, record=record)

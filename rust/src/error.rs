@@ -1,0 +1,63 @@
+//! The crate's one error type. Every fallible function returns [`Result`]; the Python bindings map
+//! each variant to one Python exception type in a single place (`bindings::errors`).
+
+/// What can go wrong building or running a closed loop.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// An argument has the wrong shape, sign, range or value.
+    #[error("{name}: expected {expected}, got {got}")]
+    InvalidArgument { name: String, expected: String, got: String },
+
+    /// Two agents came to or inside the minimum distance in T-space, where the collision potential
+    /// is singular.
+    #[error(
+        "collision at t = {time}: agents {first} and {second} are {distance} apart in T-space, \
+         at or inside min_distance = {min_distance}; a smaller dt or gentler gains may help"
+    )]
+    Collision { first: usize, second: usize, time: f64, distance: f64, min_distance: f64 },
+
+    /// A state or a term became NaN or infinite (a diverging run).
+    #[error("non-finite {what} of agent {agent} at t = {time}; a smaller dt or gentler gains may help")]
+    NonFinite { what: &'static str, agent: usize, time: f64 },
+
+    /// A run was stopped from outside (Ctrl-C) between chunks of steps.
+    #[error("interrupted at step {step}")]
+    Interrupted { step: usize },
+}
+
+/// `Result` with the crate's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    /// An [`Error::InvalidArgument`] naming the argument, the expected form and what was given.
+    pub fn invalid(name: impl Into<String>, expected: impl Into<String>, got: impl std::fmt::Display) -> Self {
+        Error::InvalidArgument { name: name.into(), expected: expected.into(), got: got.to_string() }
+    }
+}
+
+/// Checks that `value` is finite.
+pub fn check_finite(name: &str, value: f64) -> Result<f64> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(Error::invalid(name, "a finite number", value))
+    }
+}
+
+/// Checks that `value` is finite and > 0.
+pub fn check_positive(name: &str, value: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::invalid(name, "a finite number > 0", value))
+    }
+}
+
+/// Checks that `value` is finite and >= 0.
+pub fn check_non_negative(name: &str, value: f64) -> Result<f64> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::invalid(name, "a finite number >= 0", value))
+    }
+}

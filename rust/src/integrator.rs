@@ -1,0 +1,66 @@
+//! One classical RK4 step of the whole closed-loop state.
+
+use crate::controller::{ClosedLoop, Workspace};
+use crate::error::{Error, Result};
+use crate::state::AgentState;
+use rayon::prelude::*;
+
+/// The four stage rates and the stage state, kept between steps so a step allocates nothing.
+#[derive(Debug, Clone, Default)]
+pub struct Rk4<const D: usize> {
+    rates: [Vec<AgentState<D>>; 4],
+    stage: Vec<AgentState<D>>,
+}
+
+impl<const D: usize> Rk4<D> {
+    pub fn new() -> Self {
+        Self { rates: Default::default(), stage: vec![] }
+    }
+
+    /// Advances `state` from t to `t_next` = t + dt with
+    /// k1 = f(t, y), k2 = f(t + dt/2, y + dt/2 k1), k3 = f(t + dt/2, y + dt/2 k2), k4 = f(t_next, y + dt k3),
+    /// y <- y + dt/6 (k1 + 2 k2 + 2 k3 + k4). `t_next` is passed so that step k ends exactly at k dt.
+    /// On error `state` is left as it was.
+    pub fn step(
+        &mut self,
+        closed_loop: &ClosedLoop<D>,
+        ws: &mut Workspace<D>,
+        t: f64,
+        t_next: f64,
+        state: &mut Vec<AgentState<D>>,
+    ) -> Result<()> {
+        let n = state.len();
+        for r in self.rates.iter_mut() {
+            r.resize(n, AgentState::zero());
+        }
+        self.stage.resize(n, AgentState::zero());
+        let dt = t_next - t;
+        let t_mid = t + 0.5 * dt;
+        let [k1, k2, k3, k4] = &mut self.rates;
+
+        closed_loop.rates(ws, t, state, k1)?;
+        advance_into(&mut self.stage, state, 0.5 * dt, k1);
+        closed_loop.rates(ws, t_mid, &self.stage, k2)?;
+        advance_into(&mut self.stage, state, 0.5 * dt, k2);
+        closed_loop.rates(ws, t_mid, &self.stage, k3)?;
+        advance_into(&mut self.stage, state, dt, k3);
+        closed_loop.rates(ws, t_next, &self.stage, k4)?;
+
+        let (k1, k2, k3, k4) = (&*k1, &*k2, &*k3, &*k4);
+        self.stage.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, out)| {
+            *out = state[i].rk4_combined(dt, [&k1[i], &k2[i], &k3[i], &k4[i]]);
+        });
+        if let Some(agent) = self.stage.iter().position(|a| !a.is_finite()) {
+            return Err(Error::NonFinite { what: "state", agent, time: t_next });
+        }
+        std::mem::swap(state, &mut self.stage);
+        Ok(())
+    }
+}
+
+fn advance_into<const D: usize>(out: &mut [AgentState<D>], from: &[AgentState<D>], h: f64, rate: &[AgentState<D>]) {
+    out.par_iter_mut()
+        .zip(from.par_iter().zip(rate.par_iter()))
+        .with_min_len(1024)
+        .for_each(|(o, (y, k))| *o = y.advanced(h, k));
+}

@@ -1,0 +1,271 @@
+//! The region's motion: piecewise-linear keyframes of the centre x_o(t), the per-axis scale s(t) and
+//! the angle phi(t) about z, and the transformation A(t) = S(t)^-1 R(phi(t))^T with its exact first
+//! and second time derivatives.
+
+use crate::error::{check_finite, Error, Result};
+use nalgebra::{SMatrix, SVector};
+
+/// Piecewise-linear keyframes of an m-vector: `times` strictly increasing, one value row per time.
+///
+/// Before the first time the first value holds, after the last the last. The rate is
+/// right-continuous: on [t_k, t_k+1) it is that segment's slope; before the first time and from the
+/// last time on it is 0.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Keyframes {
+    times: Vec<f64>,
+    /// Row-major (K, width).
+    values: Vec<f64>,
+    width: usize,
+}
+
+impl Keyframes {
+    /// Validates and builds keyframes; `values` is row-major (times.len(), width).
+    pub fn new(name: &str, times: Vec<f64>, values: Vec<f64>, width: usize) -> Result<Self> {
+        if times.is_empty() {
+            return Err(Error::invalid(format!("{name}.times"), "at least one keyframe time", "none"));
+        }
+        if width == 0 || values.len() != times.len() * width {
+            return Err(Error::invalid(
+                format!("{name}.values"),
+                format!("{} rows of {} values (one per time)", times.len(), width.max(1)),
+                format!("{} values", values.len()),
+            ));
+        }
+        for (k, &t) in times.iter().enumerate() {
+            check_finite(&format!("{name}.times[{k}]"), t)?;
+        }
+        for (k, w) in times.windows(2).enumerate() {
+            if w[1] <= w[0] {
+                return Err(Error::invalid(
+                    format!("{name}.times"),
+                    "strictly increasing times",
+                    format!("times[{}] = {} after times[{}] = {}", k + 1, w[1], k, w[0]),
+                ));
+            }
+        }
+        for (k, &v) in values.iter().enumerate() {
+            check_finite(&format!("{name}.values[{}]", k / width), v)?;
+        }
+        Ok(Self { times, values, width })
+    }
+
+    /// A constant: one keyframe at t = 0.
+    pub fn constant(values: &[f64]) -> Self {
+        Self { times: vec![0.0], values: values.to_vec(), width: values.len() }
+    }
+
+    /// Number of components of each value.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn times(&self) -> &[f64] {
+        &self.times
+    }
+
+    /// Row-major values, (times.len(), width).
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
+    fn row(&self, k: usize) -> &[f64] {
+        &self.values[k * self.width..(k + 1) * self.width]
+    }
+
+    /// Writes the value and the right-continuous rate at `t` into `value` and `rate` (length `width`).
+    pub fn sample(&self, t: f64, value: &mut [f64], rate: &mut [f64]) {
+        let last = self.times.len() - 1;
+        if t < self.times[0] || t >= self.times[last] {
+            let k = if t < self.times[0] { 0 } else { last };
+            value.copy_from_slice(self.row(k));
+            rate.iter_mut().for_each(|r| *r = 0.0);
+            return;
+        }
+        // Segment k with times[k] <= t < times[k+1].
+        let k = self.times.partition_point(|&tk| tk <= t) - 1;
+        let (t0, t1) = (self.times[k], self.times[k + 1]);
+        let (v0, v1) = (self.row(k), self.row(k + 1));
+        for c in 0..self.width {
+            let slope = (v1[c] - v0[c]) / (t1 - t0);
+            rate[c] = slope;
+            value[c] = v0[c] + slope * (t - t0);
+        }
+    }
+}
+
+/// The motion of the region: centre, per-axis scale and angle keyframes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Motion<const D: usize> {
+    center: Keyframes,
+    scale: Keyframes,
+    angle: Keyframes,
+}
+
+/// A(t) and everything the controller needs of it at one time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame<const D: usize> {
+    /// x_o(t)
+    pub center: SVector<f64, D>,
+    /// x_o'(t)
+    pub center_rate: SVector<f64, D>,
+    /// A = S^-1 R^T
+    pub a: SMatrix<f64, D, D>,
+    /// A'
+    pub a_rate: SMatrix<f64, D, D>,
+    /// A''
+    pub a_accel: SMatrix<f64, D, D>,
+    /// A^-1 = R S
+    pub a_inv: SMatrix<f64, D, D>,
+}
+
+impl<const D: usize> Motion<D> {
+    /// Validates the widths (centre and scale: D, angle: 1) and that every scale keyframe is > 0
+    /// (so s(t) > 0 at every t, the keyframes being linear in between).
+    pub fn new(center: Keyframes, scale: Keyframes, angle: Keyframes) -> Result<Self> {
+        for (name, kf, width) in [("motion.center", &center, D), ("motion.scale", &scale, D), ("motion.angle", &angle, 1)] {
+            if kf.width() != width {
+                return Err(Error::invalid(
+                    format!("{name}.values"),
+                    format!("{width} components per keyframe (the agents' dimension is {D})"),
+                    format!("{} components", kf.width()),
+                ));
+            }
+        }
+        if let Some((k, &s)) = scale.values().iter().enumerate().find(|(_, &s)| !(s > 0.0)) {
+            return Err(Error::invalid("motion.scale.values", "every scale > 0", format!("{s} at row {}", k / D)));
+        }
+        Ok(Self { center, scale, angle })
+    }
+
+    /// A region that never moves: centre 0, scale 1, angle 0.
+    pub fn fixed() -> Self {
+        Self { center: Keyframes::constant(&[0.0; D]), scale: Keyframes::constant(&[1.0; D]), angle: Keyframes::constant(&[0.0]) }
+    }
+
+    pub fn center(&self) -> &Keyframes {
+        &self.center
+    }
+    pub fn scale(&self) -> &Keyframes {
+        &self.scale
+    }
+    pub fn angle(&self) -> &Keyframes {
+        &self.angle
+    }
+
+    /// All keyframe times of centre, scale and angle, where the rates may jump.
+    pub fn knots(&self) -> Vec<f64> {
+        let mut knots: Vec<f64> = [&self.center, &self.scale, &self.angle].iter().flat_map(|k| k.times().iter().copied()).collect();
+        knots.sort_by(f64::total_cmp);
+        knots.dedup();
+        knots
+    }
+
+    /// The frame at `t`, with
+    /// A' = (S^-1)' R^T + S^-1 (R^T)',  A'' = (S^-1)'' R^T + 2 (S^-1)' (R^T)' + S^-1 (R^T)'',
+    /// (S^-1)' = diag(-s'/s^2), (S^-1)'' = diag(2 s'^2/s^3), (R^T)' = phi' dR^T/dphi,
+    /// (R^T)'' = phi'^2 d2R^T/dphi2 (x_o'' = s'' = phi'' = 0 for piecewise-linear keyframes).
+    pub fn frame(&self, t: f64) -> Frame<D> {
+        let (mut center, mut center_rate) = (SVector::<f64, D>::zeros(), SVector::<f64, D>::zeros());
+        self.center.sample(t, center.as_mut_slice(), center_rate.as_mut_slice());
+        let (mut scale, mut scale_rate) = (SVector::<f64, D>::zeros(), SVector::<f64, D>::zeros());
+        self.scale.sample(t, scale.as_mut_slice(), scale_rate.as_mut_slice());
+        let (mut phi, mut phi_rate) = ([0.0], [0.0]);
+        self.angle.sample(t, &mut phi, &mut phi_rate);
+        let (phi, phi_rate) = (phi[0], phi_rate[0]);
+
+        let (sin, cos) = phi.sin_cos();
+        // R^T and its phi-derivatives: only the upper-left 2x2 block turns (rotation about z).
+        let rt = plane_block::<D>([[cos, sin], [-sin, cos]], 1.0);
+        let drt = plane_block::<D>([[-sin, cos], [-cos, -sin]], 0.0);
+        let d2rt = plane_block::<D>([[-cos, -sin], [sin, -cos]], 0.0);
+        let rt_rate = drt * phi_rate;
+        let rt_accel = d2rt * (phi_rate * phi_rate);
+
+        let s_inv = SMatrix::<f64, D, D>::from_diagonal(&scale.map(|s| 1.0 / s));
+        let s_inv_rate = SMatrix::<f64, D, D>::from_diagonal(&scale.zip_map(&scale_rate, |s, ds| -ds / (s * s)));
+        let s_inv_accel = SMatrix::<f64, D, D>::from_diagonal(&scale.zip_map(&scale_rate, |s, ds| 2.0 * ds * ds / (s * s * s)));
+
+        Frame {
+            center,
+            center_rate,
+            a: s_inv * rt,
+            a_rate: s_inv_rate * rt + s_inv * rt_rate,
+            a_accel: s_inv_accel * rt + 2.0 * s_inv_rate * rt_rate + s_inv * rt_accel,
+            a_inv: rt.transpose() * SMatrix::<f64, D, D>::from_diagonal(&scale),
+        }
+    }
+}
+
+/// A D x D matrix with `block` in its upper-left 2 x 2 corner and `rest` on the remaining diagonal.
+fn plane_block<const D: usize>(block: [[f64; 2]; 2], rest: f64) -> SMatrix<f64, D, D> {
+    let mut m = SMatrix::<f64, D, D>::identity() * rest;
+    for r in 0..2 {
+        for c in 0..2 {
+            m[(r, c)] = block[r][c];
+        }
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seed_motion() -> Motion<2> {
+        Motion::new(
+            Keyframes::new("c", vec![0.0, 100.0], vec![-4.0, 0.0, 96.0, 0.0], 2).unwrap(),
+            Keyframes::new("s", vec![0.0, 15.0], vec![1.0, 1.0, 2.0, 0.5], 2).unwrap(),
+            Keyframes::new("a", vec![15.0, 30.0], vec![0.0, std::f64::consts::FRAC_PI_2], 1).unwrap(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn keyframes_hold_and_rate_is_right_continuous() {
+        let k = Keyframes::new("k", vec![1.0, 2.0], vec![0.0, 4.0], 1).unwrap();
+        let (mut v, mut r) = ([0.0], [0.0]);
+        k.sample(0.5, &mut v, &mut r);
+        assert_eq!((v[0], r[0]), (0.0, 0.0));
+        k.sample(1.0, &mut v, &mut r);
+        assert_eq!((v[0], r[0]), (0.0, 4.0));
+        k.sample(1.5, &mut v, &mut r);
+        assert_eq!((v[0], r[0]), (2.0, 4.0));
+        k.sample(2.0, &mut v, &mut r);
+        assert_eq!((v[0], r[0]), (4.0, 0.0));
+    }
+
+    #[test]
+    fn keyframes_reject_bad_times() {
+        assert!(Keyframes::new("k", vec![1.0, 1.0], vec![0.0, 1.0], 1).is_err());
+        assert!(Keyframes::new("k", vec![1.0, f64::NAN], vec![0.0, 1.0], 1).is_err());
+        assert!(Keyframes::new("k", vec![1.0, 2.0], vec![0.0], 1).is_err());
+    }
+
+    #[test]
+    fn a_rate_and_accel_are_time_derivatives() {
+        let m = seed_motion();
+        let h = 1e-5;
+        for &t in &[3.0, 17.0, 22.5] {
+            let (f, fp, fm) = (m.frame(t), m.frame(t + h), m.frame(t - h));
+            let rate = (fp.a - fm.a) / (2.0 * h);
+            let accel = (fp.a_rate - fm.a_rate) / (2.0 * h);
+            assert!((rate - f.a_rate).abs().max() < 1e-8, "A' at {t}");
+            assert!((accel - f.a_accel).abs().max() < 1e-7, "A'' at {t}");
+            assert!((f.a * f.a_inv - SMatrix::<f64, 2, 2>::identity()).abs().max() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn three_d_rotates_about_z() {
+        let m = Motion::<3>::new(
+            Keyframes::constant(&[0.0; 3]),
+            Keyframes::constant(&[1.0; 3]),
+            Keyframes::new("a", vec![0.0, 1.0], vec![0.0, 1.0], 1).unwrap(),
+        )
+        .unwrap();
+        let f = m.frame(0.5);
+        let z = SVector::<f64, 3>::new(0.0, 0.0, 1.0);
+        assert!((f.a * z - z).norm() < 1e-15);
+        assert!((f.a_rate * z).norm() < 1e-15);
+    }
+}

@@ -1,0 +1,208 @@
+//! The two potentials of the closed loop, in T-space: the region potential P_G (bounded ln cosh or
+//! conventional quadratic) and the pairwise collision-avoidance potential U_R.
+
+use crate::error::{check_positive, Error, Result};
+use crate::shapes::ConstraintValue;
+use nalgebra::{SMatrix, SVector};
+
+/// The region potential's form, per constraint f_l.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RegionPotential {
+    /// P = k_g ln cosh(max(0, f)), the seed's (B1): its force saturates at k_g |grad f|.
+    LogCosh,
+    /// P = k_g max(0, f)^2, the conventional potential the seed compares against.
+    Quadratic,
+}
+
+/// The region potential of one agent summed over its constraints: P_G, xi = dP_G/dT and H_G.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RegionTerms<const D: usize> {
+    /// P_G^i
+    pub energy: f64,
+    /// xi_i = (dP_G/dT)^T
+    pub force: SVector<f64, D>,
+    /// H_G,i = d xi_i / dT
+    pub hessian: SMatrix<f64, D, D>,
+}
+
+impl<const D: usize> RegionTerms<D> {
+    pub fn zero() -> Self {
+        Self { energy: 0.0, force: SVector::zeros(), hessian: SMatrix::zeros() }
+    }
+}
+
+/// ln cosh(f) without overflow: f + log1p(exp(-2f)) - ln 2 for f >= 0.
+#[inline]
+pub fn ln_cosh(f: f64) -> f64 {
+    let f = f.abs();
+    f + (-2.0 * f).exp().ln_1p() - std::f64::consts::LN_2
+}
+
+impl RegionPotential {
+    pub fn from_name(name: &str) -> Result<Self> {
+        match name {
+            "logcosh" => Ok(Self::LogCosh),
+            "quadratic" => Ok(Self::Quadratic),
+            other => Err(Error::invalid("potential", "'logcosh' or 'quadratic'", format!("{other:?}"))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::LogCosh => "logcosh",
+            Self::Quadratic => "quadratic",
+        }
+    }
+
+    /// Adds one constraint's contribution; nothing where f <= 0.
+    ///
+    /// logcosh:   k_g ln cosh f,  k_g tanh(f) grad f,  k_g [sech^2(f) grad f grad f^T + tanh(f) Hess f]
+    /// quadratic: k_g f^2,        2 k_g f grad f,      2 k_g [grad f grad f^T + f Hess f]
+    #[inline]
+    pub fn accumulate<const D: usize>(self, k_g: f64, c: &ConstraintValue<D>, terms: &mut RegionTerms<D>) {
+        if c.f <= 0.0 {
+            return;
+        }
+        let outer = c.gradient * c.gradient.transpose();
+        match self {
+            Self::LogCosh => {
+                let tanh = c.f.tanh();
+                let sech2 = 1.0 - tanh * tanh;
+                terms.energy += k_g * ln_cosh(c.f);
+                terms.force += (k_g * tanh) * c.gradient;
+                terms.hessian += (k_g * sech2) * outer + (k_g * tanh) * c.hessian;
+            }
+            Self::Quadratic => {
+                terms.energy += k_g * c.f * c.f;
+                terms.force += (2.0 * k_g * c.f) * c.gradient;
+                terms.hessian += (2.0 * k_g) * (outer + c.f * c.hessian);
+            }
+        }
+    }
+}
+
+/// The collision-avoidance pair potential, with q = |dT|^2, dT = T_i - T_j:
+/// U = k_p min(0, q - R^2)^2 / (q - r^2)^2, active for r^2 < q < R^2, singular at q = r^2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CollisionPotential {
+    /// k_p
+    pub gain: f64,
+    /// R
+    pub sensing_range: f64,
+    /// r
+    pub min_distance: f64,
+}
+
+impl CollisionPotential {
+    /// Requires k_p >= 0 and 0 < r < R.
+    pub fn new(gain: f64, sensing_range: f64, min_distance: f64) -> Result<Self> {
+        crate::error::check_non_negative("k_p", gain)?;
+        check_positive("sensing_range", sensing_range)?;
+        check_positive("min_distance", min_distance)?;
+        if min_distance >= sensing_range {
+            return Err(Error::invalid(
+                "min_distance",
+                format!("0 < min_distance < sensing_range = {sensing_range}"),
+                min_distance,
+            ));
+        }
+        Ok(Self { gain, sensing_range, min_distance })
+    }
+
+    /// R^2: pairs at q < R^2 interact.
+    #[inline]
+    pub fn range_squared(&self) -> f64 {
+        self.sensing_range * self.sensing_range
+    }
+
+    /// r^2: pairs at q <= r^2 have collided.
+    #[inline]
+    pub fn min_distance_squared(&self) -> f64 {
+        self.min_distance * self.min_distance
+    }
+
+    /// U_Rij(q) (0 at q >= R^2).
+    #[inline]
+    pub fn energy(&self, q: f64) -> f64 {
+        let active = (q - self.range_squared()).min(0.0);
+        let gap = q - self.min_distance_squared();
+        self.gain * active * active / (gap * gap)
+    }
+
+    /// g(q) and g'(q) with F_ij = g dT and J_ij = g I + 2 g' dT dT^T, for r^2 < q < R^2:
+    /// g = 4 k_p (R^2 - r^2)(q - R^2) / (q - r^2)^3,
+    /// g' = 4 k_p (R^2 - r^2) [1/(q - r^2)^3 - 3 (q - R^2)/(q - r^2)^4].
+    #[inline]
+    pub fn force_factors(&self, q: f64) -> (f64, f64) {
+        let (range2, min2) = (self.range_squared(), self.min_distance_squared());
+        let scale = 4.0 * self.gain * (range2 - min2);
+        let active = q - range2;
+        let inv_gap = 1.0 / (q - min2);
+        let inv_gap3 = inv_gap * inv_gap * inv_gap;
+        (scale * active * inv_gap3, scale * inv_gap3 * (1.0 - 3.0 * active * inv_gap))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shapes::Shape;
+    use nalgebra::Vector2;
+
+    fn region_terms(p: RegionPotential, shape: &Shape<2>, t: &Vector2<f64>) -> RegionTerms<2> {
+        let mut terms = RegionTerms::zero();
+        shape.for_each_constraint(t, |c| p.accumulate(0.3, &c, &mut terms));
+        terms
+    }
+
+    #[test]
+    fn xi_is_the_gradient_and_h_its_jacobian() {
+        let h = 1e-6;
+        let shape = Shape::ring(1.0, 2.0, Vector2::new(0.1, 0.2)).unwrap();
+        for p in [RegionPotential::LogCosh, RegionPotential::Quadratic] {
+            for t in [Vector2::new(2.3, 0.4), Vector2::new(0.3, 0.5), Vector2::new(-1.9, -1.7)] {
+                let at = region_terms(p, &shape, &t);
+                assert!(at.energy > 0.0);
+                for k in 0..2 {
+                    let e = Vector2::ith(k, h);
+                    let (plus, minus) = (region_terms(p, &shape, &(t + e)), region_terms(p, &shape, &(t - e)));
+                    let grad = (plus.energy - minus.energy) / (2.0 * h);
+                    assert!((grad - at.force[k]).abs() < 1e-6 * (1.0 + grad.abs()), "{p:?} xi");
+                    let jac = (plus.force - minus.force) / (2.0 * h);
+                    assert!((jac - at.hessian.column(k)).norm() < 1e-6 * (1.0 + jac.norm()), "{p:?} H");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn ln_cosh_is_stable() {
+        assert!((ln_cosh(0.5) - 0.5f64.cosh().ln()).abs() < 1e-15);
+        assert!((ln_cosh(1000.0) - (1000.0 - std::f64::consts::LN_2)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn pair_force_is_the_gradient_and_jacobian_consistent() {
+        let u = CollisionPotential::new(0.5, 1.0, 0.4).unwrap();
+        let h = 1e-7;
+        let dt = Vector2::new(0.45, 0.3);
+        let energy = |d: Vector2<f64>| u.energy(d.norm_squared());
+        let force = |d: Vector2<f64>| {
+            let (g, _) = u.force_factors(d.norm_squared());
+            g * d
+        };
+        let (g, dg) = u.force_factors(dt.norm_squared());
+        let jac = SMatrix::<f64, 2, 2>::identity() * g + 2.0 * dg * dt * dt.transpose();
+        for k in 0..2 {
+            let e = Vector2::ith(k, h);
+            let grad = (energy(dt + e) - energy(dt - e)) / (2.0 * h);
+            assert!((grad - force(dt)[k]).abs() < 1e-6 * (1.0 + grad.abs()));
+            let col = (force(dt + e) - force(dt - e)) / (2.0 * h);
+            assert!((col - jac.column(k)).norm() < 1e-5 * (1.0 + col.norm()));
+        }
+        // Repulsive and vanishing at the sensing range.
+        assert!(g < 0.0);
+        assert_eq!(u.force_factors(1.0).0, 0.0);
+        assert!(CollisionPotential::new(0.5, 0.4, 0.4).is_err());
+    }
+}

@@ -1,0 +1,123 @@
+//! What a run keeps: the chosen per-agent fields at the recorded steps, and per-step diagnostics
+//! (Lyapunov function, nearest pair, fraction inside) that cost nothing to keep.
+
+use crate::state::AgentState;
+use nalgebra::{SVector, Vector2};
+
+/// Which per-agent fields a run records. Time and the diagnostics are always recorded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Fields {
+    pub x: bool,
+    pub v: bool,
+    pub tau: bool,
+    pub zeta: bool,
+    pub theta_hat: bool,
+    pub beta_hat: bool,
+    pub delta: bool,
+}
+
+impl Fields {
+    pub const ALL: Fields = Fields { x: true, v: true, tau: true, zeta: true, theta_hat: true, beta_hat: true, delta: true };
+    pub const NONE: Fields = Fields { x: false, v: false, tau: false, zeta: false, theta_hat: false, beta_hat: false, delta: false };
+    pub const NAMES: [&'static str; 7] = ["x", "v", "tau", "zeta", "theta_hat", "beta_hat", "delta"];
+
+    /// Turns on the field called `name`; false if there is no such field.
+    pub fn enable(&mut self, name: &str) -> bool {
+        let flag = match name {
+            "x" => &mut self.x,
+            "v" => &mut self.v,
+            "tau" => &mut self.tau,
+            "zeta" => &mut self.zeta,
+            "theta_hat" => &mut self.theta_hat,
+            "beta_hat" => &mut self.beta_hat,
+            "delta" => &mut self.delta,
+            _ => return false,
+        };
+        *flag = true;
+        true
+    }
+}
+
+impl Default for Fields {
+    fn default() -> Self {
+        Self::ALL
+    }
+}
+
+/// The terms of one agent that a recorded step keeps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Snapshot<const D: usize> {
+    pub tau: SVector<f64, D>,
+    pub zeta: SVector<f64, D>,
+    /// agent i's part of V
+    pub lyapunov: f64,
+    pub nearest_squared: f64,
+    pub inside: bool,
+}
+
+impl<const D: usize> Default for Snapshot<D> {
+    fn default() -> Self {
+        Self { tau: SVector::zeros(), zeta: SVector::zeros(), lyapunov: 0.0, nearest_squared: f64::INFINITY, inside: false }
+    }
+}
+
+/// Recorded steps, each field laid out (steps, agents) in push order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Recording<const D: usize> {
+    pub steps: Vec<usize>,
+    pub t: Vec<f64>,
+    pub x: Vec<SVector<f64, D>>,
+    pub v: Vec<SVector<f64, D>>,
+    pub tau: Vec<SVector<f64, D>>,
+    pub zeta: Vec<SVector<f64, D>>,
+    pub theta_hat: Vec<Vector2<f64>>,
+    pub beta_hat: Vec<f64>,
+    pub delta: Vec<f64>,
+    /// V (B5) at each recorded step
+    pub lyapunov: Vec<f64>,
+    /// min |T_i - T_j| over pairs within R + skin (infinite when no pair is that close)
+    pub min_distance: Vec<f64>,
+    /// fraction of agents with every constraint satisfied
+    pub inside_fraction: Vec<f64>,
+}
+
+impl<const D: usize> Recording<D> {
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    pub fn last_step(&self) -> Option<usize> {
+        self.steps.last().copied()
+    }
+
+    pub fn push(&mut self, step: usize, t: f64, fields: Fields, state: &[AgentState<D>], snaps: &[Snapshot<D>]) {
+        self.steps.push(step);
+        self.t.push(t);
+        let extend = |on: bool, out: &mut Vec<_>, values: &mut dyn Iterator<Item = _>| {
+            if on {
+                out.extend(values);
+            }
+        };
+        extend(fields.x, &mut self.x, &mut state.iter().map(|a| a.x));
+        extend(fields.v, &mut self.v, &mut state.iter().map(|a| a.v));
+        extend(fields.tau, &mut self.tau, &mut snaps.iter().map(|s| s.tau));
+        extend(fields.zeta, &mut self.zeta, &mut snaps.iter().map(|s| s.zeta));
+        if fields.theta_hat {
+            self.theta_hat.extend(state.iter().map(|a| a.theta_hat));
+        }
+        if fields.beta_hat {
+            self.beta_hat.extend(state.iter().map(|a| a.beta_hat));
+        }
+        if fields.delta {
+            self.delta.extend(state.iter().map(|a| a.delta));
+        }
+        // Sequential sums: the same order for any number of threads.
+        self.lyapunov.push(snaps.iter().map(|s| s.lyapunov).sum());
+        self.min_distance.push(snaps.iter().map(|s| s.nearest_squared).fold(f64::INFINITY, f64::min).sqrt());
+        self.inside_fraction.push(snaps.iter().filter(|s| s.inside).count() as f64 / snaps.len() as f64);
+    }
+}

@@ -1,0 +1,27 @@
+//! The time-varying region: the intersection of base shapes' constraints, carried by a motion.
+
+use crate::error::{Error, Result};
+use crate::motion::Motion;
+use crate::shapes::Shape;
+use nalgebra::SVector;
+
+/// f_l(A(t)(x - x_o(t)) - c_l) <= 0 for every constraint l of every shape.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Region<const D: usize> {
+    pub shapes: Vec<Shape<D>>,
+    pub motion: Motion<D>,
+}
+
+impl<const D: usize> Region<D> {
+    pub fn new(shapes: Vec<Shape<D>>, motion: Motion<D>) -> Result<Self> {
+        if shapes.is_empty() {
+            return Err(Error::invalid("region.shapes", "at least one shape", "none"));
+        }
+        Ok(Self { shapes, motion })
+    }
+
+    /// Whether the point T (already transformed) satisfies every constraint.
+    pub fn contains_transformed(&self, t: &SVector<f64, D>) -> bool {
+        self.shapes.iter().all(|s| s.contains(t))
+    }
+}

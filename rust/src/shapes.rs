@@ -1,0 +1,159 @@
+//! Base shapes of the region, in T-space. Each shape is one or more constraints f_l(T) <= 0; the
+//! region is the intersection of all of them. A constraint gives f, grad f and Hess f at T.
+
+use crate::error::{check_finite, check_positive, Error, Result};
+use nalgebra::{SMatrix, SVector};
+
+/// One constraint evaluated at a point: f, its gradient and its Hessian with respect to T.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConstraintValue<const D: usize> {
+    pub f: f64,
+    pub gradient: SVector<f64, D>,
+    pub hessian: SMatrix<f64, D, D>,
+}
+
+/// A base shape.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shape<const D: usize> {
+    /// f = |T - c|^2 - D^2
+    Ball { radius: f64, center: SVector<f64, D> },
+    /// f = sum_k ((T_k - c_k) / a_k)^2 - 1
+    Ellipsoid { semi_axes: SVector<f64, D>, center: SVector<f64, D> },
+    /// f1 = |T - c|^2 - outer^2,  f2 = inner^2 - |T - c|^2
+    Ring { inner: f64, outer: f64, center: SVector<f64, D> },
+    /// f = m . T - b
+    Halfspace { normal: SVector<f64, D>, offset: f64 },
+}
+
+fn check_vector<const D: usize>(name: &str, v: &SVector<f64, D>) -> Result<()> {
+    for (k, &x) in v.iter().enumerate() {
+        check_finite(&format!("{name}[{k}]"), x)?;
+    }
+    Ok(())
+}
+
+impl<const D: usize> Shape<D> {
+    pub fn ball(radius: f64, center: SVector<f64, D>) -> Result<Self> {
+        check_positive("Ball.radius", radius)?;
+        check_vector("Ball.center", &center)?;
+        Ok(Shape::Ball { radius, center })
+    }
+
+    pub fn ellipsoid(semi_axes: SVector<f64, D>, center: SVector<f64, D>) -> Result<Self> {
+        for (k, &a) in semi_axes.iter().enumerate() {
+            check_positive(&format!("Ellipsoid.semi_axes[{k}]"), a)?;
+        }
+        check_vector("Ellipsoid.center", &center)?;
+        Ok(Shape::Ellipsoid { semi_axes, center })
+    }
+
+    pub fn ring(inner: f64, outer: f64, center: SVector<f64, D>) -> Result<Self> {
+        check_positive("Ring.inner", inner)?;
+        check_positive("Ring.outer", outer)?;
+        if inner >= outer {
+            return Err(Error::invalid("Ring.inner", format!("inner < outer = {outer}"), inner));
+        }
+        check_vector("Ring.center", &center)?;
+        Ok(Shape::Ring { inner, outer, center })
+    }
+
+    pub fn halfspace(normal: SVector<f64, D>, offset: f64) -> Result<Self> {
+        check_vector("Halfspace.normal", &normal)?;
+        check_finite("Halfspace.offset", offset)?;
+        if normal.norm() == 0.0 {
+            return Err(Error::invalid("Halfspace.normal", "a non-zero vector", "the zero vector"));
+        }
+        Ok(Shape::Halfspace { normal, offset })
+    }
+
+    /// Number of constraints f_l this shape contributes.
+    pub fn constraint_count(&self) -> usize {
+        match self {
+            Shape::Ring { .. } => 2,
+            _ => 1,
+        }
+    }
+
+    /// Calls `visit` with each of this shape's constraints evaluated at T.
+    #[inline]
+    pub fn for_each_constraint(&self, t: &SVector<f64, D>, mut visit: impl FnMut(ConstraintValue<D>)) {
+        let identity = SMatrix::<f64, D, D>::identity();
+        match self {
+            Shape::Ball { radius, center } => {
+                let d = t - center;
+                visit(ConstraintValue { f: d.norm_squared() - radius * radius, gradient: 2.0 * d, hessian: 2.0 * identity });
+            }
+            Shape::Ellipsoid { semi_axes, center } => {
+                let inv_sq = semi_axes.map(|a| 1.0 / (a * a));
+                let d = t - center;
+                visit(ConstraintValue {
+                    f: d.component_mul(&d).dot(&inv_sq) - 1.0,
+                    gradient: 2.0 * d.component_mul(&inv_sq),
+                    hessian: SMatrix::from_diagonal(&(2.0 * inv_sq)),
+                });
+            }
+            Shape::Ring { inner, outer, center } => {
+                let d = t - center;
+                let q = d.norm_squared();
+                visit(ConstraintValue { f: q - outer * outer, gradient: 2.0 * d, hessian: 2.0 * identity });
+                visit(ConstraintValue { f: inner * inner - q, gradient: -2.0 * d, hessian: -2.0 * identity });
+            }
+            Shape::Halfspace { normal, offset } => {
+                visit(ConstraintValue { f: normal.dot(t) - offset, gradient: *normal, hessian: SMatrix::zeros() });
+            }
+        }
+    }
+
+    /// Whether every constraint of the shape holds (f_l <= 0) at T.
+    pub fn contains(&self, t: &SVector<f64, D>) -> bool {
+        let mut inside = true;
+        self.for_each_constraint(t, |c| inside &= c.f <= 0.0);
+        inside
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2;
+
+    fn shapes() -> Vec<Shape<2>> {
+        vec![
+            Shape::ball(2.0, Vector2::new(0.5, -1.0)).unwrap(),
+            Shape::ellipsoid(Vector2::new(3.0, 1.5), Vector2::new(0.2, 0.1)).unwrap(),
+            Shape::ring(1.0, 3.0, Vector2::new(-0.3, 0.4)).unwrap(),
+            Shape::halfspace(Vector2::new(1.0, -2.0), 0.7).unwrap(),
+        ]
+    }
+
+    #[test]
+    fn gradient_and_hessian_match_finite_differences() {
+        let h = 1e-6;
+        let p = Vector2::new(0.9, -0.4);
+        for shape in shapes() {
+            let mut at = vec![];
+            shape.for_each_constraint(&p, |c| at.push(c));
+            for k in 0..2 {
+                let e = Vector2::ith(k, h);
+                let (mut plus, mut minus) = (vec![], vec![]);
+                shape.for_each_constraint(&(p + e), |c| plus.push(c));
+                shape.for_each_constraint(&(p - e), |c| minus.push(c));
+                for l in 0..at.len() {
+                    let df = (plus[l].f - minus[l].f) / (2.0 * h);
+                    assert!((df - at[l].gradient[k]).abs() < 1e-7, "{shape:?} grad");
+                    let dg = (plus[l].gradient - minus[l].gradient) / (2.0 * h);
+                    assert!((dg - at[l].hessian.column(k)).norm() < 1e-7, "{shape:?} hess");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn ring_contains_only_the_annulus() {
+        let ring = Shape::ring(1.0, 2.0, Vector2::zeros()).unwrap();
+        assert!(!ring.contains(&Vector2::new(0.5, 0.0)));
+        assert!(ring.contains(&Vector2::new(1.5, 0.0)));
+        assert!(!ring.contains(&Vector2::new(2.5, 0.0)));
+        assert!(Shape::ring(2.0, 1.0, Vector2::zeros()).is_err());
+    }
+}

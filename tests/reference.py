@@ -1,0 +1,516 @@
+"""Independent plain-NumPy reference implementation of /work/shared/SPEC.md.
+
+Written from SPEC.md only (no dependency on the ``regiontrack`` package). Every per-agent term is
+vectorised over agents; pair terms are vectorised either densely (all N^2 pairs) or sparsely
+(``scipy.spatial.cKDTree.query_pairs`` + ``np.bincount`` scatter).
+
+Row convention: positions are stored as (N, n) arrays, so a matrix-vector product ``A @ x_i`` for
+all agents is written ``X @ A.T``.
+"""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+try:  # scipy is only needed for the sparse (kdtree) pair path
+    from scipy.spatial import cKDTree
+except Exception:  # pragma: no cover
+    cKDTree = None
+
+LN2 = math.log(2.0)
+
+
+class ReferenceCollision(Exception):
+    """Raised when a pair of agents has q = |T_i - T_j|^2 <= r^2 (singular collision potential)."""
+
+
+# ----------------------------------------------------------------------------------------------
+# Keyframes and the transformation A(t)
+# ----------------------------------------------------------------------------------------------
+
+def keyframe_value_rate(kf, t):
+    """Piecewise-linear keyframe value and right-continuous rate at time t.
+
+    Holds the first value before the first time and the last value after the last time.
+    Rate: on [t_k, t_{k+1}) the slope of that segment; 0 before the first time and from the
+    last time on.
+    Returns (value, rate) with value/rate of shape values.shape[1:].
+    """
+    times = np.asarray(kf.times, dtype=float)
+    values = np.asarray(kf.values, dtype=float)
+    t = float(t)
+    K = times.shape[0]
+    if K == 1 or t <= times[0]:
+        value = values[0].copy()
+        rate = np.zeros_like(value)
+        if K > 1 and t == times[0]:
+            rate = (values[1] - values[0]) / (times[1] - times[0])
+        return value, rate
+    if t >= times[-1]:
+        return values[-1].copy(), np.zeros_like(values[-1])
+    k = int(np.searchsorted(times, t, side="right")) - 1  # times[k] <= t < times[k+1]
+    h = times[k + 1] - times[k]
+    rate = (values[k + 1] - values[k]) / h
+    lam = (t - times[k]) / h
+    value = values[k] + lam * (values[k + 1] - values[k])
+    return value, rate
+
+
+def _rot_T_and_derivs(phi, n):
+    """R(phi)^T, d/dphi R^T, d^2/dphi^2 R^T (rotation about z; 2-D plane rotation)."""
+    c, s = math.cos(phi), math.sin(phi)
+    RT = np.eye(n)
+    dRT = np.zeros((n, n))
+    d2RT = np.zeros((n, n))
+    RT[:2, :2] = [[c, s], [-s, c]]
+    dRT[:2, :2] = [[-s, c], [-c, -s]]
+    d2RT[:2, :2] = [[-c, -s], [s, -c]]
+    return RT, dRT, d2RT
+
+
+def transform(motion, t, n):
+    """A(t) = S^-1 R(phi)^T and its exact derivatives, plus x_o and x_o'.
+
+    Returns dict with A, A_dot, A_ddot, A_inv (n, n), x_o, x_o_dot, x_o_ddot (n,), and also
+    scale, scale_dot (n,), phi, phi_dot.
+    """
+    x_o, x_o_dot = keyframe_value_rate(motion.center, t)
+    sc, sc_dot = keyframe_value_rate(motion.scale, t)
+    phi, phi_dot = keyframe_value_rate(motion.angle, t)
+    x_o = np.asarray(x_o, float).reshape(n)
+    x_o_dot = np.asarray(x_o_dot, float).reshape(n)
+    sc = np.asarray(sc, float).reshape(n)
+    sc_dot = np.asarray(sc_dot, float).reshape(n)
+    phi = float(np.asarray(phi).reshape(()))
+    phi_dot = float(np.asarray(phi_dot).reshape(()))
+
+    RT, dRT, d2RT = _rot_T_and_derivs(phi, n)
+    Sinv = np.diag(1.0 / sc)
+    Sinv_d = np.diag(-sc_dot / sc**2)
+    Sinv_dd = np.diag(2.0 * sc_dot**2 / sc**3)
+    RT_d = phi_dot * dRT
+    RT_dd = phi_dot**2 * d2RT
+
+    A = Sinv @ RT
+    A_dot = Sinv_d @ RT + Sinv @ RT_d
+    A_ddot = Sinv_dd @ RT + 2.0 * Sinv_d @ RT_d + Sinv @ RT_dd
+    A_inv = RT.T @ np.diag(sc)  # R S
+    return dict(A=A, A_dot=A_dot, A_ddot=A_ddot, A_inv=A_inv, x_o=x_o, x_o_dot=x_o_dot,
+                x_o_ddot=np.zeros(n), scale=sc, scale_dot=sc_dot, phi=phi, phi_dot=phi_dot)
+
+
+# ----------------------------------------------------------------------------------------------
+# Region: constraints f_l, potential, gradient xi and Hessian H_G
+# ----------------------------------------------------------------------------------------------
+
+def _center(shape, n):
+    c = getattr(shape, "center", None)
+    return np.zeros(n) if c is None else np.asarray(c, float).reshape(n)
+
+
+def constraints(region, T):
+    """List of (f (N,), grad f (N,n), Hess f (n,n) constant) for every constraint of every shape."""
+    N, n = T.shape
+    out = []
+    for sh in region.shapes:
+        kind = sh.kind
+        if kind == "ball":
+            d = T - _center(sh, n)
+            out.append((np.einsum("ij,ij->i", d, d) - float(sh.radius) ** 2, 2.0 * d,
+                        2.0 * np.eye(n)))
+        elif kind == "ellipsoid":
+            a = np.asarray(sh.semi_axes, float).reshape(n)
+            d = T - _center(sh, n)
+            inv2 = 1.0 / a**2
+            out.append((np.einsum("ij,ij,j->i", d, d, inv2) - 1.0, 2.0 * d * inv2,
+                        np.diag(2.0 * inv2)))
+        elif kind == "ring":
+            d = T - _center(sh, n)
+            q = np.einsum("ij,ij->i", d, d)
+            out.append((q - float(sh.outer) ** 2, 2.0 * d, 2.0 * np.eye(n)))
+            out.append((float(sh.inner) ** 2 - q, -2.0 * d, -2.0 * np.eye(n)))
+        elif kind == "halfspace":
+            m = np.asarray(sh.normal, float).reshape(n)
+            out.append((T @ m - float(sh.offset), np.broadcast_to(m, (N, n)).copy(),
+                        np.zeros((n, n))))
+        else:
+            raise ValueError(f"unknown shape kind {kind!r}")
+    return out
+
+
+def logcosh(f):
+    """ln cosh(f) for f >= 0, stable: f + log1p(exp(-2f)) - ln 2."""
+    f = np.abs(f)
+    return f + np.log1p(np.exp(-2.0 * f)) - LN2
+
+
+def region_terms(scenario, T, T_dot=None, hessian=False):
+    """Region potential P_G (N,), force xi (N,n), H_G T_dot (N,n) and optionally H_G (N,n,n)."""
+    N, n = T.shape
+    k_g = np.broadcast_to(np.asarray(scenario.k_g, float), (N,))
+    P = np.zeros(N)
+    xi = np.zeros((N, n))
+    HTd = np.zeros((N, n)) if T_dot is not None else None
+    H = np.zeros((N, n, n)) if hessian else None
+    quad = scenario.potential == "quadratic"
+    if scenario.potential not in ("logcosh", "quadratic"):
+        raise ValueError(f"unknown potential {scenario.potential!r}")
+    for f, g, Hf in constraints(scenario.region, T):
+        active = f > 0.0
+        fp = np.where(active, f, 0.0)
+        if quad:
+            P += k_g * fp**2
+            c1 = 2.0 * k_g * fp                              # xi coefficient
+            w_gg = np.where(active, 2.0 * k_g, 0.0)          # coefficient of grad grad^T
+            w_H = 2.0 * k_g * fp                             # coefficient of Hess f
+        else:
+            th = np.tanh(fp)
+            P += k_g * logcosh(fp)
+            c1 = k_g * th
+            w_gg = np.where(active, k_g * (1.0 - th**2), 0.0)
+            w_H = k_g * th
+        xi += c1[:, None] * g
+        if T_dot is not None:
+            HTd += (w_gg * np.einsum("ij,ij->i", g, T_dot))[:, None] * g \
+                + w_H[:, None] * (T_dot @ Hf.T)
+        if hessian:
+            H += w_gg[:, None, None] * g[:, :, None] * g[:, None, :] \
+                + w_H[:, None, None] * Hf[None]
+    return P, xi, HTd, H
+
+
+# ----------------------------------------------------------------------------------------------
+# Collision avoidance pair terms
+# ----------------------------------------------------------------------------------------------
+
+def _pair_g(q, k_p, R, r):
+    """U(q), g(q), g'(q) for q < R^2 (arrays)."""
+    R2, r2 = R * R, r * r
+    m = q - R2
+    d = q - r2
+    U = k_p * m**2 / d**2
+    g = 4.0 * k_p * (R2 - r2) * m / d**3
+    gp = 4.0 * k_p * (R2 - r2) * (1.0 / d**3 - 3.0 * m / d**4)
+    return U, g, gp
+
+
+def _check_collision(q, r2):
+    if q.size and np.any(q <= r2):
+        k = int(np.argmin(q))
+        raise ReferenceCollision(f"collision: q = {q.flat[k]!r} <= r^2 = {r2!r}")
+
+
+def collision_dense(T, k_p, R, r, T_dot=None, jacobian=False):
+    """Dense collision terms: U_total (sum over i<j), rho (N,n), sum_j J_ij (Td_i - Td_j) (N,n),
+    optionally J (N,N,n,n) (zero for i == j and q >= R^2)."""
+    N, n = T.shape
+    dT = T[:, None, :] - T[None, :, :]
+    q = np.einsum("ijk,ijk->ij", dT, dT)
+    offdiag = ~np.eye(N, dtype=bool)
+    _check_collision(q[offdiag], r * r)
+    mask = offdiag & (q < R * R)
+    qs = np.where(mask, q, R * R)  # safe value where inactive
+    U, g, gp = _pair_g(qs, k_p, R, r)
+    U = np.where(mask, U, 0.0)
+    g = np.where(mask, g, 0.0)
+    gp = np.where(mask, gp, 0.0)
+    rho = np.einsum("ij,ijk->ik", g, dT)
+    JdTd = None
+    if T_dot is not None:
+        dTd = T_dot[:, None, :] - T_dot[None, :, :]
+        proj = np.einsum("ijk,ijk->ij", dT, dTd)
+        JdTd = np.einsum("ij,ijk->ik", g, dTd) + np.einsum("ij,ijk->ik", 2.0 * gp * proj, dT)
+    J = None
+    if jacobian:
+        J = g[:, :, None, None] * np.eye(n) + 2.0 * gp[:, :, None, None] \
+            * dT[:, :, :, None] * dT[:, :, None, :]
+    return 0.5 * float(U.sum()), rho, JdTd, J
+
+
+def _scatter(i, j, F, N):
+    """out[i] += F, out[j] -= F, columnwise bincount."""
+    n = F.shape[1]
+    out = np.empty((N, n))
+    for k in range(n):
+        out[:, k] = np.bincount(i, F[:, k], minlength=N) - np.bincount(j, F[:, k], minlength=N)
+    return out
+
+
+def collision_kdtree(T, k_p, R, r, T_dot=None):
+    """Sparse collision terms via cKDTree.query_pairs (each unordered pair once)."""
+    N, n = T.shape
+    R2, r2 = R * R, r * r
+    # a hair larger than R so rounding in the tree never drops a pair with q < R^2
+    pairs = cKDTree(T).query_pairs(R * (1.0 + 1e-9), output_type="ndarray")
+    if pairs.size == 0:
+        z = np.zeros((N, n))
+        return 0.0, z, (z.copy() if T_dot is not None else None), None
+    i, j = pairs[:, 0], pairs[:, 1]
+    dT = T[i] - T[j]
+    q = np.einsum("pk,pk->p", dT, dT)
+    _check_collision(q, r2)
+    keep = q < R2
+    if not np.all(keep):
+        i, j, dT, q = i[keep], j[keep], dT[keep], q[keep]
+    U, g, gp = _pair_g(q, k_p, R, r)
+    rho = _scatter(i, j, g[:, None] * dT, N)
+    JdTd = None
+    if T_dot is not None:
+        dTd = T_dot[i] - T_dot[j]
+        proj = np.einsum("pk,pk->p", dT, dTd)
+        # J_ji (Td_j - Td_i) = -J_ij (Td_i - Td_j): same antisymmetric scatter as F
+        JdTd = _scatter(i, j, g[:, None] * dTd + (2.0 * gp * proj)[:, None] * dT, N)
+    return float(U.sum()), rho, JdTd, None
+
+
+def collision(T, k_p, R, r, T_dot=None, pairs="dense"):
+    if pairs == "dense":
+        return collision_dense(T, k_p, R, r, T_dot)
+    if pairs == "kdtree":
+        return collision_kdtree(T, k_p, R, r, T_dot)
+    raise ValueError(f"unknown pairs mode {pairs!r}")
+
+
+# ----------------------------------------------------------------------------------------------
+# Controller (3) and plant
+# ----------------------------------------------------------------------------------------------
+
+def _agent(scenario, name, N):
+    return np.broadcast_to(np.asarray(getattr(scenario, name), float), (N,))
+
+
+def evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
+    """Closed-loop right-hand side and all intermediate controller quantities at time t."""
+    x = np.asarray(x, float)
+    v = np.asarray(v, float)
+    theta_hat = np.asarray(theta_hat, float)
+    beta_hat = np.asarray(beta_hat, float)
+    delta = np.asarray(delta, float)
+    N, n = x.shape
+    P = {k: _agent(scenario, k, N) for k in (
+        "k_s", "k_theta", "k_beta", "k_delta", "alpha", "mass", "damping",
+        "disturbance_amplitude", "disturbance_frequency")}
+    tr = transform(scenario.region.motion, t, n)
+    A, A_dot, A_ddot, A_inv = tr["A"], tr["A_dot"], tr["A_ddot"], tr["A_inv"]
+
+    dx = x - tr["x_o"]
+    dxd = v - tr["x_o_dot"]
+    T = dx @ A.T
+    T_dot = dx @ A_dot.T + dxd @ A.T
+
+    P_G, xi, HTd, _ = region_terms(scenario, T, T_dot)
+    U, rho, JdTd, _ = collision(T, float(scenario.k_p), float(scenario.sensing_range),
+                                float(scenario.min_distance), T_dot, pairs)
+    alpha = P["alpha"][:, None]
+    zeta = alpha * xi + rho
+    zeta_dot = alpha * HTd + JdTd
+
+    w = dx @ A_dot.T + zeta
+    w_dot = dx @ A_ddot.T + dxd @ A_dot.T + zeta_dot
+    xr_dot = tr["x_o_dot"] - w @ A_inv.T
+    B = A_inv @ A_dot @ A_inv
+    xr_ddot = tr["x_o_ddot"] + w @ B.T - w_dot @ A_inv.T
+    s = v - xr_dot
+
+    # Y_i = [xr_i'', xr_i'], theta_i = [M_i, eta_i]
+    Y = np.stack([xr_ddot, xr_dot], axis=-1)  # (N, n, 2)
+    Ytheta = xr_ddot * theta_hat[:, 0:1] + xr_dot * theta_hat[:, 1:2]
+    ns = np.sqrt(np.einsum("ij,ij->i", s, s))
+    den = beta_hat * ns + delta
+    safe = den != 0.0
+    coef = np.where(safe, -beta_hat**2 / np.where(safe, den, 1.0), 0.0)
+    v_rob = coef[:, None] * s
+    tau = -P["k_s"][:, None] * s - zeta @ A + Ytheta + v_rob
+
+    theta_hat_dot = -P["k_theta"][:, None] * np.einsum("ijk,ij->ik", Y, s)
+    beta_hat_dot = P["k_beta"] * ns
+    delta_dot = -P["k_delta"] * delta
+
+    idx = np.arange(1, N + 1, dtype=float)
+    tau_d = (P["disturbance_amplitude"] * np.sin(P["disturbance_frequency"] * idx * t))[:, None] \
+        * np.ones(n)
+    v_dot = (tau - P["damping"][:, None] * v - tau_d) / P["mass"][:, None]
+
+    return dict(zeta=zeta, zeta_dot=zeta_dot, xr_dot=xr_dot, xr_ddot=xr_ddot, s=s, tau=tau,
+                v_dot=v_dot, theta_hat_dot=theta_hat_dot, beta_hat_dot=beta_hat_dot,
+                delta_dot=delta_dot, xi=xi, rho=rho, T=T, T_dot=T_dot, P_G=P_G, U=U,
+                v_robust=v_rob, tau_d=tau_d, Y=Y, transform=tr)
+
+
+def initial_state(scenario):
+    x = np.array(scenario.positions, dtype=float)
+    v = np.array(scenario.velocities, dtype=float)
+    N = x.shape[0]
+    th = np.stack([_agent(scenario, "mass_hat", N), _agent(scenario, "damping_hat", N)], axis=1)
+    return x, v, th.copy(), _agent(scenario, "beta_hat", N).copy(), \
+        _agent(scenario, "delta", N).copy()
+
+
+def rk4(scenario, t_end, dt, record_every=1, pairs="dense"):
+    """Classical RK4 on (x, v, theta_hat, beta_hat, delta); step k is at time k*dt.
+
+    Stage times of step k: t_k = k*dt, t_k + dt/2, t_k + dt/2, t_{k+1} = (k+1)*dt.
+    Records steps 0, record_every, 2*record_every, ... and always the last step.
+    """
+    nsteps = int(round(t_end / dt))
+    record_every = max(1, int(record_every))
+    rec_steps = list(range(0, nsteps + 1, record_every))
+    if rec_steps[-1] != nsteps:
+        rec_steps.append(nsteps)
+    rec_set = set(rec_steps)
+    y = list(initial_state(scenario))
+    out = {k: [] for k in ("t", "x", "v", "tau", "zeta", "theta_hat", "beta_hat", "delta")}
+
+    def deriv(t, st):
+        e = evaluate(scenario, t, *st, pairs=pairs)
+        return (st[1], e["v_dot"], e["theta_hat_dot"], e["beta_hat_dot"], e["delta_dot"]), e
+
+    def record(t, st, e):
+        out["t"].append(t)
+        for name, val in zip(("x", "v", "theta_hat", "beta_hat", "delta"), st):
+            out[name].append(np.array(val, copy=True))
+        out["tau"].append(e["tau"].copy())
+        out["zeta"].append(e["zeta"].copy())
+
+    for k in range(nsteps + 1):
+        t = k * dt
+        k1, e1 = deriv(t, y)
+        if k in rec_set:
+            record(t, y, e1)
+        if k == nsteps:
+            break
+        th = t + 0.5 * dt
+        t1 = (k + 1) * dt
+        y2 = [a + 0.5 * dt * b for a, b in zip(y, k1)]
+        k2, _ = deriv(th, y2)
+        y3 = [a + 0.5 * dt * b for a, b in zip(y, k2)]
+        k3, _ = deriv(th, y3)
+        y4 = [a + dt * b for a, b in zip(y, k3)]
+        k4, _ = deriv(t1, y4)
+        y = [a + (dt / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+             for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
+    return {k: np.array(vals) for k, vals in out.items()}
+
+
+def lyapunov(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
+    """V of (B5): sum_i [M|s|^2/2 + |theta_tilde|^2/(2 k_theta) + alpha P_G + beta_tilde^2/(2 k_beta)
+    + delta/k_delta] + sum_{i<j} U_Rij, with beta_i = |a_i| sqrt(n)."""
+    x = np.asarray(x, float)
+    N, n = x.shape
+    e = evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs=pairs)
+    M = _agent(scenario, "mass", N)
+    eta = _agent(scenario, "damping", N)
+    theta = np.stack([M, eta], axis=1)
+    beta = np.abs(_agent(scenario, "disturbance_amplitude", N)) * math.sqrt(n)
+    s = e["s"]
+    V = 0.5 * M * np.einsum("ij,ij->i", s, s) \
+        + np.sum((np.asarray(theta_hat) - theta) ** 2, axis=1) / (2.0 * _agent(scenario, "k_theta", N)) \
+        + _agent(scenario, "alpha", N) * e["P_G"] \
+        + (np.asarray(beta_hat) - beta) ** 2 / (2.0 * _agent(scenario, "k_beta", N)) \
+        + np.asarray(delta) / _agent(scenario, "k_delta", N)
+    return float(V.sum() + e["U"])
+
+
+# ----------------------------------------------------------------------------------------------
+# Tiny scenario builder (duck-typed stand-in for the real classes)
+# ----------------------------------------------------------------------------------------------
+
+def keyframes(times, values):
+    return SimpleNamespace(times=np.asarray(times, float), values=np.asarray(values, float))
+
+
+def Ball(radius, center=None):
+    return SimpleNamespace(kind="ball", radius=float(radius),
+                           center=None if center is None else np.asarray(center, float))
+
+
+def Ellipsoid(semi_axes, center=None):
+    return SimpleNamespace(kind="ellipsoid", semi_axes=np.asarray(semi_axes, float),
+                           center=None if center is None else np.asarray(center, float))
+
+
+def Ring(inner, outer, center=None):
+    return SimpleNamespace(kind="ring", inner=float(inner), outer=float(outer),
+                           center=None if center is None else np.asarray(center, float))
+
+
+def Halfspace(normal, offset):
+    return SimpleNamespace(kind="halfspace", normal=np.asarray(normal, float), offset=float(offset))
+
+
+def static_motion(n):
+    return SimpleNamespace(center=keyframes([0.0], [np.zeros(n)]),
+                           scale=keyframes([0.0], [np.ones(n)]),
+                           angle=keyframes([0.0], [0.0]))
+
+
+def paper_motion(n):
+    """Seed motion: x_o = [t - 4, 0(, 0)]; s = (1 + t/15, 1 - t/30(, 1)) on [0,15] then (2, 0.5(, 1));
+    phi = 0 until 15, linear to pi/2 at 30, held after."""
+    c0 = np.zeros(n); c0[0] = -4.0
+    c1 = np.zeros(n); c1[0] = 996.0
+    s0 = np.ones(n)
+    s1 = np.ones(n); s1[0] = 2.0; s1[1] = 0.5
+    return SimpleNamespace(center=keyframes([0.0, 1000.0], [c0, c1]),
+                           scale=keyframes([0.0, 15.0], [s0, s1]),
+                           angle=keyframes([0.0, 15.0, 30.0], [0.0, 0.0, math.pi / 2]))
+
+
+SEED_PARAMS = dict(k_g=0.2, k_p=0.5, sensing_range=1.0, min_distance=0.4, k_s=1.0, k_beta=0.1,
+                   k_delta=0.5, k_theta=0.1, alpha=1.0, mass=1.0, damping=0.5, mass_hat=0.5,
+                   damping_hat=0.0, beta_hat=0.0, delta=10.0, disturbance_amplitude=0.1,
+                   disturbance_frequency=1.0)
+_SCALARS = ("k_p", "sensing_range", "min_distance")
+
+
+def make_scenario(positions, shapes=None, motion=None, velocities=None, potential="logcosh",
+                  center=None, scale=None, angle=None, **params):
+    """Build a duck-typed scenario. ``motion`` may be given whole, or as keyframe tuples
+    center=(times, values), scale=(times, values), angle=(times, values) (missing parts static).
+    Remaining keyword arguments override SEED_PARAMS; per-agent ones are broadcast to (N,)."""
+    positions = np.array(positions, dtype=float)
+    N, n = positions.shape
+    if shapes is None:
+        shapes = [Ball(4.0)]
+    if motion is None:
+        motion = static_motion(n)
+        if center is not None:
+            motion.center = keyframes(*center)
+        if scale is not None:
+            motion.scale = keyframes(*scale)
+        if angle is not None:
+            motion.angle = keyframes(*angle)
+    unknown = set(params) - set(SEED_PARAMS)
+    if unknown:
+        raise TypeError(f"unknown parameters {sorted(unknown)}")
+    p = dict(SEED_PARAMS, **params)
+    ns = SimpleNamespace(positions=positions,
+                         velocities=np.zeros((N, n)) if velocities is None
+                         else np.array(velocities, dtype=float),
+                         potential=potential,
+                         region=SimpleNamespace(shapes=list(shapes), motion=motion))
+    for k, val in p.items():
+        if k in _SCALARS:
+            setattr(ns, k, float(val))
+        else:
+            setattr(ns, k, np.array(np.broadcast_to(np.asarray(val, float), (N,))))
+    return ns
+
+
+def grid(shape, spacing, center):
+    """Regular grid of points (prod(shape), n), centred at `center`, row-major (last axis fastest)."""
+    axes = [(np.arange(m) - (m - 1) / 2.0) * spacing for m in shape]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in mesh], axis=1) + np.asarray(center, float)
+
+
+def seed_scenario_2d(potential="logcosh", **params):
+    return make_scenario(grid((7, 7), 1.5, (-4.0, 0.0)), [Ball(4.0)], paper_motion(2),
+                         potential=potential, **params)
+
+
+def seed_scenario_3d(potential="logcosh", **params):
+    return make_scenario(grid((5, 5, 5), 1.5, (-4.0, 0.0, 0.0)), [Ball(4.0)], paper_motion(3),
+                         potential=potential, **params)

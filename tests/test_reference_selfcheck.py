@@ -1,0 +1,384 @@
+"""Self-checks of the NumPy reference (tests/reference.py) alone: no regiontrack import."""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+import reference as ref  # noqa: E402
+
+
+def _fd_grad(fun, X, h=1e-6):
+    """Central-difference gradient of scalar fun at X (any shape)."""
+    G = np.zeros_like(X)
+    for idx in np.ndindex(X.shape):
+        Xp = X.copy(); Xp[idx] += h
+        Xm = X.copy(); Xm[idx] -= h
+        G[idx] = (fun(Xp) - fun(Xm)) / (2 * h)
+    return G
+
+
+def _fd_jac(fun, X, h=1e-6):
+    """Central-difference Jacobian d fun(X)[a] / d X[b] with shape fun.shape + X.shape."""
+    f0 = fun(X)
+    Jm = np.zeros(f0.shape + X.shape)
+    for idx in np.ndindex(X.shape):
+        Xp = X.copy(); Xp[idx] += h
+        Xm = X.copy(); Xm[idx] -= h
+        Jm[(Ellipsis,) + idx] = (fun(Xp) - fun(Xm)) / (2 * h)
+    return Jm
+
+
+SHAPE_SETS = {
+    "ball": lambda n: [ref.Ball(1.0, center=0.1 * np.arange(1, n + 1))],
+    "ellipsoid": lambda n: [ref.Ellipsoid(np.linspace(0.8, 1.4, n))],
+    "ring": lambda n: [ref.Ring(0.6, 1.1, center=np.full(n, -0.05))],
+    "intersection": lambda n: [ref.Ball(1.2), ref.Halfspace(np.eye(n)[0] + 0.3, 0.2),
+                               ref.Ellipsoid(np.linspace(1.0, 1.5, n), center=np.full(n, 0.1))],
+}
+
+
+def _random_points(n, N, rng, spread=1.6):
+    return rng.uniform(-spread, spread, size=(N, n))
+
+
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("potential", ["logcosh", "quadratic"])
+@pytest.mark.parametrize("shapes", list(SHAPE_SETS))
+def test_region_gradient_and_hessian(n, potential, shapes):
+    rng = np.random.default_rng(hash((n, potential, shapes)) % 2**32)
+    T = _random_points(n, 12, rng)
+    sc = ref.make_scenario(T, SHAPE_SETS[shapes](n), potential=potential,
+                           k_g=rng.uniform(0.1, 0.5, 12))
+    # keep points away from the (non-smooth) boundaries f_l = 0
+    fs = np.stack([c[0] for c in ref.constraints(sc.region, T)])
+    keep = np.all(np.abs(fs) > 1e-2, axis=0)
+    T = T[keep]
+    sc = ref.make_scenario(T, sc.region.shapes, potential=potential, k_g=sc.k_g[keep])
+    Td = rng.normal(size=T.shape)
+    P, xi, HTd, H = ref.region_terms(sc, T, Td, hessian=True)
+    Psum = lambda X: ref.region_terms(sc, X)[0].sum()  # noqa: E731 (P_G^i depends on T_i only)
+    np.testing.assert_allclose(xi, _fd_grad(Psum, T), rtol=1e-6, atol=1e-8)
+    Jfd = _fd_jac(lambda X: ref.region_terms(sc, X)[1], T)  # (N,n,N,n)
+    N = T.shape[0]
+    Hfd = Jfd[np.arange(N), :, np.arange(N), :]
+    np.testing.assert_allclose(H, Hfd, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(HTd, np.einsum("ijk,ik->ij", H, Td), rtol=1e-12, atol=1e-12)
+    # symmetry of the Hessian
+    np.testing.assert_allclose(H, np.transpose(H, (0, 2, 1)), atol=1e-14)
+
+
+def test_logcosh_stable_large_f():
+    sc = ref.make_scenario(np.array([[1e3, 0.0], [0.0, 0.0]]), [ref.Ball(1.0)])
+    P, xi, _, _ = ref.region_terms(sc, sc.positions)
+    f = 1e6 - 1.0
+    assert np.isfinite(P).all() and np.isfinite(xi).all()
+    np.testing.assert_allclose(P[0], 0.2 * (f - math.log(2.0)), rtol=1e-14)
+    assert P[1] == 0.0
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_collision_gradient_and_jacobian(n):
+    k_p, R, r = 0.5, 1.0, 0.2
+    N = 10
+    off = ~np.eye(N, dtype=bool)
+    for seed in range(1000):  # first deterministic draw with well-separated pairs
+        rng = np.random.default_rng(seed)
+        T = rng.uniform(-0.9, 0.9, size=(N, n))
+        dT = T[:, None] - T[None]
+        q = np.einsum("ijk,ijk->ij", dT, dT)
+        # no collision, and no pair near q = R^2 where g' jumps
+        if np.all(q[off] > 1.5 * r * r) and np.all(np.abs(q[off] - R * R) > 1e-3):
+            break
+    else:
+        raise AssertionError("no sample")
+    assert np.sum(q[off] < R * R) > 10  # many interacting pairs
+    U, rho, _, J = ref.collision_dense(T, k_p, R, r, jacobian=True)
+    Ufun = lambda X: ref.collision_dense(X, k_p, R, r)[0]  # noqa: E731
+    np.testing.assert_allclose(rho, _fd_grad(Ufun, T), rtol=1e-6, atol=1e-8)
+    # d rho_i / d T_j = -J_ij (j != i), d rho_i / d T_i = sum_j J_ij
+    Jfd = _fd_jac(lambda X: ref.collision_dense(X, k_p, R, r)[1], T)  # (N,n,N,n)
+    Jfd = np.transpose(Jfd, (0, 2, 1, 3))  # (i, j, a, b)
+    expect = -J.copy()
+    expect[np.arange(N), np.arange(N)] = J.sum(axis=1)
+    np.testing.assert_allclose(Jfd, expect, rtol=1e-6, atol=1e-6)
+    # J_ij is also the Jacobian of F_ij w.r.t. dT
+    i, j = np.argwhere(off & (q < R * R))[0]
+    F = lambda d: ref._pair_g(np.array(d @ d), k_p, R, r)[1] * d  # noqa: E731
+    np.testing.assert_allclose(J[i, j], _fd_jac(F, dT[i, j].copy()), rtol=1e-6, atol=1e-7)
+
+
+def test_collision_raises():
+    T = np.array([[0.0, 0.0], [0.3, 0.0], [5.0, 5.0]])
+    sc = ref.make_scenario(T, [ref.Ball(4.0)])
+    args = (T, np.zeros_like(T), np.zeros((3, 2)), np.zeros(3), np.ones(3))
+    for mode in ("dense", "kdtree"):
+        with pytest.raises(ref.ReferenceCollision):
+            ref.evaluate(sc, 0.0, *args, pairs=mode)
+    T2 = np.array([[0.0, 0.0], [0.4, 0.0]])  # q == r^2 exactly is a collision too
+    sc2 = ref.make_scenario(T2, [ref.Ball(4.0)])
+    with pytest.raises(ref.ReferenceCollision):
+        ref.evaluate(sc2, 0.0, T2, np.zeros_like(T2), np.zeros((2, 2)), np.zeros(2), np.ones(2))
+
+
+def _moving_scenario(n, N, rng, potential="logcosh", spacing=0.6, vel_scale=0.3):
+    """Scenario with a region that translates, scales and rotates at t in (0, 2)."""
+    c0 = np.zeros(n); c1 = np.zeros(n); c1[0] = 1.0; c1[1] = -0.5
+    s0 = np.ones(n); s1 = np.linspace(1.5, 0.7, n)
+    motion = ref.SimpleNamespace(center=ref.keyframes([0.0, 2.0], [c0, c1]),
+                                 scale=ref.keyframes([0.0, 2.0], [s0, s1]),
+                                 angle=ref.keyframes([-1.0, 2.0], [0.0, 1.2]))
+    X = ref.grid((int(round(N ** (1 / n))),) * n, spacing, np.zeros(n))
+    X = X + rng.uniform(-0.1, 0.1, size=X.shape)
+    V = rng.normal(scale=vel_scale, size=X.shape)
+    shapes = [ref.Ball(1.0), ref.Halfspace(np.eye(n)[1], 0.4)]
+    Nn = X.shape[0]
+    sc = ref.make_scenario(X, shapes, motion, velocities=V, potential=potential, min_distance=0.25,
+                           k_g=rng.uniform(0.1, 0.4, Nn), alpha=rng.uniform(0.5, 1.5, Nn),
+                           k_s=rng.uniform(0.5, 1.5, Nn), mass=rng.uniform(0.8, 1.2, Nn),
+                           damping=rng.uniform(0.3, 0.7, Nn), mass_hat=rng.uniform(0.3, 0.7, Nn),
+                           damping_hat=rng.uniform(0.0, 0.2, Nn),
+                           beta_hat=rng.uniform(0.0, 0.5, Nn), delta=rng.uniform(0.5, 2.0, Nn))
+    return sc
+
+
+def _state(sc):
+    return ref.initial_state(sc)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("potential", ["logcosh", "quadratic"])
+def test_transform_derivatives(n, potential):
+    rng = np.random.default_rng(3)
+    sc = _moving_scenario(n, 9 if n == 2 else 8, rng, potential)
+    motion = sc.region.motion
+    t, h = 0.7, 1e-5
+    tr = ref.transform(motion, t, n)
+    tp, tm = ref.transform(motion, t + h, n), ref.transform(motion, t - h, n)
+    np.testing.assert_allclose(tr["A_dot"], (tp["A"] - tm["A"]) / (2 * h), rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(tr["A_ddot"], (tp["A_dot"] - tm["A_dot"]) / (2 * h),
+                               rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(tr["A_ddot"], (tp["A"] - 2 * tr["A"] + tm["A"]) / h**2,
+                               rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(tr["A_inv"] @ tr["A"], np.eye(n), atol=1e-14)
+    np.testing.assert_allclose(tr["x_o_dot"], (tp["x_o"] - tm["x_o"]) / (2 * h), rtol=1e-8)
+    # A = S^-1 R^T explicitly
+    c, s = math.cos(tr["phi"]), math.sin(tr["phi"])
+    R = np.eye(n); R[:2, :2] = [[c, -s], [s, c]]
+    np.testing.assert_allclose(tr["A"], np.diag(1 / tr["scale"]) @ R.T, atol=1e-15)
+
+
+def test_keyframe_hold_and_right_continuous_rate():
+    kf = ref.keyframes([1.0, 2.0, 4.0], [0.0, 1.0, 0.0])
+    assert ref.keyframe_value_rate(kf, 0.0) == (0.0, 0.0)
+    v, r = ref.keyframe_value_rate(kf, 1.0); assert (v, r) == (0.0, 1.0)
+    v, r = ref.keyframe_value_rate(kf, 2.0); assert (v, r) == (1.0, -0.5)
+    v, r = ref.keyframe_value_rate(kf, 3.0); assert (v, r) == (0.5, -0.5)
+    v, r = ref.keyframe_value_rate(kf, 4.0); assert (v, r) == (0.0, 0.0)
+    v, r = ref.keyframe_value_rate(kf, 9.0); assert (v, r) == (0.0, 0.0)
+    pm = ref.paper_motion(2)
+    for t in (0.0, 3.0, 14.9):
+        tr = ref.transform(pm, t, 2)
+        np.testing.assert_allclose(tr["x_o"], [t - 4, 0], atol=1e-13)
+        np.testing.assert_allclose(tr["scale"], [1 + t / 15, 1 - t / 30], atol=1e-14)
+        assert tr["phi"] == 0.0
+    tr = ref.transform(pm, 22.5, 2)
+    assert abs(tr["phi"] - math.pi / 4) < 1e-14 and abs(tr["phi_dot"] - math.pi / 30) < 1e-14
+    tr = ref.transform(ref.paper_motion(3), 40.0, 3)
+    np.testing.assert_allclose(tr["scale"], [2, 0.5, 1])
+    assert tr["phi"] == math.pi / 2 and tr["phi_dot"] == 0.0
+
+
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("potential", ["logcosh", "quadratic"])
+def test_xr_ddot_is_time_derivative_of_xr_dot(n, potential):
+    rng = np.random.default_rng(11 + n)
+    sc = _moving_scenario(n, 16 if n == 2 else 27, rng, potential)
+    x, v, th, bh, de = _state(sc)
+    t, h = 0.8, 1e-6
+    e = ref.evaluate(sc, t, x, v, th, bh, de)
+    # move along the closed-loop flow
+    ep = ref.evaluate(sc, t + h, x + h * v, v + h * e["v_dot"], th, bh, de)
+    em = ref.evaluate(sc, t - h, x - h * v, v - h * e["v_dot"], th, bh, de)
+    fd = (ep["xr_dot"] - em["xr_dot"]) / (2 * h)
+    np.testing.assert_allclose(e["xr_ddot"], fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+    fdz = (ep["zeta"] - em["zeta"]) / (2 * h)
+    np.testing.assert_allclose(e["zeta_dot"], fdz, rtol=1e-6, atol=1e-6 * np.abs(fdz).max())
+    fdT = (ep["T"] - em["T"]) / (2 * h)
+    np.testing.assert_allclose(e["T_dot"], fdT, rtol=1e-7, atol=1e-8)
+    # the test is non-trivial: collisions and region forces are active
+    assert np.abs(e["rho"]).max() > 1e-3 and np.abs(e["xi"]).max() > 1e-3
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_sliding_identity_and_controller_algebra(n):
+    rng = np.random.default_rng(5)
+    sc = _moving_scenario(n, 16 if n == 2 else 27, rng)
+    x, v, th, bh, de = _state(sc)
+    t = 0.4
+    e = ref.evaluate(sc, t, x, v, th, bh, de)
+    A = e["transform"]["A"]
+    np.testing.assert_allclose(e["s"] @ A.T, e["T_dot"] + e["zeta"], rtol=1e-12, atol=1e-12)
+    # controller (3) and adaptation laws spelled out per agent
+    N = x.shape[0]
+    idx = np.arange(1, N + 1)
+    for i in range(N):
+        s = e["s"][i]
+        Y = np.column_stack([e["xr_ddot"][i], e["xr_dot"][i]])
+        ns = np.linalg.norm(s)
+        vr = -bh[i] ** 2 * s / (bh[i] * ns + de[i])
+        tau = -sc.k_s[i] * s - A.T @ e["zeta"][i] + Y @ th[i] + vr
+        np.testing.assert_allclose(e["tau"][i], tau, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(e["theta_hat_dot"][i], -sc.k_theta[i] * Y.T @ s, rtol=1e-12,
+                                   atol=1e-14)
+        assert np.isclose(e["beta_hat_dot"][i], sc.k_beta[i] * ns, rtol=1e-13)
+        assert np.isclose(e["delta_dot"][i], -sc.k_delta[i] * de[i], rtol=1e-13)
+        tau_d = sc.disturbance_amplitude[i] * math.sin(sc.disturbance_frequency[i] * idx[i] * t)
+        vd = (tau - sc.damping[i] * v[i] - tau_d * np.ones(n)) / sc.mass[i]
+        np.testing.assert_allclose(e["v_dot"][i], vd, rtol=1e-12, atol=1e-12)
+
+
+def test_robust_term_guard():
+    X = np.array([[-4.0, 0.0], [0.0, 3.0]])
+    sc = ref.make_scenario(X, [ref.Ball(1.0)], ref.paper_motion(2))
+    e = ref.evaluate(sc, 1.0, X, np.zeros_like(X), np.zeros((2, 2)), np.zeros(2), np.zeros(2))
+    assert np.all(np.isfinite(e["tau"])) and np.all(e["v_robust"] == 0.0)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("potential", ["logcosh", "quadratic"])
+def test_dense_and_kdtree_agree(n, potential):
+    rng = np.random.default_rng(21 + n)
+    sc = _moving_scenario(n, 64, rng, potential)
+    x, v, th, bh, de = _state(sc)
+    ed = ref.evaluate(sc, 0.9, x, v, th, bh, de, pairs="dense")
+    ek = ref.evaluate(sc, 0.9, x, v, th, bh, de, pairs="kdtree")
+    for k in ("zeta", "xr_dot", "xr_ddot", "s", "tau", "v_dot", "theta_hat_dot", "beta_hat_dot",
+              "delta_dot", "xi", "rho", "T", "T_dot", "zeta_dot"):
+        scale = max(1.0, np.abs(ed[k]).max())
+        np.testing.assert_allclose(ek[k], ed[k], rtol=0, atol=1e-12 * scale, err_msg=k)
+    assert abs(ek["U"] - ed["U"]) <= 1e-12 * max(1.0, abs(ed["U"]))
+    assert np.abs(ed["rho"]).max() > 1e-3
+
+
+def test_no_pairs_kdtree():
+    X = np.array([[0.0, 0.0], [3.0, 0.0]])
+    sc = ref.make_scenario(X, [ref.Ball(1.0)])
+    st = ref.initial_state(sc)
+    ed = ref.evaluate(sc, 0.0, *st, pairs="dense")
+    ek = ref.evaluate(sc, 0.0, *st, pairs="kdtree")
+    np.testing.assert_array_equal(ek["rho"], 0.0)
+    np.testing.assert_allclose(ek["tau"], ed["tau"], atol=1e-15)
+
+
+def test_rk4_recording_and_times():
+    sc = ref.make_scenario(ref.grid((3, 3), 1.5, (-4.0, 0.0)), [ref.Ball(4.0)], ref.paper_motion(2))
+    out = ref.rk4(sc, 0.1, 0.01, record_every=3)
+    np.testing.assert_array_equal(out["t"], np.array([0, 3, 6, 9, 10]) * 0.01)
+    assert out["x"].shape == (5, 9, 2) and out["theta_hat"].shape == (5, 9, 2)
+    assert out["beta_hat"].shape == (5, 9) and out["delta"].shape == (5, 9)
+    full = ref.rk4(sc, 0.1, 0.01)
+    assert full["t"].shape == (11,)
+    np.testing.assert_array_equal(full["x"][[0, 3, 6, 9, 10]], out["x"])
+    # recorded tau/zeta belong to the recorded state
+    e = ref.evaluate(sc, out["t"][-1], out["x"][-1], out["v"][-1], out["theta_hat"][-1],
+                     out["beta_hat"][-1], out["delta"][-1])
+    np.testing.assert_array_equal(e["tau"], out["tau"][-1])
+    np.testing.assert_array_equal(e["zeta"], out["zeta"][-1])
+    # delta' = -k_delta delta integrates to 10 exp(-0.5 t) to RK4 accuracy
+    np.testing.assert_allclose(full["delta"][:, 0], 10 * np.exp(-0.5 * full["t"]), rtol=1e-10)
+    # initial state
+    np.testing.assert_array_equal(out["x"][0], sc.positions)
+    np.testing.assert_array_equal(out["theta_hat"][0], np.tile([0.5, 0.0], (9, 1)))
+
+
+def test_seed_grid_layout():
+    sc = ref.seed_scenario_2d()
+    assert sc.positions.shape == (49, 2)
+    np.testing.assert_allclose(sc.positions.mean(axis=0), [-4.0, 0.0], atol=1e-14)
+    assert np.isclose(np.abs(sc.positions - [-4, 0]).max(), 4.5)
+    sc3 = ref.seed_scenario_3d()
+    assert sc3.positions.shape == (125, 3)
+
+
+@pytest.fixture(scope="module")
+def seed_run():
+    sc = ref.seed_scenario_2d()
+    out = ref.rk4(sc, 5.0, 0.01, record_every=5)
+    V = np.array([ref.lyapunov(sc, t, x, v, th, b, d) for t, x, v, th, b, d in
+                  zip(out["t"], out["x"], out["v"], out["theta_hat"], out["beta_hat"],
+                      out["delta"])])
+    return sc, out, V
+
+
+def test_lyapunov_nonincreasing_seed(seed_run):
+    sc, out, V = seed_run
+    sel = out["t"] >= 0.5 - 1e-12
+    Vs = V[sel]
+    dV = np.diff(Vs)
+    tol = 1e-8 * max(1.0, np.abs(Vs).max())
+    assert dV.max() <= tol, (dV.max(), tol)
+    assert Vs[-1] < Vs[0]  # and it actually decreases
+    # no knot inside [0, 15): holds from t = 0 too
+    assert np.diff(V).max() <= tol
+
+
+def test_lyapunov_derivative_bound(seed_run):
+    """V' <= -sum (k_s + eta)|s|^2 - sum |zeta|^2 (robust term only helps), via finite difference."""
+    sc, out, V = seed_run
+    t = out["t"]
+    for k in range(2, len(t) - 1, 17):
+        e = ref.evaluate(sc, t[k], out["x"][k], out["v"][k], out["theta_hat"][k],
+                         out["beta_hat"][k], out["delta"][k])
+        bound = -np.sum((sc.k_s + sc.damping) * np.sum(e["s"] ** 2, axis=1)) \
+            - np.sum(e["zeta"] ** 2)
+        dVdt = (V[k + 1] - V[k - 1]) / (t[k + 1] - t[k - 1])
+        assert dVdt <= bound + 1e-3 * abs(bound) + 1e-6, (t[k], dVdt, bound)
+
+
+def test_lyapunov_logcosh_stable():
+    X = np.array([[500.0, 0.0]])
+    sc = ref.make_scenario(X, [ref.Ball(1.0)])
+    V = ref.lyapunov(sc, 0.0, *ref.initial_state(sc))
+    assert np.isfinite(V)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("potential", ["logcosh", "quadratic"])
+def test_lyapunov_derivative_identity(n, potential):
+    """Pointwise along the flow: V' = -sum (k_s+eta)|s|^2 - sum |zeta|^2
+    + sum [s.(v_robust - tau_d) + (beta_hat - beta)|s| - delta]   (exact, from the proof)."""
+    rng = np.random.default_rng(31 + n)
+    sc = _moving_scenario(n, 16 if n == 2 else 27, rng, potential, spacing=0.95, vel_scale=0.1)
+    y = ref.initial_state(sc)
+    t, h = 0.6, 1e-6
+    e = ref.evaluate(sc, t, *y)
+    yd = (y[1], e["v_dot"], e["theta_hat_dot"], e["beta_hat_dot"], e["delta_dot"])
+    Vp = ref.lyapunov(sc, t + h, *[a + h * b for a, b in zip(y, yd)])
+    Vm = ref.lyapunov(sc, t - h, *[a - h * b for a, b in zip(y, yd)])
+    fd = (Vp - Vm) / (2 * h)
+    s, ns = e["s"], np.linalg.norm(e["s"], axis=1)
+    beta = np.abs(sc.disturbance_amplitude) * math.sqrt(n)
+    exact = -np.sum((sc.k_s + sc.damping) * ns**2) - np.sum(e["zeta"] ** 2) \
+        + np.sum(np.einsum("ij,ij->i", s, e["v_robust"] - e["tau_d"]) + (y[3] - beta) * ns - y[4])
+    assert abs(fd - exact) <= 1e-6 * max(1.0, abs(exact)), (fd, exact)
+    assert np.abs(e["rho"]).max() > 1e-2 and np.abs(e["xi"]).max() > 1e-2
+
+
+def test_rk4_fourth_order_on_smooth_flow():
+    """Away from the non-smooth sets (f_l = 0, q = R^2, keyframe knots) RK4 converges at order 4."""
+    X = ref.grid((3, 3), 2.0, (0.0, 0.0)) + np.array([4.0, 1.0])
+    sc = ref.make_scenario(X, [ref.Ball(1.0)], ref.paper_motion(2), k_g=0.05)
+    ends = []
+    for dt in (0.05, 0.025, 0.0125):
+        o = ref.rk4(sc, 1.0, dt, record_every=10**6)
+        ends.append(o["x"][-1])
+        e = ref.evaluate(sc, 1.0, o["x"][-1], o["v"][-1], o["theta_hat"][-1], o["beta_hat"][-1],
+                         o["delta"][-1])
+        assert np.sum(e["T"] ** 2, axis=1).min() > 1.0 + 1.0  # stayed strictly outside (f > 0)
+        assert np.all(e["rho"] == 0.0)
+    e1 = np.abs(ends[0] - ends[1]).max()
+    e2 = np.abs(ends[1] - ends[2]).max()
+    assert 10.0 < e1 / e2 < 24.0, (e1, e2)

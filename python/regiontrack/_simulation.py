@@ -49,10 +49,12 @@ class Terms:
 class Result:
     """A recorded run. t: (K,); x, v, tau, zeta: (K, N, n); theta_hat: (K, N, 2) [mass, damping];
     beta_hat, delta: (K, N); step: (K,) step numbers; lyapunov, min_distance, inside_fraction: (K,)
-    the Lyapunov function V, the smallest pairwise T-distance (inf when no pair is near) and the
-    fraction of agents inside the region. Fields not recorded are None."""
+    the Lyapunov function V, the smallest pairwise T-distance (inf when no pair is within the
+    sensing range plus the neighbour skin), the fraction of agents inside the region and
+    max_violation, the largest f_l(T_i) over agents and constraints (<= 0 when all are inside).
+    Fields not recorded are None."""
 
-    _ARRAYS = ("step", "t", *FIELDS, "lyapunov", "min_distance", "inside_fraction")
+    _ARRAYS = ("step", "t", *FIELDS, "lyapunov", "min_distance", "inside_fraction", "max_violation")
 
     def __init__(self, scenario: Scenario, dt: float, arrays: Dict[str, np.ndarray], complete: bool = True):
         self.scenario = scenario

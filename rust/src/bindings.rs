@@ -216,6 +216,7 @@ fn recording_dict<'py, const D: usize>(py: Python<'py>, r: &Recording<D>, n: usi
     d.set_item("lyapunov", PyArray1::from_slice(py, &r.lyapunov))?;
     d.set_item("min_distance", PyArray1::from_slice(py, &r.min_distance))?;
     d.set_item("inside_fraction", PyArray1::from_slice(py, &r.inside_fraction))?;
+    d.set_item("max_violation", PyArray1::from_slice(py, &r.max_violation))?;
     Ok(d)
 }
 

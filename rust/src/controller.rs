@@ -62,6 +62,8 @@ pub struct AgentTerms<const D: usize> {
     pub nearest_squared: f64,
     /// whether every constraint holds at T_i
     pub inside: bool,
+    /// max_l f_l(T_i): how far outside the region the agent is (<= 0 inside)
+    pub violation: f64,
 }
 
 /// Reusable buffers of one evaluation: T, T' per agent and the neighbour list.
@@ -184,10 +186,10 @@ impl<const D: usize> ClosedLoop<D> {
         let (position, position_rate) = (ws.transformed[i], ws.transformed_rate[i]);
 
         let mut region = RegionTerms::zero();
-        let mut inside = true;
+        let mut violation = f64::NEG_INFINITY;
         for shape in &self.region.shapes {
             shape.for_each_constraint(&position, |c| {
-                inside &= c.f <= 0.0;
+                violation = violation.max(c.f);
                 self.potential.accumulate(gains.k_g, &c, &mut region);
             });
         }
@@ -268,7 +270,8 @@ impl<const D: usize> ClosedLoop<D> {
             region_energy: region.energy,
             pair_energy,
             nearest_squared,
-            inside,
+            inside: violation <= 0.0,
+            violation,
         })
     }
 

@@ -21,6 +21,9 @@ pub mod state;
 #[cfg(feature = "python")]
 mod bindings;
 
+#[cfg(test)]
+mod closed_loop_tests;
+
 pub use controller::{AgentTerms, ClosedLoop, Gains};
 pub use error::{Error, Result};
 pub use motion::{Frame, Keyframes, Motion};

@@ -184,8 +184,9 @@ mod tests {
         let mut list = NeighbourList::new(0.4);
         assert!(list.update(&points, 1.0));
         for step in 0..30 {
+            // Every third agent drifts relative to the others, so pairs form and break.
             for (k, p) in points.iter_mut().enumerate() {
-                p.x += 0.03 * ((k * 7 + step) % 5) as f64 - 0.06;
+                p.x += 0.04 * (k % 3) as f64 - 0.02 * (step % 2) as f64;
             }
             list.update(&points, 1.0);
             let mut listed = vec![];

@@ -53,11 +53,13 @@ pub struct Snapshot<const D: usize> {
     pub lyapunov: f64,
     pub nearest_squared: f64,
     pub inside: bool,
+    /// max_l f_l(T_i)
+    pub violation: f64,
 }
 
 impl<const D: usize> Default for Snapshot<D> {
     fn default() -> Self {
-        Self { tau: SVector::zeros(), zeta: SVector::zeros(), lyapunov: 0.0, nearest_squared: f64::INFINITY, inside: false }
+        Self { tau: SVector::zeros(), zeta: SVector::zeros(), lyapunov: 0.0, nearest_squared: f64::INFINITY, inside: false, violation: f64::INFINITY }
     }
 }
 
@@ -79,6 +81,8 @@ pub struct Recording<const D: usize> {
     pub min_distance: Vec<f64>,
     /// fraction of agents with every constraint satisfied
     pub inside_fraction: Vec<f64>,
+    /// max over agents and constraints of f_l(T_i): <= 0 when every agent is inside
+    pub max_violation: Vec<f64>,
 }
 
 impl<const D: usize> Recording<D> {
@@ -118,6 +122,7 @@ impl<const D: usize> Recording<D> {
         // Sequential sums: the same order for any number of threads.
         self.lyapunov.push(snaps.iter().map(|s| s.lyapunov).sum());
         self.min_distance.push(snaps.iter().map(|s| s.nearest_squared).fold(f64::INFINITY, f64::min).sqrt());
+        self.max_violation.push(snaps.iter().map(|s| s.violation).fold(f64::NEG_INFINITY, f64::max));
         self.inside_fraction.push(snaps.iter().filter(|s| s.inside).count() as f64 / snaps.len() as f64);
     }
 }

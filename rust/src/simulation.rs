@@ -234,6 +234,7 @@ impl<const D: usize> Simulation<D> {
             lyapunov: closed_loop.lyapunov_part(i, &state[i], terms),
             nearest_squared: terms.nearest_squared,
             inside: terms.inside,
+            violation: terms.violation,
         })?;
         self.recording.push(self.step, t, plan.fields, state, &self.snapshots);
         Ok(())
@@ -253,5 +254,6 @@ fn placeholder_terms<const D: usize>() -> AgentTerms<D> {
         pair_energy: 0.0,
         nearest_squared: f64::INFINITY,
         inside: false,
+        violation: f64::INFINITY,
     }
 }

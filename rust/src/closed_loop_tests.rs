@@ -1,0 +1,171 @@
+//! Properties of the assembled closed loop: the exact derivatives the controller relies on, and
+//! results independent of the thread count.
+
+use crate::*;
+use nalgebra::{SVector, Vector2};
+
+fn seed_motion<const D: usize>() -> Motion<D> {
+    let mut center = vec![0.0; 2 * D];
+    center[0] = -4.0;
+    center[D] = 96.0;
+    let mut scale = vec![1.0; 2 * D];
+    scale[D] = 2.0;
+    scale[D + 1] = 0.5;
+    Motion::new(
+        Keyframes::new("c", vec![0.0, 100.0], center, D).unwrap(),
+        Keyframes::new("s", vec![0.0, 15.0], scale, D).unwrap(),
+        Keyframes::new("a", vec![15.0, 30.0], vec![0.0, std::f64::consts::FRAC_PI_2], 1).unwrap(),
+    )
+    .unwrap()
+}
+
+/// A dense little swarm around x_o(0) with heterogeneous gains, so every term is active.
+fn swarm<const D: usize>(potential: RegionPotential, side: usize, spacing: f64) -> (ClosedLoop<D>, Vec<AgentState<D>>) {
+    let n = side.pow(D as u32);
+    let mut states = Vec::with_capacity(n);
+    for k in 0..n {
+        let mut x = SVector::<f64, D>::zeros();
+        let mut rest = k;
+        for c in 0..D {
+            // Irregular offsets: no pair may sit exactly at the sensing range, where J_ij jumps.
+            x[c] = spacing * (rest % side) as f64 + 0.0371 * ((k * 7 + c) % 5) as f64;
+            rest /= side;
+        }
+        x[0] -= 4.0 + 0.5 * spacing * side as f64;
+        let v = SVector::<f64, D>::from_fn(|c, _| 0.2 * (((k + c) % 3) as f64 - 1.0));
+        states.push(AgentState { x, v, theta_hat: Vector2::new(0.5 + 0.01 * k as f64, 0.1), beta_hat: 0.2, delta: 5.0 });
+    }
+    let gains = (0..n)
+        .map(|k| Gains { k_g: 0.2 + 0.01 * k as f64, k_s: 1.0, k_theta: 0.1, k_beta: 0.1, k_delta: 0.5, alpha: 1.0 + 0.02 * k as f64 })
+        .collect();
+    let plant = (0..n)
+        .map(|k| PlantParams { mass: 1.0 + 0.05 * k as f64, damping: 0.5, disturbance_amplitude: 0.1, disturbance_frequency: 1.0 })
+        .collect();
+    let region = Region::new(vec![Shape::ring(0.5, 1.5, SVector::zeros()).unwrap()], seed_motion::<D>()).unwrap();
+    let closed_loop =
+        ClosedLoop::new(region, potential, CollisionPotential::new(0.5, 1.0, 0.4).unwrap(), gains, plant).unwrap();
+    (closed_loop, states)
+}
+
+fn terms<const D: usize>(sim: &mut Simulation<D>, t: f64, state: &[AgentState<D>]) -> Vec<AgentTerms<D>> {
+    sim.evaluate(t, state).unwrap()
+}
+
+fn check_reference_acceleration<const D: usize>(potential: RegionPotential, t: f64) {
+    let (closed_loop, state) = swarm::<D>(potential, 4, 0.83);
+    let mut sim = Simulation::new(closed_loop, state.clone()).unwrap();
+    let now = terms(&mut sim, t, &state);
+    let h = 1e-6;
+    let along = |sign: f64| -> Vec<AgentState<D>> { state.iter().zip(&now).map(|(a, tm)| a.advanced(sign * h, &tm.rate)).collect() };
+    let (plus, minus) = (terms(&mut sim, t + h, &along(1.0)), terms(&mut sim, t - h, &along(-1.0)));
+    let mut pairs_active = false;
+    for i in 0..state.len() {
+        let derivative = (plus[i].reference_velocity - minus[i].reference_velocity) / (2.0 * h);
+        let scale = 1.0 + now[i].reference_acceleration.norm();
+        assert!(
+            (derivative - now[i].reference_acceleration).norm() < 1e-5 * scale,
+            "agent {i}: d/dt xr' = {derivative:?}, xr'' = {:?}",
+            now[i].reference_acceleration
+        );
+        pairs_active |= now[i].pair_energy > 0.0;
+    }
+    assert!(pairs_active);
+}
+
+#[test]
+fn reference_acceleration_is_the_time_derivative_of_reference_velocity() {
+    // t = 5: stretching; t = 20: stretched and rotating.
+    for t in [5.0, 20.0] {
+        check_reference_acceleration::<2>(RegionPotential::LogCosh, t);
+        check_reference_acceleration::<2>(RegionPotential::Quadratic, t);
+        check_reference_acceleration::<3>(RegionPotential::LogCosh, t);
+    }
+}
+
+#[test]
+fn sliding_variable_satisfies_a_s_equals_t_rate_plus_zeta() {
+    let (closed_loop, state) = swarm::<3>(RegionPotential::LogCosh, 3, 0.83);
+    let motion = closed_loop.region.motion.clone();
+    let mut sim = Simulation::new(closed_loop, state.clone()).unwrap();
+    let t = 22.0;
+    let frame = motion.frame(t);
+    for (a, tm) in state.iter().zip(terms(&mut sim, t, &state)) {
+        let t_rate = frame.a_rate * (a.x - frame.center) + frame.a * (a.v - frame.center_rate);
+        assert!((frame.a * tm.sliding_variable - (t_rate + tm.zeta)).norm() < 1e-12);
+    }
+}
+
+#[test]
+fn rho_is_the_gradient_of_the_pair_potential_sum() {
+    // 1/2 sum_i sum_j U_ij is the total pair energy and rho_i its gradient in T_i. At t = 0,
+    // A = I, so moving x_i moves T_i one for one.
+    let (closed_loop, state) = swarm::<2>(RegionPotential::LogCosh, 4, 0.83);
+    let gains_alpha: Vec<f64> = closed_loop.gains.iter().map(|g| g.alpha).collect();
+    let mut sim = Simulation::new(closed_loop, state.clone()).unwrap();
+    let t = 0.0;
+    let base = terms(&mut sim, t, &state);
+    let h = 1e-6;
+    for i in [0, 5, 9] {
+        for c in 0..2 {
+            let energy = |sign: f64, sim: &mut Simulation<2>| {
+                let mut moved = state.clone();
+                moved[i].x[c] += sign * h;
+                terms(sim, t, &moved).iter().map(|tm| 0.5 * tm.pair_energy).sum::<f64>()
+            };
+            let gradient = (energy(1.0, &mut sim) - energy(-1.0, &mut sim)) / (2.0 * h);
+            // rho_i = zeta_i - alpha_i xi_i.
+            let rho = base[i].zeta[c] - gains_alpha[i] * region_force(&mut sim, t, &state, i, c);
+            assert!((gradient - rho).abs() < 1e-5 * (1.0 + rho.abs()), "agent {i} axis {c}: {gradient} vs {rho}");
+        }
+    }
+}
+
+/// xi_i[c] alone: the derivative of alpha P_G^i in T_i, by finite differences of region_energy.
+fn region_force(sim: &mut Simulation<2>, t: f64, state: &[AgentState<2>], i: usize, c: usize) -> f64 {
+    let h = 1e-6;
+    let energy = |sign: f64, sim: &mut Simulation<2>| {
+        let mut moved = state.to_vec();
+        moved[i].x[c] += sign * h;
+        terms(sim, t, &moved)[i].region_energy
+    };
+    (energy(1.0, sim) - energy(-1.0, sim)) / (2.0 * h)
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let run = |threads: usize| {
+        let (mut closed_loop, state) = swarm::<2>(RegionPotential::LogCosh, 40, 1.1);
+        // 1600 agents need room: a ball around the lattice and the seed's gains.
+        closed_loop.region.shapes = vec![Shape::ball(20.0, SVector::zeros()).unwrap()];
+        closed_loop.gains.iter_mut().for_each(|g| (g.k_g, g.alpha) = (0.01, 1.0));
+        closed_loop.plant.iter_mut().for_each(|p| p.mass = 1.0);
+        let state: Vec<_> = state.into_iter().map(|a| AgentState { theta_hat: Vector2::new(0.5, 0.0), ..a }).collect();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let mut sim = Simulation::new(closed_loop, state).unwrap();
+            sim.run(Plan::new(0.5, 0.01, 10, Fields::ALL).unwrap()).unwrap().clone()
+        })
+    };
+    let (one, two) = (run(1), run(2));
+    assert_eq!(one, two);
+    assert!(one.lyapunov.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn a_collision_names_both_agents_and_leaves_the_state_at_the_last_good_step() {
+    let (closed_loop, mut state) = swarm::<2>(RegionPotential::LogCosh, 3, 0.83);
+    // Without the repulsion (k_p = 0), agents 0 and 1 head through each other.
+    let mut closed_loop = closed_loop;
+    closed_loop.collision.gain = 0.0;
+    state[0].v = Vector2::new(3.0, 0.0);
+    state[1].v = Vector2::new(-3.0, 0.0);
+    let mut sim = Simulation::new(closed_loop, state).unwrap();
+    let err = sim.run(Plan::new(2.0, 0.01, 1, Fields::ALL).unwrap()).unwrap_err();
+    match err {
+        Error::Collision { first, second, .. } => assert_eq!((first, second), (0, 1)),
+        other => panic!("expected a collision, got {other:?}"),
+    }
+    let last = sim.recording().last_step().unwrap();
+    assert_eq!(last, sim.step_index());
+    assert!(sim.state().iter().all(|a| a.is_finite()));
+}

@@ -33,6 +33,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--json", action="store_true", help="also print the summary as JSON")
     demo.add_argument("--progress", action="store_true", help="show a progress bar")
     demo.set_defaults(run=_demo)
+    try:  # the gain-study command lives beside rt.sweep
+        from ._sweep import register_cli
+    except ImportError:
+        pass
+    else:
+        register_cli(sub)
     return parser
 
 

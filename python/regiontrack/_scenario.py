@@ -42,8 +42,10 @@ class Keyframes:
         times = v.float_array(f"{name}.times", times, (None,))
         if times.size == 0:
             raise ValueError(f"{name}.times: expected at least one time, got none")
-        if np.any(np.diff(times) <= 0):
-            k = int(np.argmax(np.diff(times) <= 0))
+        with np.errstate(over="ignore"):  # a step from -1e308 to 1e308 overflows to inf, still > 0
+            steps = np.diff(times)
+        if np.any(steps <= 0):
+            k = int(np.argmax(steps <= 0))
             raise ValueError(f"{name}.times: expected strictly increasing times, got {times[k + 1]} after {times[k]}")
         try:
             nd = np.ndim(values)
@@ -57,7 +59,7 @@ class Keyframes:
 
     @classmethod
     def constant(cls, value: Any) -> "Keyframes":
-        value = np.asarray(value, dtype=float)
+        value = v.float_array("Keyframes.constant", value, (None,)) if np.ndim(value) else np.array(v.scalar("Keyframes.constant", value))
         return cls([0.0], value[None] if value.ndim else [float(value)])
 
     @property
@@ -240,8 +242,13 @@ SHAPES = {cls.kind: cls for cls in (Ball, Ellipsoid, Ring, Halfspace)}
 
 
 def shape_from_dict(d: Dict[str, Any]) -> _Shape:
+    if not isinstance(d, dict):
+        raise TypeError(f"shape: expected a dict with a 'kind', got {type(d).__name__}")
     d = dict(d)
-    return SHAPES[d.pop("kind")](**d)
+    kind = d.pop("kind", None)
+    if kind not in SHAPES:
+        raise ValueError(f"shape kind: expected one of {', '.join(repr(k) for k in SHAPES)}, got {kind!r}")
+    return SHAPES[kind](**d)
 
 
 class Region:
@@ -250,6 +257,8 @@ class Region:
     def __init__(self, shapes: Sequence[_Shape], motion: Optional[Motion] = None):
         if isinstance(shapes, _Shape):
             shapes = [shapes]
+        if isinstance(shapes, (str, bytes)) or not hasattr(shapes, "__iter__"):
+            raise TypeError(f"Region.shapes: expected a shape or a sequence of shapes, got {type(shapes).__name__}")
         shapes = list(shapes)
         if not shapes:
             raise ValueError("Region.shapes: expected at least one shape, got none")

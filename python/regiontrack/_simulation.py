@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 import tempfile
 import time
 from typing import Any, Dict, Iterable, Optional
@@ -78,21 +79,33 @@ class Result:
 
     def save(self, path: "os.PathLike[str] | str") -> None:
         """Writes one .npz (arrays plus the scenario as JSON) atomically: a temporary file in the same
-        folder, then a rename, so a reader never sees half a file."""
+        folder, flushed to disk, then renamed over `path`, so a reader never sees half a file and an
+        existing file is either kept whole or replaced whole. `path` is used as given (no suffix is
+        added)."""
         path = os.fspath(path)
+        if not isinstance(path, str):
+            path = os.fsdecode(path)
+        if os.path.isdir(path):
+            raise IsADirectoryError(f"path: expected a file name, got the folder {path!r}")
         folder = os.path.dirname(os.path.abspath(path))
-        meta = json.dumps({"scenario": self.scenario.to_dict(), "dt": self.dt, "complete": self.complete})
+        meta = json.dumps({"format": _FORMAT, "scenario": self.scenario.to_dict(), "dt": self.dt, "complete": self.complete},
+                          allow_nan=False)
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=".regiontrack-", suffix=".npz.tmp")
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez(fh, __meta__=np.array(meta), **self.arrays())
                 fh.flush()
                 os.fsync(fh.fileno())
+            # mkstemp makes the file 0600; give it the mode a plain open() would have.
+            os.chmod(tmp, 0o666 & ~_umask())
             os.replace(tmp, path)
         except BaseException:
-            if os.path.exists(tmp):
+            try:
                 os.unlink(tmp)
+            except FileNotFoundError:
+                pass
             raise
+        _fsync_folder(folder)
 
     def __eq__(self, other: Any) -> bool:
         if not isinstance(other, Result):
@@ -107,11 +120,61 @@ class Result:
 
 
 def load(path: "os.PathLike[str] | str") -> Result:
-    """Reads a `Result.save` file back."""
-    with np.load(os.fspath(path), allow_pickle=False) as data:
-        meta = json.loads(str(data["__meta__"]))
-        arrays = {k: data[k] for k in data.files if k != "__meta__"}
+    """Reads a `Result.save` file back; a file that is not one is a ValueError naming it."""
+    path = os.fspath(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise
+    except (OSError, EOFError, ValueError) as exc:
+        raise ValueError(f"{path!r}: expected a regiontrack result (.npz), could not read it: {exc}") from exc
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path!r}: expected a regiontrack result (.npz), got a single array")
+    try:
+        with data:
+            if "__meta__" not in data.files:
+                raise ValueError(f"{path!r}: expected a regiontrack result (.npz with __meta__), got arrays {sorted(data.files)}")
+            meta = json.loads(str(data["__meta__"]))
+            arrays = {k: data[k] for k in data.files if k != "__meta__"}
+    except (OSError, EOFError, KeyError, json.JSONDecodeError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path!r}: expected a regiontrack result (.npz), could not read it: {exc}") from exc
+    unknown = set(arrays) - set(Result._ARRAYS)
+    if unknown or not isinstance(meta, dict) or "scenario" not in meta or "dt" not in meta:
+        raise ValueError(f"{path!r}: expected a regiontrack result, got arrays {sorted(arrays)} and metadata "
+                         f"{sorted(meta) if isinstance(meta, dict) else type(meta).__name__}")
     return Result(Scenario.from_dict(meta["scenario"]), meta["dt"], arrays, meta.get("complete", True))
+
+
+#: Version of the saved-result layout.
+_FORMAT = 1
+
+
+def _umask() -> int:
+    """The process umask, read without changing it where /proc allows (os.umask sets it)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _fsync_folder(folder: str) -> None:
+    """Makes the rename durable where the platform allows it (not on Windows)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def _core_for(scenario: Scenario) -> "_core.Core":
@@ -206,12 +269,7 @@ class Simulation:
         0, record_every, 2 record_every, ... and the last. `record` picks the per-agent fields (default:
         all of x, v, tau, zeta, theta_hat, beta_hat, delta). On an error or Ctrl-C the exception carries
         `.result`, what was recorded up to the last good step."""
-        t_end = v.scalar("t_end", t_end, minimum=0.0)
-        dt = v.scalar("dt", dt, minimum=0.0, strict=True)
-        record_every = v.count("record_every", record_every)
-        fields = list(FIELDS) if record is None else [v.choice("record", f, FIELDS) for f in ([record] if isinstance(record, str) else record)]
-        if round(t_end / dt) > 10**12:
-            raise ValueError(f"t_end / dt: expected at most 1e12 steps, got {t_end / dt:.3g}")
+        t_end, dt, record_every, fields = _run_arguments(t_end, dt, record_every, record)
         self._core.start(t_end, dt, record_every, fields)
         self._dt = dt
         total = self._core.total_steps
@@ -242,6 +300,33 @@ def _restore(scenario: Scenario, dt: Optional[float], step: int, state: Dict[str
         sim._core.restore(dt, step, state["x"], state["v"], state["theta_hat"], state["beta_hat"], state["delta"])
         sim._dt = dt
     return sim
+
+
+#: The most steps one run may take (the Rust core enforces the same bound).
+MAX_STEPS = 10**12
+
+
+def _run_arguments(t_end: Any, dt: Any, record_every: Any, record: Any):
+    """Checks run()'s arguments: t_end >= 0, dt > 0, finite, at most MAX_STEPS steps, record_every
+    an integer >= 1, record None, a field name or an iterable of field names."""
+    t_end = v.scalar("t_end", t_end, minimum=0.0)
+    dt = v.scalar("dt", dt, minimum=0.0, strict=True)
+    record_every = v.count("record_every", record_every, maximum=2**63 - 1)
+    if record is None:
+        fields = list(FIELDS)
+    elif isinstance(record, str):
+        fields = [v.choice("record", record, FIELDS)]
+    else:
+        try:
+            items = list(record)
+        except TypeError as exc:
+            raise TypeError(f"record: expected None, a field name or an iterable of field names among {FIELDS}, got {v._describe(record)}") from exc
+        fields = [v.choice("record", f, FIELDS) for f in items]
+    with np.errstate(over="ignore"):
+        steps = t_end / dt  # inf for a subnormal dt
+    if not steps <= MAX_STEPS:
+        raise ValueError(f"t_end / dt: expected at most {MAX_STEPS:.0e} steps, got {steps:.3g} (t_end = {t_end}, dt = {dt})")
+    return t_end, dt, record_every, fields
 
 
 def _validate_time(t: Any) -> float:

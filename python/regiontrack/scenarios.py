@@ -76,8 +76,10 @@ def swarm(n: int, dim: int = 2, seed: int = 0) -> Scenario:
     side = math.ceil(n ** (1.0 / dim) - 1e-9)
     lattice = grid((side,) * dim, 1.0, np.zeros(dim))[:n]
     rng = np.random.default_rng(seed)
-    # Jitter of at most 0.25 per axis keeps every pair at least 0.5 > min_distance apart.
-    positions = lattice + rng.uniform(-0.25, 0.25, size=lattice.shape)
+    # A small jitter (at most 0.05 per axis): lattice neighbours start just inside the sensing
+    # range, where the repulsion is gentle; a larger one would start pairs near min_distance,
+    # where it is stiff enough to need a much smaller dt.
+    positions = lattice + rng.uniform(-0.05, 0.05, size=lattice.shape)
     positions[:, 0] -= 4.0
     radius = 0.75 * n ** (1.0 / dim)
     params = dict(SEED_PARAMETERS, k_g=0.2 * (4.0 / radius) ** 2)

@@ -7,9 +7,9 @@ use crate::{
 };
 use nalgebra::{SVector, Vector2};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyOverflowError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBool, PyDict};
 
 pyo3::create_exception!(_core, SimulationError, PyRuntimeError, "A run failed: a non-finite state or term.");
 pyo3::create_exception!(_core, CollisionError, SimulationError, "Two agents came to or inside min_distance.");
@@ -35,6 +35,55 @@ impl<T> OrPyErr<T> for crate::Result<T> {
     fn py(self) -> PyResult<T> {
         self.map_err(to_py_err)
     }
+}
+
+/// A real-number argument: a Python float or int (not a bool). An int beyond the float range is a
+/// ValueError, not pyo3's OverflowError, so bad input is always a ValueError or a TypeError.
+fn real(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<f64> {
+    if obj.is_instance_of::<PyBool>() {
+        return Err(PyTypeError::new_err(format!("{name}: expected a real number, got a bool ({obj})")));
+    }
+    obj.extract::<f64>().map_err(|e| {
+        if e.is_instance_of::<PyOverflowError>(obj.py()) {
+            PyValueError::new_err(format!("{name}: expected a finite number, got an integer too large for a float"))
+        } else {
+            let type_name = obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into());
+            PyTypeError::new_err(format!("{name}: expected a real number, got an object of type {type_name}"))
+        }
+    })
+}
+
+/// A count argument: a Python int in [0, usize::MAX] (not a bool). Out of range is a ValueError.
+fn count(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<usize> {
+    if obj.is_instance_of::<PyBool>() {
+        return Err(PyTypeError::new_err(format!("{name}: expected an integer, got a bool ({obj})")));
+    }
+    obj.extract::<usize>().map_err(|e| {
+        if e.is_instance_of::<PyOverflowError>(obj.py()) {
+            PyValueError::new_err(format!("{name}: expected an integer in [0, {}], got {obj}", usize::MAX))
+        } else {
+            let type_name = obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into());
+            PyTypeError::new_err(format!("{name}: expected an integer, got an object of type {type_name}"))
+        }
+    })
+}
+
+/// The shapes argument: (kind, parameters) pairs, every parameter checked by [`real`].
+fn shape_specs(shapes: &Bound<'_, PyAny>) -> PyResult<Vec<(String, Vec<f64>)>> {
+    let items: Vec<(String, Vec<Bound<'_, PyAny>>)> = shapes.extract().map_err(|e| {
+        if e.is_instance_of::<PyTypeError>(shapes.py()) {
+            PyTypeError::new_err(format!("shapes: expected a sequence of (kind, parameters) pairs, got {e}"))
+        } else {
+            PyValueError::new_err(format!("shapes: expected a sequence of (kind, parameters) pairs, got {e}"))
+        }
+    })?;
+    items
+        .into_iter()
+        .map(|(kind, params)| {
+            let values = params.iter().enumerate().map(|(k, p)| real(&format!("{kind} parameters[{k}]"), p)).collect::<PyResult<Vec<f64>>>()?;
+            Ok((kind, values))
+        })
+        .collect()
 }
 
 /// A float64 array's values, row-major, after checking its shape (`None` = any length there).
@@ -230,13 +279,13 @@ impl Core {
         positions: PyReadonlyArrayDyn<'py, f64>,
         velocities: PyReadonlyArrayDyn<'py, f64>,
         potential: String,
-        shapes: Vec<(String, Vec<f64>)>,
+        shapes: &Bound<'py, PyAny>,
         center: (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>),
         scale: (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>),
         angle: (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>),
-        k_p: f64,
-        sensing_range: f64,
-        min_distance: f64,
+        k_p: &Bound<'py, PyAny>,
+        sensing_range: &Bound<'py, PyAny>,
+        min_distance: &Bound<'py, PyAny>,
         agent_params: PyReadonlyArrayDyn<'py, f64>,
         theta_hat: PyReadonlyArrayDyn<'py, f64>,
         beta_hat: PyReadonlyArrayDyn<'py, f64>,
@@ -250,9 +299,9 @@ impl Core {
             positions,
             velocities,
             potential,
-            shapes,
+            shapes: shape_specs(shapes)?,
             motion: [center, scale, angle],
-            collision: (k_p, sensing_range, min_distance),
+            collision: (real("k_p", k_p)?, real("sensing_range", sensing_range)?, real("min_distance", min_distance)?),
             agent_params,
             theta_hat,
             beta_hat,
@@ -306,7 +355,7 @@ impl Core {
     fn evaluate<'py>(
         &mut self,
         py: Python<'py>,
-        t: f64,
+        t: &Bound<'py, PyAny>,
         x: PyReadonlyArrayDyn<'py, f64>,
         v: PyReadonlyArrayDyn<'py, f64>,
         theta_hat: PyReadonlyArrayDyn<'py, f64>,
@@ -315,6 +364,7 @@ impl Core {
     ) -> PyResult<Bound<'py, PyDict>> {
         with_sim!(&mut self.inner, sim, D => {
             let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
+            let t = real("t", t)?;
             let terms = py.detach(|| sim.evaluate(t, &state)).py()?;
             terms_dict(py, &terms)
         })
@@ -324,7 +374,7 @@ impl Core {
     fn lyapunov<'py>(
         &mut self,
         py: Python<'py>,
-        t: f64,
+        t: &Bound<'py, PyAny>,
         x: PyReadonlyArrayDyn<'py, f64>,
         v: PyReadonlyArrayDyn<'py, f64>,
         theta_hat: PyReadonlyArrayDyn<'py, f64>,
@@ -333,13 +383,22 @@ impl Core {
     ) -> PyResult<f64> {
         with_sim!(&mut self.inner, sim, D => {
             let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
+            let t = real("t", t)?;
             py.detach(|| sim.lyapunov(t, &state)).py()
         })
     }
 
     /// Plans a run (or the continuation of one) and records its first state.
     #[pyo3(signature = (t_end, dt, record_every, fields))]
-    fn start(&mut self, py: Python<'_>, t_end: f64, dt: f64, record_every: usize, fields: Vec<String>) -> PyResult<()> {
+    fn start(
+        &mut self,
+        py: Python<'_>,
+        t_end: &Bound<'_, PyAny>,
+        dt: &Bound<'_, PyAny>,
+        record_every: &Bound<'_, PyAny>,
+        fields: Vec<String>,
+    ) -> PyResult<()> {
+        let (t_end, dt, record_every) = (real("t_end", t_end)?, real("dt", dt)?, count("record_every", record_every)?);
         let mut chosen = Fields::NONE;
         for f in &fields {
             if !chosen.enable(f) {
@@ -351,7 +410,8 @@ impl Core {
     }
 
     /// Takes up to `max_steps` steps without the GIL; returns how many it took.
-    fn advance(&mut self, py: Python<'_>, max_steps: usize) -> PyResult<usize> {
+    fn advance(&mut self, py: Python<'_>, max_steps: &Bound<'_, PyAny>) -> PyResult<usize> {
+        let max_steps = count("max_steps", max_steps)?;
         with_sim!(&mut self.inner, sim, _D => py.detach(|| sim.advance(max_steps)).py())
     }
 
@@ -379,8 +439,8 @@ impl Core {
     #[allow(clippy::too_many_arguments)]
     fn restore<'py>(
         &mut self,
-        dt: f64,
-        step: usize,
+        dt: &Bound<'py, PyAny>,
+        step: &Bound<'py, PyAny>,
         x: PyReadonlyArrayDyn<'py, f64>,
         v: PyReadonlyArrayDyn<'py, f64>,
         theta_hat: PyReadonlyArrayDyn<'py, f64>,
@@ -389,7 +449,7 @@ impl Core {
     ) -> PyResult<()> {
         with_sim!(&mut self.inner, sim, D => {
             let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
-            sim.restore(dt, step, state).py()
+            sim.restore(real("dt", dt)?, count("step", step)?, state).py()
         })
     }
 

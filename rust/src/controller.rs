@@ -73,13 +73,15 @@ pub struct Workspace<const D: usize> {
     pub transformed: Vec<SVector<f64, D>>,
     /// T_i' = A' dx_i + A dx_i'
     pub transformed_rate: Vec<SVector<f64, D>>,
+    /// x_i, contiguous for the neighbour list's displacement check
+    pub positions: Vec<SVector<f64, D>>,
     pub neighbours: NeighbourList<D>,
 }
 
 impl<const D: usize> Workspace<D> {
     /// `skin`: the Verlet skin of the neighbour list, in T-space.
     pub fn new(skin: f64) -> Self {
-        Self { transformed: vec![], transformed_rate: vec![], neighbours: NeighbourList::new(skin) }
+        Self { transformed: vec![], transformed_rate: vec![], positions: vec![], neighbours: NeighbourList::new(skin) }
     }
 }
 
@@ -122,15 +124,17 @@ impl<const D: usize> ClosedLoop<D> {
     fn prepare(&self, ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>]) {
         ws.transformed.resize(state.len(), SVector::zeros());
         ws.transformed_rate.resize(state.len(), SVector::zeros());
-        (ws.transformed.par_iter_mut(), ws.transformed_rate.par_iter_mut(), state.par_iter())
+        ws.positions.resize(state.len(), SVector::zeros());
+        (ws.transformed.par_iter_mut(), ws.transformed_rate.par_iter_mut(), ws.positions.par_iter_mut(), state.par_iter())
             .into_par_iter()
             .with_min_len(1024)
-            .for_each(|(t, t_rate, agent)| {
+            .for_each(|(t, t_rate, x, agent)| {
                 let dx = agent.x - frame.center;
                 *t = frame.a * dx;
                 *t_rate = frame.a_rate * dx + frame.a * (agent.v - frame.center_rate);
+                *x = agent.x;
             });
-        ws.neighbours.update(&ws.transformed, self.collision.sensing_range);
+        ws.neighbours.update(&ws.positions, &ws.transformed, &frame.a, &frame.a_inv, self.collision.sensing_range);
     }
 
     /// Evaluates every agent at (t, state) and stores `keep(i, terms)` in `out[i]`.

@@ -12,6 +12,7 @@ pub mod motion;
 pub mod neighbours;
 pub mod plant;
 pub mod potentials;
+pub mod presets;
 pub mod recording;
 pub mod region;
 pub mod shapes;
@@ -23,6 +24,9 @@ mod bindings;
 
 #[cfg(test)]
 mod closed_loop_tests;
+
+#[cfg(test)]
+mod input_checks_tests;
 
 pub use controller::{AgentTerms, ClosedLoop, Gains};
 pub use error::{Error, Result};

@@ -1,21 +1,34 @@
 //! Neighbour search in T-space: parry's BVH broadphase over the agents' boxes, its self-overlap
 //! traversal, then an exact distance test, kept as a Verlet list with a skin.
 //!
-//! The list holds every pair closer than R + skin when it was built. It stays valid until some agent
-//! has moved more than skin / 2 in T-space since then (two agents then close at most `skin`), so the
-//! exact q < R^2 test on the listed pairs finds exactly the pairs a fresh search would. T-space moves
-//! also when only A(t) changes, which is why the check is on T and not on x.
+//! The list holds every pair closer than the cutoff c = R + skin in T-space when it was built, at
+//! positions x_ref under the transformation A_ref. A pair left out had |A_ref d_ref| >= c; now
+//! T_i - T_j = A d with |d - d_ref| <= 2 m, m the largest displacement in x since the build, so
+//!
+//! ```text
+//! |A d| >= sigma_min(A A_ref^-1) c - 2 |A| m
+//!       >= c / (1 + |A_ref A^-1 - I|_F) - 2 sqrt(|A|_1 |A|_inf) m,
+//! ```
+//!
+//! the second line with norms that need no decomposition and are tight when A has changed little.
+//! While that bound is >= R no pair outside the list can interact, and the exact q < R^2 test on the
+//! listed pairs finds exactly the pairs a fresh search would. Bounding through A A_ref^-1 rather than
+//! through T displacements matters: a stretching region moves far agents fast in T-space while their
+//! distances to their neighbours change slowly.
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
 /// A Verlet neighbour list in compressed-row form: agent i's candidates are
 /// `neighbours[offsets[i]..offsets[i+1]]`, sorted ascending, and the relation is symmetric.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct NeighbourList<const D: usize> {
     skin: f64,
     cutoff: f64,
+    /// x at the last build
     reference: Vec<SVector<f64, D>>,
+    /// A at the last build
+    reference_a: SMatrix<f64, D, D>,
     offsets: Vec<u32>,
     neighbours: Vec<u32>,
     pairs: Vec<(u32, u32)>,
@@ -25,7 +38,16 @@ pub struct NeighbourList<const D: usize> {
 impl<const D: usize> NeighbourList<D> {
     /// A list that will hold pairs within `range + skin`.
     pub fn new(skin: f64) -> Self {
-        Self { skin, ..Default::default() }
+        Self {
+            skin,
+            cutoff: 0.0,
+            reference: vec![],
+            reference_a: SMatrix::identity(),
+            offsets: vec![0],
+            neighbours: vec![],
+            pairs: vec![],
+            builds: 0,
+        }
     }
 
     /// Candidates of agent i, ascending.
@@ -44,26 +66,56 @@ impl<const D: usize> NeighbourList<D> {
         self.neighbours.len() / 2
     }
 
-    /// Makes the list valid for `points` and interaction `range`, rebuilding only when needed.
-    /// Returns whether it rebuilt.
-    pub fn update(&mut self, points: &[SVector<f64, D>], range: f64) -> bool {
+    /// Makes the list valid for agents at `positions` (x) whose transformed positions are
+    /// `transformed` = A (x - x_o), for interaction `range`; rebuilds only when the bound in the module
+    /// doc fails. Returns whether it rebuilt.
+    pub fn update(
+        &mut self,
+        positions: &[SVector<f64, D>],
+        transformed: &[SVector<f64, D>],
+        a: &SMatrix<f64, D, D>,
+        a_inv: &SMatrix<f64, D, D>,
+        range: f64,
+    ) -> bool {
         let cutoff = range + self.skin;
-        if self.reference.len() == points.len() && self.cutoff == cutoff && !self.moved_too_far(points) {
+        if self.still_valid(positions, a_inv, a, range, cutoff) {
             return false;
         }
-        self.rebuild(points, cutoff);
+        self.rebuild(transformed, cutoff);
+        self.reference.clear();
+        self.reference.extend_from_slice(positions);
+        self.reference_a = *a;
         true
     }
 
-    fn moved_too_far(&self, points: &[SVector<f64, D>]) -> bool {
-        let limit = 0.25 * self.skin * self.skin;
-        points.par_iter().zip(self.reference.par_iter()).with_min_len(4096).any(|(p, r)| !((p - r).norm_squared() <= limit))
+    fn still_valid(
+        &self,
+        positions: &[SVector<f64, D>],
+        a_inv: &SMatrix<f64, D, D>,
+        a: &SMatrix<f64, D, D>,
+        range: f64,
+        cutoff: f64,
+    ) -> bool {
+        if self.reference.len() != positions.len() || self.cutoff != cutoff {
+            return false;
+        }
+        let shrink = 1.0 / (1.0 + (self.reference_a * a_inv - SMatrix::<f64, D, D>::identity()).norm());
+        let (col_sums, row_sums) = (a.abs().row_sum().max(), a.abs().column_sum().max());
+        let stretch = (col_sums * row_sums).sqrt();
+        // max is exact in any order, so the decision does not depend on the thread count.
+        let moved = positions
+            .par_iter()
+            .zip(self.reference.par_iter())
+            .with_min_len(4096)
+            .map(|(p, r)| (p - r).norm_squared())
+            .reduce(|| 0.0, f64::max)
+            .sqrt();
+        // Written so that a NaN anywhere means "rebuild".
+        shrink * cutoff - 2.0 * stretch * moved >= range
     }
 
     fn rebuild(&mut self, points: &[SVector<f64, D>], cutoff: f64) {
         self.cutoff = cutoff;
-        self.reference.clear();
-        self.reference.extend_from_slice(points);
         self.pairs.clear();
         candidate_pairs(points, cutoff, &mut self.pairs);
 
@@ -144,7 +196,7 @@ pub fn candidate_pairs<const D: usize>(points: &[SVector<f64, D>], cutoff: f64, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
+    use nalgebra::{Matrix3, Vector3};
 
     fn cloud(n: usize, seed: u64) -> Vec<Vector3<f64>> {
         // A small LCG keeps the test free of a rand dependency.
@@ -178,27 +230,49 @@ mod tests {
         assert!(!found.is_empty());
     }
 
+    fn listed_in_range(list: &NeighbourList<3>, t: &[Vector3<f64>], range: f64) -> Vec<(u32, u32)> {
+        let mut listed = vec![];
+        for i in 0..t.len() {
+            for &j in list.of(i) {
+                if (i as u32) < j && (t[i] - t[j as usize]).norm() < range {
+                    listed.push((i as u32, j));
+                }
+            }
+        }
+        listed
+    }
+
     #[test]
-    fn verlet_list_covers_every_pair_until_it_rebuilds() {
+    fn verlet_list_gives_the_fresh_pairs_while_agents_move_and_the_region_stretches() {
         let mut points = cloud(400, 3);
         let mut list = NeighbourList::new(0.4);
-        assert!(list.update(&points, 1.0));
-        for step in 0..30 {
-            // Every third agent drifts relative to the others, so pairs form and break.
+        for step in 0..60 {
+            // Every third agent drifts relative to the others, so pairs form and break, while A
+            // stretches x and shrinks y as the seed's region does.
             for (k, p) in points.iter_mut().enumerate() {
                 p.x += 0.04 * (k % 3) as f64 - 0.02 * (step % 2) as f64;
             }
-            list.update(&points, 1.0);
-            let mut listed = vec![];
-            for i in 0..points.len() {
-                for &j in list.of(i) {
-                    if (i as u32) < j && (points[i] - points[j as usize]).norm() < 1.0 {
-                        listed.push((i as u32, j));
-                    }
-                }
-            }
-            assert_eq!(listed, brute(&points, 1.0), "step {step}");
+            let s = step as f64;
+            let a = Matrix3::from_diagonal(&Vector3::new(1.0 / (1.0 + s / 60.0), 1.0 / (1.0 - s / 150.0), 1.0));
+            let a_inv = a.try_inverse().unwrap();
+            let t: Vec<_> = points.iter().map(|p| a * p).collect();
+            list.update(&points, &t, &a, &a_inv, 1.0);
+            assert_eq!(listed_in_range(&list, &t, 1.0), brute(&t, 1.0), "step {step}");
         }
-        assert!(list.builds() > 1 && list.builds() < 30);
+        assert!(list.builds() > 1 && list.builds() < 40, "{} builds", list.builds());
+    }
+
+    #[test]
+    fn a_pure_stretch_of_a_still_swarm_rebuilds_rarely() {
+        let points = cloud(300, 5);
+        let mut list = NeighbourList::new(0.3);
+        for step in 0..100 {
+            let a = Matrix3::from_diagonal(&Vector3::new(1.0 / (1.0 + step as f64 * 1e-3), 1.0, 1.0));
+            let t: Vec<_> = points.iter().map(|p| a * p).collect();
+            list.update(&points, &t, &a, &a.try_inverse().unwrap(), 1.0);
+            assert_eq!(listed_in_range(&list, &t, 1.0), brute(&t, 1.0));
+        }
+        // sigma_min falls 0.1 % a step: the 0.3 skin lasts many steps.
+        assert!(list.builds() <= 2, "{} builds", list.builds());
     }
 }

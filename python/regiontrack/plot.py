@@ -1,0 +1,689 @@
+"""Figures of a run: the seed's six panels (Appendix C), the Lyapunov function, the safety margins,
+the logcosh-vs-quadratic input comparison and a GIF of the moving region.
+
+Every function returns a `matplotlib.figure.Figure` that is not registered with pyplot (no global
+state, nothing to close): save it with ``fig.savefig(path)``; in Jupyter it displays as a cell's value.
+matplotlib is imported only by this module (``rt.plot`` imports it on first use).
+
+    figs = rt.plot.figures(res)                      # name -> Figure
+    rt.plot.save_all(res, "out", prefix="2d_")       # writes out/2d_<name>.png, returns the paths
+    rt.plot.animate(res, "swarm.gif")                # the swarm and the moving region
+"""
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+import os
+from typing import Any, Dict, Iterable, List, Optional, Sequence
+
+import numpy as np
+
+import matplotlib
+
+if not os.environ.get("MPLBACKEND") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+    # No display: render off-screen (a no-op when the backend is already Agg or inline).
+    with contextlib.suppress(Exception):
+        if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
+            matplotlib.use("Agg")
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from ._scenario import Ball, Ellipsoid, Halfspace, Ring  # noqa: E402
+
+__all__ = [
+    "FIGURES", "STYLE", "animate", "beta_hat", "boundary", "compare_peak_input", "damping_hat", "figures", "inside",
+    "lyapunov", "mass_hat", "min_distance", "save_all", "tau", "trajectories", "violations", "zeta",
+]
+
+#: A paper-like look: serif text, thin lines, inward ticks, a light grid.
+STYLE = {
+    "font.family": "serif",
+    "font.serif": ["DejaVu Serif", "Times New Roman", "Times"],
+    "mathtext.fontset": "dejavuserif",
+    "font.size": 10,
+    "axes.titlesize": 11,
+    "axes.labelsize": 10,
+    "legend.fontsize": 8.5,
+    "xtick.labelsize": 9,
+    "ytick.labelsize": 9,
+    "xtick.direction": "in",
+    "ytick.direction": "in",
+    "xtick.top": True,
+    "ytick.right": True,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "grid.linewidth": 0.5,
+    "axes.linewidth": 0.8,
+    "lines.linewidth": 0.9,
+    "legend.framealpha": 0.9,
+    "savefig.dpi": 110,
+    "savefig.bbox": "tight",
+}
+
+#: Colours: the seed's convention (blue region, red robots, green trajectories) and one per run.
+REGION_COLOR = "#1f4e9c"
+ROBOT_COLOR = "#c62828"
+TRAJECTORY_COLOR = "#2e7d32"
+AGENT_CMAP = "viridis"
+
+
+def _styled(fn):
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with matplotlib.rc_context(STYLE):
+            return fn(*args, **kwargs)
+    return wrapper
+
+
+def _figure(figsize=(6.4, 4.0)) -> Figure:
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _need(res, *names: str) -> None:
+    missing = [n for n in names if getattr(res, n, None) is None]
+    if missing:
+        raise ValueError(f"result: this figure needs {', '.join(missing)} recorded (run with record=None to record every field)")
+
+
+def _title(res, what: str) -> str:
+    sc = res.scenario
+    return f"{what}  ({sc.dim}-D, {sc.potential}, N = {sc.n_agents})"
+
+
+def _agent_colors(n: int):
+    cmap = matplotlib.colormaps[AGENT_CMAP]
+    return cmap(np.linspace(0.0, 0.92, n)) if n > 1 else cmap([0.3])
+
+
+def _agent_colorbar(fig, axes, n: int) -> None:
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    cmap = matplotlib.colors.ListedColormap(_agent_colors(max(n, 2)))
+    sm = ScalarMappable(norm=Normalize(1, max(n, 2)), cmap=cmap)
+    cb = fig.colorbar(sm, ax=axes, pad=0.01, fraction=0.04, aspect=30)
+    cb.set_label("agent $i$")
+    cb.ax.tick_params(direction="out", right=True, labelsize=8)
+    cb.ax.grid(False)
+
+
+def _decimate(t, values, max_points: int = 1600):
+    """(t, values (K, N)) -> (times (M, N), values (M, N)) with M <= max_points: the minimum and
+    maximum of each bucket of samples, in time order, so peaks survive the thinning."""
+    t = np.asarray(t, float)
+    values = np.asarray(values, float)
+    K = len(t)
+    if K <= max_points:
+        return np.repeat(t[:, None], values.shape[1], axis=1), values
+    b = int(math.ceil(K / (max_points // 2)))
+    pad = (-K) % b
+    vv = np.concatenate([values, np.repeat(values[-1:], pad, axis=0)]) if pad else values
+    tt = np.concatenate([t, np.repeat(t[-1:], pad)]) if pad else t
+    vv = vv.reshape(-1, b, values.shape[1])
+    i_min, i_max = np.nanargmin(vv, axis=1), np.nanargmax(vv, axis=1)
+    first, second = np.minimum(i_min, i_max), np.maximum(i_min, i_max)
+    base = (np.arange(vv.shape[0]) * b)[:, None]
+    idx = np.stack([base + first, base + second], axis=1).reshape(-1, values.shape[1])
+    idx = np.concatenate([np.zeros((1, values.shape[1]), int), idx, np.full((1, values.shape[1]), K - 1)])
+    return tt[idx], np.take_along_axis(np.asarray(values), np.minimum(idx, K - 1), axis=0)
+
+
+def _per_agent_lines(ax, t, values, colors, **kwargs) -> None:
+    """One Line2D per agent (column of `values`), gid "agent"; long runs are thinned to a min/max
+    envelope of ~1600 points per line (what a printed figure can show)."""
+    tt, vv = _decimate(t, values)
+    for i in range(values.shape[1]):
+        ax.plot(tt[:, i], vv[:, i], color=colors[i], gid="agent", **kwargs)
+
+
+def _knots(res) -> np.ndarray:
+    knots = res.scenario.region.motion.knots()
+    return knots[(knots > res.t[0]) & (knots < res.t[-1])]
+
+
+def _mark_knots(ax, res) -> None:
+    for k in _knots(res):
+        ax.axvline(k, color="0.45", lw=0.6, ls=":", gid="knot", zorder=0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# The region at time t
+# ---------------------------------------------------------------------------------------------
+
+def _transform(motion, t: float, n: int):
+    """x_o(t) and A(t)^-1 = R(phi) S."""
+    x_o = np.asarray(motion.center(t), dtype=float).reshape(n)
+    s = np.asarray(motion.scale(t), dtype=float).reshape(n)
+    phi = float(np.asarray(motion.angle(t)).reshape(()))
+    R = np.eye(n)
+    c, sn = math.cos(phi), math.sin(phi)
+    R[:2, :2] = [[c, -sn], [sn, c]]
+    return x_o, R @ np.diag(s)
+
+
+def _constraints(shape, T: np.ndarray) -> List[np.ndarray]:
+    """f_l(T) of one shape at points T (..., n)."""
+    n = T.shape[-1]
+    c = np.zeros(n) if getattr(shape, "center", None) is None else np.asarray(shape.center, float)
+    if isinstance(shape, Ball):
+        return [np.sum((T - c) ** 2, axis=-1) - shape.radius ** 2]
+    if isinstance(shape, Ellipsoid):
+        return [np.sum(((T - c) / shape.semi_axes) ** 2, axis=-1) - 1.0]
+    if isinstance(shape, Ring):
+        q = np.sum((T - c) ** 2, axis=-1)
+        return [q - shape.outer ** 2, shape.inner ** 2 - q]
+    if isinstance(shape, Halfspace):
+        return [T @ np.asarray(shape.normal, float) - shape.offset]
+    raise TypeError(f"unknown shape {type(shape).__name__}")
+
+
+def _extent(region, n: int) -> float:
+    """A half-width in T-space that holds every bounded shape (for clipping half-spaces)."""
+    sizes = []
+    for s in region.shapes:
+        c = np.zeros(n) if getattr(s, "center", None) is None else np.abs(np.asarray(s.center, float))
+        if isinstance(s, Ball):
+            sizes.append(float(c.max() + s.radius))
+        elif isinstance(s, Ellipsoid):
+            sizes.append(float(c.max() + s.semi_axes.max()))
+        elif isinstance(s, Ring):
+            sizes.append(float(c.max() + s.outer))
+    return 1.1 * max(sizes) if sizes else 0.0
+
+
+def _curves_2d(shape, extent: float, m: int = 361) -> List[np.ndarray]:
+    """Boundary curves of a shape in T-space, each (m, 2)."""
+    u = np.linspace(0.0, 2.0 * math.pi, m)
+    circle = np.stack([np.cos(u), np.sin(u)], axis=1)
+    c = np.zeros(2) if getattr(shape, "center", None) is None else np.asarray(shape.center, float)
+    if isinstance(shape, Ball):
+        return [c + shape.radius * circle]
+    if isinstance(shape, Ellipsoid):
+        return [c + shape.semi_axes * circle]
+    if isinstance(shape, Ring):
+        return [c + shape.outer * circle, c + shape.inner * circle]
+    if isinstance(shape, Halfspace):
+        nrm = np.asarray(shape.normal, float)
+        unit = nrm / np.linalg.norm(nrm)
+        foot = unit * shape.offset / np.linalg.norm(nrm)
+        tangent = np.array([-unit[1], unit[0]])
+        w = np.linspace(-extent, extent, m)[:, None]
+        return [foot + w * tangent]
+    raise TypeError(f"unknown shape {type(shape).__name__}")
+
+
+def _curves_3d(shape, extent: float, m: int = 73, k: int = 9) -> List[np.ndarray]:
+    """Wireframe lines (meridians and parallels) of a shape's boundary in T-space, each (m, 3)."""
+    c = np.zeros(3) if getattr(shape, "center", None) is None else np.asarray(shape.center, float)
+    u = np.linspace(0.0, 2.0 * math.pi, m)
+    lines = []
+
+    def sphere(axes):
+        out = []
+        for lon in np.linspace(0.0, math.pi, k, endpoint=False):  # meridians: full great circles
+            w = np.linspace(0.0, 2.0 * math.pi, m)
+            out.append(np.stack([np.cos(lon) * np.sin(w), np.sin(lon) * np.sin(w), np.cos(w)], axis=1))
+        for lat in np.linspace(-math.pi / 2, math.pi / 2, k)[1:-1]:  # parallels
+            out.append(np.stack([np.cos(lat) * np.cos(u), np.cos(lat) * np.sin(u), np.full(m, np.sin(lat))], axis=1))
+        return [c + axes * p for p in out]
+
+    if isinstance(shape, Ball):
+        lines += sphere(np.full(3, shape.radius))
+    elif isinstance(shape, Ellipsoid):
+        lines += sphere(np.asarray(shape.semi_axes, float))
+    elif isinstance(shape, Ring):
+        lines += sphere(np.full(3, shape.outer)) + sphere(np.full(3, shape.inner))
+    elif isinstance(shape, Halfspace):
+        nrm = np.asarray(shape.normal, float)
+        unit = nrm / np.linalg.norm(nrm)
+        foot = unit * shape.offset / np.linalg.norm(nrm)
+        a = np.cross(unit, [1.0, 0.0, 0.0] if abs(unit[0]) < 0.9 else [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(unit, a)
+        w = np.linspace(-extent, extent, m)[:, None]
+        for off in np.linspace(-extent, extent, k):
+            lines.append(foot + off * a + w * b)
+            lines.append(foot + off * b + w * a)
+    else:
+        raise TypeError(f"unknown shape {type(shape).__name__}")
+    return lines
+
+
+def boundary(region, t: float, n: Optional[int] = None, points: int = 361) -> List[np.ndarray]:
+    """The boundary of `region` (an intersection of shapes) at time t, in world coordinates: a list
+    of polylines (m, n); points outside another shape's constraint are NaN (the line breaks there).
+    2-D: closed curves (and half-space segments); 3-D: wireframe lines. Each point T on a base
+    shape's boundary maps to x = x_o(t) + A(t)^-1 T, A^-1 = R(phi) S."""
+    n = n or region.dim() or 2
+    region = region.resolved(n)
+    x_o, A_inv = _transform(region.motion, t, n)
+    extent = _extent(region, n) or 10.0
+    out = []
+    for k, shape in enumerate(region.shapes):
+        curves = _curves_2d(shape, extent, points) if n == 2 else _curves_3d(shape, extent, max(points // 5, 25))
+        for T in curves:
+            T = T.copy()
+            for j, other in enumerate(region.shapes):
+                if j == k:
+                    continue
+                f = np.max(np.stack(_constraints(other, T)), axis=0)
+                T[f > 1e-9 * max(extent, 1.0) ** 2] = np.nan
+            out.append(x_o + T @ A_inv.T)
+    return out
+
+
+def _snapshot_indices(res, times: Optional[Sequence[float]]) -> List[int]:
+    if times is None:
+        count = 5 if res.scenario.dim == 2 else 3
+        times = np.linspace(res.t[0], res.t[-1], count)
+    return sorted({int(np.argmin(np.abs(res.t - tt))) for tt in times})
+
+
+# ---------------------------------------------------------------------------------------------
+# The seed's six panels
+# ---------------------------------------------------------------------------------------------
+
+@_styled
+def trajectories(res, times: Optional[Sequence[float]] = None) -> Figure:
+    """Trajectories (one line per agent, gid "agent") with the region's boundary (gid "boundary",
+    label "t = ... s") and the robots (red circles) at snapshot times (default 0, 10, 20, 30, 40 s
+    for a 40 s 2-D run; three for 3-D)."""
+    _need(res, "x")
+    sc, x = res.scenario, res.x
+    idx = _snapshot_indices(res, times)
+    shades = matplotlib.colormaps["Blues"](np.linspace(0.45, 1.0, len(idx)))
+    if sc.dim == 2:
+        curves = {k: boundary(sc.region, res.t[k], 2) for k in idx}
+        pts = np.concatenate([x.reshape(-1, 2)] + [c[np.isfinite(c).all(axis=1)] for cs in curves.values() for c in cs])
+        lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
+        pad = 0.05 * max(hi - lo)
+        lo, hi = lo - pad, hi + pad
+        width = 8.0
+        height = float(np.clip(width * (hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-9) + 1.3, 3.2, 8.0))
+        fig = _figure((width, height))
+        ax = fig.add_subplot()
+        for i in range(sc.n_agents):
+            ax.plot(x[:, i, 0], x[:, i, 1], color=TRAJECTORY_COLOR, lw=0.6, ls=(0, (1, 1.5)), alpha=0.85,
+                    gid="agent", label="trajectories" if i == 0 else None)
+        for c, k in zip(shades, idx):
+            for j, curve in enumerate(curves[k]):
+                ax.plot(curve[:, 0], curve[:, 1], color=c, lw=1.5, gid="boundary",
+                        label=f"region at $t = {res.t[k]:g}$ s" if j == 0 else None)
+            ax.plot(x[k, :, 0], x[k, :, 1], "o", ms=3.2, mfc=ROBOT_COLOR, mec="white", mew=0.3, gid="robots",
+                    label="robots at the snapshots" if k == idx[-1] else None, zorder=3)
+            top = np.concatenate([cv for cv in curves[k]] + [x[k]])
+            j_top = int(np.nanargmax(top[:, 1]))
+            ax.annotate(f"{res.t[k]:g} s", xy=(top[j_top, 0], top[j_top, 1]), xytext=(0, 4),
+                        textcoords="offset points", ha="center", va="bottom", fontsize=8.5, color=c,
+                        fontweight="bold")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1] + 0.04 * (hi[1] - lo[1]))
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel("$x$ (m)")
+        ax.set_ylabel("$y$ (m)")
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=4, frameon=False)
+    else:
+        fig = _figure((7.2, 5.6))
+        ax = fig.add_subplot(projection="3d")
+        for i in range(sc.n_agents):
+            ax.plot(x[:, i, 0], x[:, i, 1], x[:, i, 2], color=TRAJECTORY_COLOR, lw=0.4, alpha=0.5, gid="agent",
+                    label="trajectories" if i == 0 else None)
+        for c, k in zip(shades, idx):
+            for j, curve in enumerate(boundary(sc.region, res.t[k], 3)):
+                ax.plot(curve[:, 0], curve[:, 1], curve[:, 2], color=c, lw=0.6, alpha=0.8, gid="boundary",
+                        label=f"$t = {res.t[k]:g}$ s" if j == 0 else None)
+            ax.plot(x[k, :, 0], x[k, :, 1], x[k, :, 2], "o", ms=2.2, mfc=ROBOT_COLOR, mec="none", gid="robots",
+                    label="robots" if k == idx[-1] else None)
+        ax.set_xlabel("$x$ (m)")
+        ax.set_ylabel("$y$ (m)")
+        ax.set_zlabel("$z$ (m)")
+        lo, hi = np.nanmin(x, axis=(0, 1)), np.nanmax(x, axis=(0, 1))
+        with contextlib.suppress(Exception):
+            ax.set_box_aspect(np.maximum(hi - lo, 1e-9))
+        ax.view_init(elev=24, azim=-62)
+        ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(_title(res, "Trajectories and the time-varying region"))
+    return fig
+
+
+@_styled
+def zeta(res) -> Figure:
+    """Top: |zeta_i|(t) = |Delta zeta_i| of every agent (one line per agent, linear, as the seed plots
+    it). Bottom: the largest and the mean over agents on a log scale, where convergence shows."""
+    _need(res, "zeta")
+    fig = _figure((6.4, 5.0))
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[1.3, 1])
+    z = res.zeta_norm
+    colors = _agent_colors(z.shape[1])
+    _per_agent_lines(top, res.t, z, colors)
+    top.set_ylim(bottom=0.0)
+    top.set_ylabel(r"$|\Delta\zeta_i|$ (m/s)")
+    top.set_title(_title(res, r"Region and collision term $|\Delta\zeta_i|$"))
+    floor = 1e-8
+    zmax, zmean = z.max(axis=1), z.mean(axis=1)
+    bottom.plot(res.t, np.maximum(zmax, floor), color="k", lw=1.2, gid="zeta_max", label=r"$\max_i |\Delta\zeta_i|$")
+    bottom.plot(res.t, np.maximum(zmean, floor), color=REGION_COLOR, lw=1.0, ls="--", gid="zeta_mean",
+                label=r"$\frac{1}{N}\sum_i |\Delta\zeta_i|$")
+    bottom.set_yscale("log")
+    positive = zmean[zmean > 0]
+    bottom.set_ylim(max(floor, 0.3 * positive.min()) if positive.size else floor, 2.0 * max(zmax.max(), floor))
+    bottom.set_ylabel(r"$|\Delta\zeta|$ (m/s)")
+    bottom.set_xlabel("time $t$ (s)")
+    bottom.legend(loc="upper right")
+    for ax in (top, bottom):
+        _mark_knots(ax, res)
+    bottom.set_xlim(res.t[0], res.t[-1])
+    _agent_colorbar(fig, top, z.shape[1])
+    return fig
+
+
+@_styled
+def tau(res) -> Figure:
+    """The control inputs tau_i(t), one panel per component (one line per agent in each)."""
+    _need(res, "tau")
+    n = res.scenario.dim
+    fig = _figure((6.4, 1.9 * n + 0.9))
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    colors = _agent_colors(res.tau.shape[1])
+    for c, ax in enumerate(axes):
+        _per_agent_lines(ax, res.t, res.tau[:, :, c], colors)
+        _mark_knots(ax, res)
+        ax.set_ylabel(rf"$\tau_{{i,{'xyz'[c]}}}$ (N)")
+    axes[-1].set_xlim(res.t[0], res.t[-1])
+    axes[-1].set_xlabel("time $t$ (s)")
+    axes[0].set_title(_title(res, r"Control inputs $\tau_i$"))
+    _agent_colorbar(fig, list(axes), res.tau.shape[1])
+    return fig
+
+
+def _estimate(res, values, true, ylabel, title, true_label, loc="best") -> Figure:
+    fig = _figure()
+    ax = fig.add_subplot()
+    colors = _agent_colors(values.shape[1])
+    _per_agent_lines(ax, res.t, values, colors)
+    if true is not None:
+        ax.axhline(true, color="k", ls="--", lw=1.1, gid="true", label=true_label)
+        ax.legend(loc=loc)
+    _mark_knots(ax, res)
+    ax.set_xlim(res.t[0], res.t[-1])
+    ax.set_xlabel("time $t$ (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(_title(res, title))
+    _agent_colorbar(fig, ax, values.shape[1])
+    return fig
+
+
+def _uniform(values) -> Optional[float]:
+    values = np.asarray(values, float)
+    return float(values[0]) if np.allclose(values, values[0]) else None
+
+
+@_styled
+def mass_hat(res) -> Figure:
+    """The mass estimates M_hat_i(t) and the true mass (dashed, when all agents share it)."""
+    _need(res, "theta_hat")
+    sc = res.scenario
+    return _estimate(res, res.theta_hat[:, :, 0], _uniform(sc.mass), r"$\hat M_i$ (kg)",
+                     r"Mass estimates $\hat M_i$", f"true $M_i = {_uniform(sc.mass) or 0:g}$ kg", loc="center right")
+
+
+@_styled
+def damping_hat(res) -> Figure:
+    """The damping estimates eta_hat_i(t) and the true damping (dashed)."""
+    _need(res, "theta_hat")
+    sc = res.scenario
+    return _estimate(res, res.theta_hat[:, :, 1], _uniform(sc.damping), r"$\hat\eta_i$ (N s/m)",
+                     r"Damping estimates $\hat\eta_i$", rf"true $\eta_i = {_uniform(sc.damping) or 0:g}$ N s/m", loc="lower right")
+
+
+@_styled
+def beta_hat(res) -> Figure:
+    """The disturbance-bound estimates beta_hat_i(t) and the bound beta = a sqrt(n) (dashed)."""
+    _need(res, "beta_hat")
+    sc = res.scenario
+    a = _uniform(np.abs(sc.disturbance_amplitude))
+    bound = None if a is None else a * math.sqrt(sc.dim)
+    return _estimate(res, res.beta_hat, bound, r"$\hat\beta_i$ (N)", r"Disturbance-bound estimates $\hat\beta_i$",
+                     rf"bound $|\tau_{{d,i}}| \leq a\sqrt{{n}} = {bound or 0:.3g}$ N", loc="lower right")
+
+
+def violations(res) -> np.ndarray:
+    """max_l f_l(T_i(t)) for every record and agent, (K, N), from the recorded positions."""
+    _need(res, "x")
+    sc = res.scenario
+    out = np.empty(res.x.shape[:2])
+    for k, t in enumerate(res.t):
+        x_o, A_inv = _transform(sc.region.motion, t, sc.dim)
+        T = np.linalg.solve(A_inv, (res.x[k] - x_o).T).T
+        out[k] = np.max(np.stack([f for shape in sc.region.shapes for f in _constraints(shape, T)]), axis=0)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Theorem 1 made visible, and the safety margins
+# ---------------------------------------------------------------------------------------------
+
+@_styled
+def lyapunov(res) -> Figure:
+    """The Lyapunov function V(t) (B5), log scale; dotted lines at the keyframe knots, where the
+    motion's rates jump (V may jump there and only there)."""
+    fig = _figure((6.4, 3.6))
+    ax = fig.add_subplot()
+    V = np.asarray(res.lyapunov, float)
+    ax.plot(res.t, np.where(V > 0, V, np.nan), color="k", lw=1.3, gid="lyapunov", label="$V(t)$")
+    ax.set_yscale("log")
+    knots = _knots(res)
+    for j, k in enumerate(knots):
+        ax.axvline(k, color="0.45", lw=0.7, ls=":", gid="knot", label="keyframe knot" if j == 0 else None)
+    ax.set_xlim(res.t[0], res.t[-1])
+    ax.set_xlabel("time $t$ (s)")
+    ax.set_ylabel("$V$ (J)")
+    ax.set_title(_title(res, "Lyapunov function $V(t)$"))
+    ax.legend(loc="upper right")
+    return fig
+
+
+@_styled
+def min_distance(res) -> Figure:
+    """The minimum pairwise T-distance against the minimum distance r (and the sensing range R).
+    Times at which no pair is within range (recorded as inf) are gaps in the line."""
+    sc = res.scenario
+    fig = _figure((6.4, 3.6))
+    ax = fig.add_subplot()
+    d = np.asarray(res.min_distance, float)
+    ax.plot(res.t, np.where(np.isfinite(d), d, np.nan), color="k", lw=1.2, gid="min_distance",
+            label=r"$\min_{i\neq j} |T_i - T_j|$")
+    ax.axhline(sc.min_distance, color=ROBOT_COLOR, ls="--", lw=1.1, gid="r", label=f"$r = {sc.min_distance:g}$ m")
+    ax.axhline(sc.sensing_range, color=REGION_COLOR, ls="-.", lw=1.0, gid="R", label=f"$R = {sc.sensing_range:g}$ m")
+    ax.set_ylim(0.0, max(1.15 * sc.sensing_range, 1.05 * np.nanmax(np.where(np.isfinite(d), d, np.nan), initial=0.0)))
+    _mark_knots(ax, res)
+    ax.set_xlim(res.t[0], res.t[-1])
+    ax.set_xlabel("time $t$ (s)")
+    ax.set_ylabel("distance in $T$-space (m)")
+    ax.set_title(_title(res, "Minimum pairwise distance"))
+    ax.legend(loc="lower right")
+    return fig
+
+
+@_styled
+def inside(res, tolerance: Optional[float] = None) -> Figure:
+    """Top: the fraction of agents strictly inside the region (every f_l(T_i) <= 0). Bottom: the
+    largest constraint value max_{i,l} f_l(T_i) (symlog) and the summary's tolerance."""
+    from .summary import INSIDE_TOLERANCE
+
+    tol = INSIDE_TOLERANCE if tolerance is None else tolerance
+    fig = _figure((6.4, 4.6))
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[1, 1.25])
+    top.plot(res.t, 100.0 * np.asarray(res.inside_fraction), color=REGION_COLOR, lw=1.3, gid="inside_fraction",
+             label=r"strictly inside, $f_l(T_i) \leq 0$")
+    if res.x is not None:
+        within = (violations(res) <= tol).mean(axis=1)
+        top.plot(res.t, 100.0 * within, color=TRAJECTORY_COLOR, lw=1.1, ls="--", gid="inside_tolerance",
+                 label=rf"within tolerance, $f_l(T_i) \leq {tol:g}$")
+        top.legend(loc="lower right")
+    top.set_ylim(-2, 102)
+    top.set_ylabel("agents inside (%)")
+    top.set_title(_title(res, "Agents inside the region"))
+    f = np.asarray(res.max_violation, float)
+    bottom.plot(res.t, f, color="k", lw=1.2, gid="max_violation", label=r"$\max_{i,l} f_l(T_i)$")
+    bottom.axhline(tol, color=ROBOT_COLOR, ls="--", lw=1.0, gid="tolerance", label=f"tolerance {tol:g}")
+    bottom.axhline(0.0, color="0.3", lw=0.6)
+    linthresh = max(tol / 10.0, 1e-6)
+    bottom.set_yscale("symlog", linthresh=linthresh)
+    bottom.set_ylim(min(1.3 * np.nanmin(f), -linthresh), 2.0 * max(np.nanmax(f), tol))
+    squared = all(isinstance(shape, (Ball, Ring)) for shape in res.scenario.region.shapes)
+    bottom.set_ylabel(r"$\max_{i,l} f_l(T_i)$" + (" (m$^2$)" if squared else ""))
+    bottom.set_xlabel("time $t$ (s)")
+    bottom.legend(loc="upper right")
+    for ax in (top, bottom):
+        _mark_knots(ax, res)
+    bottom.set_xlim(res.t[0], res.t[-1])
+    return fig
+
+
+#: The figures of one run, in the order `figures` returns them.
+FIGURES = {
+    "trajectories": trajectories,
+    "zeta": zeta,
+    "tau": tau,
+    "mass_hat": mass_hat,
+    "damping_hat": damping_hat,
+    "beta_hat": beta_hat,
+    "lyapunov": lyapunov,
+    "min_distance": min_distance,
+    "inside": inside,
+}
+
+
+def figures(res, names: Optional[Iterable[str]] = None) -> Dict[str, Figure]:
+    """name -> Figure for every figure of `FIGURES` (or the ones named)."""
+    names = list(FIGURES) if names is None else list(names)
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        raise ValueError(f"names: unknown figure(s) {unknown}; expected some of {list(FIGURES)}")
+    return {n: FIGURES[n](res) for n in names}
+
+
+def save_all(res, folder: "os.PathLike[str] | str", prefix: str = "", dpi: int = 110,
+             names: Optional[Iterable[str]] = None) -> List[str]:
+    """Writes every figure as folder/<prefix><name>.png; returns the paths."""
+    folder = os.fspath(folder)
+    os.makedirs(folder, exist_ok=True)
+    paths = []
+    for name in (list(FIGURES) if names is None else list(names)):
+        fig = FIGURES[name](res)
+        path = os.path.join(folder, f"{prefix}{name}.png")
+        with matplotlib.rc_context(STYLE):
+            fig.savefig(path, dpi=dpi)
+        paths.append(path)
+    return paths
+
+
+# ---------------------------------------------------------------------------------------------
+# The seed's central claim, and the animation
+# ---------------------------------------------------------------------------------------------
+
+@_styled
+def compare_peak_input(results: Dict[str, Any], zoom: float = 5.0) -> Figure:
+    """max_i |tau_i|(t) of several runs (e.g. {"logcosh": r1, "quadratic": r2}): left the whole run
+    (log scale), right the first `zoom` seconds (linear), with each run's peak marked."""
+    fig = _figure((8.6, 3.6))
+    left, right = fig.subplots(1, 2, width_ratios=[1.6, 1])
+    palette = ["#1f4e9c", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00"]
+    for j, (name, res) in enumerate(results.items()):
+        _need(res, "tau")
+        peak = res.tau_norm.max(axis=1)
+        k = int(np.argmax(peak))
+        color = palette[j % len(palette)]
+        label = f"{name} (peak {peak[k]:.3g} N at {res.t[k]:.2g} s)"
+        left.plot(res.t, peak, color=color, lw=1.1, gid="peak_input", label=label)
+        window = res.t <= res.t[0] + zoom
+        right.plot(res.t[window], peak[window], color=color, lw=1.3, gid="peak_input_zoom")
+        for ax in (left, right):
+            ax.plot(res.t[k], peak[k], "v", color=color, ms=6, gid="peak")
+    left.set_yscale("log")
+    left.set_xlim(min(r.t[0] for r in results.values()), max(r.t[-1] for r in results.values()))
+    left.set_xlabel("time $t$ (s)")
+    left.set_ylabel(r"$\max_i |\tau_i|$ (N)")
+    left.set_title(r"Peak control input $\max_i |\tau_i(t)|$")
+    left.legend(loc="upper right")
+    right.set_xlim(0.0, zoom)
+    right.set_ylim(bottom=0.0)
+    right.set_xlabel("time $t$ (s)")
+    right.set_ylabel(r"$\max_i |\tau_i|$ (N)")
+    right.set_title(f"first {zoom:g} s")
+    return fig
+
+
+def animate(res, path: "os.PathLike[str] | str", fps: int = 15, every: Optional[int] = None,
+            dpi: int = 80, trail: float = 3.0, max_frames: int = 120) -> str:
+    """Writes a GIF (pillow) of the swarm and the moving region: one frame every `every` records
+    (default: at most `max_frames` frames), each agent with a `trail`-second tail. Returns the path."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    _need(res, "x")
+    sc, x, t = res.scenario, res.x, res.t
+    every = every or max(1, int(math.ceil(len(t) / max_frames)))
+    frames = list(range(0, len(t), every))
+    if frames[-1] != len(t) - 1:
+        frames.append(len(t) - 1)
+    three = sc.dim == 3
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(6.4, 4.2) if not three else (6.0, 5.0))
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(projection="3d") if three else fig.add_subplot()
+        # Fixed limits: everything the swarm and the region cover.
+        pts = [x.reshape(-1, sc.dim)]
+        for k in frames[:: max(1, len(frames) // 12)] + [frames[-1]]:
+            pts += [c[np.isfinite(c).all(axis=1)] for c in boundary(sc.region, t[k], sc.dim)]
+        pts = np.concatenate(pts)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = 0.04 * (hi - lo).max()
+        lo, hi = lo - pad, hi + pad
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_xlabel("$x$ (m)")
+        ax.set_ylabel("$y$ (m)")
+        if three:
+            ax.set_zlim(lo[2], hi[2])
+            ax.set_zlabel("$z$ (m)")
+            with contextlib.suppress(Exception):
+                ax.set_box_aspect(hi - lo)
+            ax.view_init(elev=24, azim=-62)
+            fig.subplots_adjust(left=0.02, right=0.95, bottom=0.05, top=0.93)
+        else:
+            ax.set_aspect("equal")
+            fig.tight_layout()
+        step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+        n_trail = max(1, int(round(trail / max(step, 1e-12))))
+        curves0 = boundary(sc.region, t[0], sc.dim)
+        region_lines = [ax.plot(*c.T, color=REGION_COLOR, lw=1.6 if not three else 0.6)[0] for c in curves0]
+        (trails,) = ax.plot(*([np.zeros(1)] * sc.dim), color=TRAJECTORY_COLOR, lw=0.7, alpha=0.6)
+        (robots,) = ax.plot(*x[0].T, "o", ms=4 if not three else 2.5, mfc=ROBOT_COLOR, mec="white", mew=0.3, ls="none")
+        title = ax.set_title("")
+
+        def set_data(line, pts):
+            if three:
+                line.set_data_3d(*pts.T)
+            else:
+                line.set_data(*pts.T)
+
+        def draw(k):
+            for line, curve in zip(region_lines, boundary(sc.region, t[k], sc.dim)):
+                set_data(line, curve)
+            seg = x[max(0, k - n_trail):k + 1]  # (L, N, n): all tails as one NaN-separated line
+            seg = np.concatenate([seg, np.full((1,) + seg.shape[1:], np.nan)]).transpose(1, 0, 2).reshape(-1, sc.dim)
+            set_data(trails, seg)
+            set_data(robots, x[k])
+            title.set_text(_title(res, f"$t = {t[k]:5.1f}$ s"))
+            return region_lines + [trails, robots, title]
+
+        anim = FuncAnimation(fig, draw, frames=frames, blit=False, cache_frame_data=False)
+        path = os.fspath(path)
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
+    return path

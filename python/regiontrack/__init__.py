@@ -16,11 +16,12 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    # matplotlib is imported only when plotting is asked for.
+    # matplotlib is imported only when plotting is asked for. (`from . import plot` here would
+    # ask this very function for `plot` again.)
+    import importlib
+
     if name == "plot":
-        from . import plot
-        return plot
-    if name == "sweep":
-        from ._sweep import sweep
-        return sweep
+        return importlib.import_module(".plot", __name__)
+    if name in ("sweep", "convergence_time"):
+        return getattr(importlib.import_module("._sweep", __name__), name)
     raise AttributeError(f"module 'regiontrack' has no attribute {name!r}")

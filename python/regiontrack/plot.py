@@ -327,7 +327,7 @@ def trajectories(res, times: Optional[Sequence[float]] = None) -> Figure:
         ax.set_ylabel("$y$ (m)")
         fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=4, frameon=False)
     else:
-        fig = _figure((7.2, 5.6))
+        fig = _figure((7.6, 4.8))
         ax = fig.add_subplot(projection="3d")
         for i in range(sc.n_agents):
             ax.plot(x[:, i, 0], x[:, i, 1], x[:, i, 2], color=TRAJECTORY_COLOR, lw=0.4, alpha=0.5, gid="agent",
@@ -335,17 +335,22 @@ def trajectories(res, times: Optional[Sequence[float]] = None) -> Figure:
         for c, k in zip(shades, idx):
             for j, curve in enumerate(boundary(sc.region, res.t[k], 3)):
                 ax.plot(curve[:, 0], curve[:, 1], curve[:, 2], color=c, lw=0.6, alpha=0.8, gid="boundary",
-                        label=f"$t = {res.t[k]:g}$ s" if j == 0 else None)
+                        label=f"region at $t = {res.t[k]:g}$ s" if j == 0 else None)
             ax.plot(x[k, :, 0], x[k, :, 1], x[k, :, 2], "o", ms=2.2, mfc=ROBOT_COLOR, mec="none", gid="robots",
                     label="robots" if k == idx[-1] else None)
         ax.set_xlabel("$x$ (m)")
         ax.set_ylabel("$y$ (m)")
         ax.set_zlabel("$z$ (m)")
+        from matplotlib.ticker import MaxNLocator
+
         lo, hi = np.nanmin(x, axis=(0, 1)), np.nanmax(x, axis=(0, 1))
-        with contextlib.suppress(Exception):
-            ax.set_box_aspect(np.maximum(hi - lo, 1e-9))
-        ax.view_init(elev=24, azim=-62)
-        ax.legend(loc="upper left", fontsize=8)
+        span = np.maximum(hi - lo, 1e-9)
+        with contextlib.suppress(Exception):  # true proportions, but no axis thinner than 1/3 of the longest
+            ax.set_box_aspect(np.maximum(span, span.max() / 3.0), zoom=1.05)
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            axis.set_major_locator(MaxNLocator(5))
+        ax.view_init(elev=22, azim=-60)
+        ax.legend(loc="upper left", fontsize=8, ncol=3)
     ax.set_title(_title(res, "Trajectories and the time-varying region"))
     return fig
 
@@ -389,13 +394,20 @@ def tau(res) -> Figure:
     fig = _figure((6.4, 1.9 * n + 0.9))
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     colors = _agent_colors(res.tau.shape[1])
+    peak = res.tau_norm.max(axis=1)
+    typical = float(np.median(peak)) if peak.size else 0.0
+    # A spike far above the rest (the quadratic potential's initial phase) would flatten every other
+    # detail on a linear axis: switch to symlog, linear within the typical input.
+    symlog = typical > 0 and peak.max() > 30.0 * typical
     for c, ax in enumerate(axes):
         _per_agent_lines(ax, res.t, res.tau[:, :, c], colors)
         _mark_knots(ax, res)
         ax.set_ylabel(rf"$\tau_{{i,{'xyz'[c]}}}$ (N)")
+        if symlog:
+            ax.set_yscale("symlog", linthresh=10.0 ** math.ceil(math.log10(max(3.0 * typical, 1e-9))))
     axes[-1].set_xlim(res.t[0], res.t[-1])
     axes[-1].set_xlabel("time $t$ (s)")
-    axes[0].set_title(_title(res, r"Control inputs $\tau_i$"))
+    axes[0].set_title(_title(res, r"Control inputs $\tau_i$" + (" (symlog axes)" if symlog else "")))
     _agent_colorbar(fig, list(axes), res.tau.shape[1])
     return fig
 
@@ -588,34 +600,36 @@ def save_all(res, folder: "os.PathLike[str] | str", prefix: str = "", dpi: int =
 # ---------------------------------------------------------------------------------------------
 
 @_styled
-def compare_peak_input(results: Dict[str, Any], zoom: float = 5.0) -> Figure:
-    """max_i |tau_i|(t) of several runs (e.g. {"logcosh": r1, "quadratic": r2}): left the whole run
-    (log scale), right the first `zoom` seconds (linear), with each run's peak marked."""
+def compare_peak_input(results: Dict[str, Any]) -> Figure:
+    """The seed's central claim: left, max_i |tau_i|(t) of several runs (e.g. {"logcosh": r1,
+    "quadratic": r2}) on a log scale with each run's peak marked; right, the peaks side by side."""
     fig = _figure((8.6, 3.6))
-    left, right = fig.subplots(1, 2, width_ratios=[1.6, 1])
+    left, right = fig.subplots(1, 2, width_ratios=[2.2, 1])
     palette = ["#1f4e9c", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00"]
+    label_y = r"$\mathrm{max}_i\,|\tau_i|$ (N)"
+    peaks = []
     for j, (name, res) in enumerate(results.items()):
         _need(res, "tau")
         peak = res.tau_norm.max(axis=1)
         k = int(np.argmax(peak))
+        peaks.append(peak[k])
         color = palette[j % len(palette)]
-        label = f"{name} (peak {peak[k]:.3g} N at {res.t[k]:.2g} s)"
-        left.plot(res.t, peak, color=color, lw=1.1, gid="peak_input", label=label)
-        window = res.t <= res.t[0] + zoom
-        right.plot(res.t[window], peak[window], color=color, lw=1.3, gid="peak_input_zoom")
-        for ax in (left, right):
-            ax.plot(res.t[k], peak[k], "v", color=color, ms=6, gid="peak")
+        left.plot(res.t, peak, color=color, lw=1.0, gid="peak_input", label=f"{name} (peak at {res.t[k]:.2g} s)")
+        left.plot(res.t[k], peak[k], "v", color=color, ms=6, gid="peak")
+        bar = right.bar(j, peak[k], color=color, width=0.65, gid="peak_bar")
+        right.bar_label(bar, labels=[f"{peak[k]:.3g} N"], padding=2, fontsize=8.5)
     left.set_yscale("log")
     left.set_xlim(min(r.t[0] for r in results.values()), max(r.t[-1] for r in results.values()))
     left.set_xlabel("time $t$ (s)")
-    left.set_ylabel(r"$\max_i |\tau_i|$ (N)")
-    left.set_title(r"Peak control input $\max_i |\tau_i(t)|$")
+    left.set_ylabel(label_y)
+    left.set_title(r"Largest control input over the swarm")
     left.legend(loc="upper right")
-    right.set_xlim(0.0, zoom)
-    right.set_ylim(bottom=0.0)
-    right.set_xlabel("time $t$ (s)")
-    right.set_ylabel(r"$\max_i |\tau_i|$ (N)")
-    right.set_title(f"first {zoom:g} s")
+    right.set_yscale("log")
+    right.set_ylim(0.5 * min(peaks), 3.0 * max(peaks))
+    right.set_xticks(range(len(peaks)), [n.replace(", ", ",\n") for n in results], fontsize=8.5)
+    right.grid(False, axis="x")
+    right.set_ylabel("peak " + label_y)
+    right.set_title("Peak over the run")
     return fig
 
 

@@ -70,7 +70,7 @@ fn count(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<usize> {
 
 /// The shapes argument: (kind, parameters) pairs, every parameter checked by [`real`].
 fn shape_specs(shapes: &Bound<'_, PyAny>) -> PyResult<Vec<(String, Vec<f64>)>> {
-    let items: Vec<(String, Vec<Bound<'_, PyAny>>)> = shapes.extract().map_err(|e| {
+    let items: Vec<(String, Vec<Bound<'_, PyAny>>)> = shapes.extract().map_err(|e: PyErr| {
         if e.is_instance_of::<PyTypeError>(shapes.py()) {
             PyTypeError::new_err(format!("shapes: expected a sequence of (kind, parameters) pairs, got {e}"))
         } else {
@@ -114,8 +114,21 @@ fn states<const D: usize>(
     beta_hat: &PyReadonlyArrayDyn<'_, f64>,
     delta: &PyReadonlyArrayDyn<'_, f64>,
 ) -> crate::Result<Vec<AgentState<D>>> {
-    let x = vectors::<D>(&values("x", x, &[Some(n), Some(D)])?);
-    let v = vectors::<D>(&values("v", v, &[Some(n), Some(D)])?);
+    states_named::<D>(["x", "v"], n, x, v, theta_hat, beta_hat, delta)
+}
+
+/// [`states`] with the names the position and velocity arrays have in the caller's signature.
+fn states_named<const D: usize>(
+    names: [&str; 2],
+    n: usize,
+    x: &PyReadonlyArrayDyn<'_, f64>,
+    v: &PyReadonlyArrayDyn<'_, f64>,
+    theta_hat: &PyReadonlyArrayDyn<'_, f64>,
+    beta_hat: &PyReadonlyArrayDyn<'_, f64>,
+    delta: &PyReadonlyArrayDyn<'_, f64>,
+) -> crate::Result<Vec<AgentState<D>>> {
+    let x = vectors::<D>(&values(names[0], x, &[Some(n), Some(D)])?);
+    let v = vectors::<D>(&values(names[1], v, &[Some(n), Some(D)])?);
     let theta = vectors::<2>(&values("theta_hat", theta_hat, &[Some(n), Some(2)])?);
     let beta = values("beta_hat", beta_hat, &[Some(n)])?;
     let delta = values("delta", delta, &[Some(n)])?;
@@ -184,7 +197,7 @@ fn build<const D: usize>(spec: &Spec<'_>, n: usize) -> crate::Result<Simulation<
         .map(|r| PlantParams { mass: r[6], damping: r[7], disturbance_amplitude: r[8], disturbance_frequency: r[9] })
         .collect();
     let closed_loop = ClosedLoop::new(region, RegionPotential::from_name(&spec.potential)?, collision, gains, plant)?;
-    let initial = states::<D>(n, &spec.positions, &spec.velocities, &spec.theta_hat, &spec.beta_hat, &spec.delta)?;
+    let initial = states_named::<D>(["positions", "velocities"], n, &spec.positions, &spec.velocities, &spec.theta_hat, &spec.beta_hat, &spec.delta)?;
     Simulation::new(closed_loop, initial)
 }
 

@@ -150,9 +150,6 @@ impl<const D: usize> ClosedLoop<D> {
         keep: impl Fn(usize, &AgentTerms<D>) -> T + Sync,
     ) -> Result<()> {
         debug_assert_eq!(state.len(), out.len());
-        if let Some(i) = state.iter().position(|a| !a.is_finite()) {
-            return Err(Error::NonFinite { what: "state", agent: i, time: t });
-        }
         let frame = self.region.motion.frame(t);
         self.prepare(ws, &frame, state);
         let ws = &*ws;
@@ -176,6 +173,8 @@ impl<const D: usize> ClosedLoop<D> {
     }
 
     /// The controller (3) for agent i. Needs `prepare` to have run for this (t, state).
+    /// Inlined into each caller, so that terms a caller does not keep are not computed.
+    #[inline(always)]
     fn agent_terms(
         &self,
         ws: &Workspace<D>,
@@ -187,6 +186,9 @@ impl<const D: usize> ClosedLoop<D> {
         let gains = &self.gains[i];
         let plant_params = &self.plant[i];
         let agent = &state[i];
+        if !agent.is_finite() {
+            return Err(Error::NonFinite { what: "state", agent: i, time: t });
+        }
         let (position, position_rate) = (ws.transformed[i], ws.transformed_rate[i]);
 
         let mut region = RegionTerms::zero();
@@ -261,7 +263,7 @@ impl<const D: usize> ClosedLoop<D> {
             beta_hat: gains.k_beta * s_norm,
             delta: -gains.k_delta * agent.delta,
         };
-        if !rate.is_finite() || !tau.iter().all(|c| c.is_finite()) {
+        if !rate.is_finite() {
             return Err(Error::NonFinite { what: "control input", agent: i, time: t });
         }
         Ok(AgentTerms {

@@ -11,13 +11,13 @@ pub enum Error {
     /// Two agents came to or inside the minimum distance in T-space, where the collision potential
     /// is singular.
     #[error(
-        "collision at t = {time}: agents {first} and {second} are {distance} apart in T-space, \
-         at or inside min_distance = {min_distance}; a smaller dt or gentler gains may help"
+        "collision at t = {time:?}: agents {first} and {second} are {distance:?} apart in T-space, \
+         at or inside min_distance = {min_distance:?}; a smaller dt or gentler gains may help"
     )]
     Collision { first: usize, second: usize, time: f64, distance: f64, min_distance: f64 },
 
     /// A state or a term became NaN or infinite (a diverging run).
-    #[error("non-finite {what} of agent {agent} at t = {time}; a smaller dt or gentler gains may help")]
+    #[error("non-finite {what} of agent {agent} at t = {time:?}; a smaller dt or gentler gains may help")]
     NonFinite { what: &'static str, agent: usize, time: f64 },
 
     /// A run was stopped from outside (Ctrl-C) between chunks of steps.
@@ -40,7 +40,7 @@ pub fn check_finite(name: &str, value: f64) -> Result<f64> {
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(Error::invalid(name, "a finite number", value))
+        Err(Error::invalid(name, "a finite number", number(value)))
     }
 }
 
@@ -49,7 +49,7 @@ pub fn check_positive(name: &str, value: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 {
         Ok(value)
     } else {
-        Err(Error::invalid(name, "a finite number > 0", value))
+        Err(Error::invalid(name, "a finite number > 0", number(value)))
     }
 }
 
@@ -58,6 +58,11 @@ pub fn check_non_negative(name: &str, value: f64) -> Result<f64> {
     if value.is_finite() && value >= 0.0 {
         Ok(value)
     } else {
-        Err(Error::invalid(name, "a finite number >= 0", value))
+        Err(Error::invalid(name, "a finite number >= 0", number(value)))
     }
+}
+
+/// A number as an error message shows it: short (1e308, not 309 digits), and exact (it round-trips).
+pub fn number(value: f64) -> String {
+    format!("{value:?}")
 }

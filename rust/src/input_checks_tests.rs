@@ -260,3 +260,13 @@ fn simulation_rejects_empty_and_mismatched_swarms() {
     nan.delta = f64::NAN;
     assert_named(&Simulation::new(make(2), vec![agent(0.0), nan]).unwrap_err());
 }
+
+#[test]
+fn keyframes_sample_at_non_finite_times_without_panicking() {
+    let kf = Keyframes::new("kf", vec![0.0, 1.0, 2.0], vec![0.0, 1.0, 4.0], 1).unwrap();
+    let (mut value, mut rate) = ([0.0], [0.0]);
+    for t in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -0.0, 5e-324, f64::MAX] {
+        kf.sample(t, &mut value, &mut rate);
+        assert!(value[0].is_finite() && rate[0].is_finite(), "t = {t}");
+    }
+}

@@ -47,10 +47,18 @@ impl<const D: usize> Rk4<D> {
         closed_loop.rates(ws, t_next, &self.stage, k4)?;
 
         let (k1, k2, k3, k4) = (&*k1, &*k2, &*k3, &*k4);
-        self.stage.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, out)| {
-            *out = state[i].rk4_combined(dt, [&k1[i], &k2[i], &k3[i], &k4[i]]);
-        });
-        if let Some(agent) = self.stage.iter().position(|a| !a.is_finite()) {
+        let finite = self
+            .stage
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(1024)
+            .map(|(i, out)| {
+                *out = state[i].rk4_combined(dt, [&k1[i], &k2[i], &k3[i], &k4[i]]);
+                out.is_finite()
+            })
+            .reduce(|| true, |a, b| a & b);
+        if !finite {
+            let agent = self.stage.iter().position(|a| !a.is_finite()).unwrap_or(0);
             return Err(Error::NonFinite { what: "state", agent, time: t_next });
         }
         std::mem::swap(state, &mut self.stage);

@@ -75,7 +75,8 @@ impl Keyframes {
     /// Writes the value and the right-continuous rate at `t` into `value` and `rate` (length `width`).
     pub fn sample(&self, t: f64, value: &mut [f64], rate: &mut [f64]) {
         let last = self.times.len() - 1;
-        if t < self.times[0] || t >= self.times[last] {
+        // `!(t >= first)` also sends a NaN t here instead of to an out-of-range segment index.
+        if !(t >= self.times[0]) || t >= self.times[last] {
             let k = if t < self.times[0] { 0 } else { last };
             value.copy_from_slice(self.row(k));
             rate.iter_mut().for_each(|r| *r = 0.0);

@@ -60,7 +60,8 @@ impl<const D: usize> Shape<D> {
     pub fn halfspace(normal: SVector<f64, D>, offset: f64) -> Result<Self> {
         check_vector("Halfspace.normal", &normal)?;
         check_finite("Halfspace.offset", offset)?;
-        if normal.norm() == 0.0 {
+        // Not norm(): it underflows to 0 for a tiny but non-zero normal such as (1e-200, 0).
+        if normal.iter().all(|&c| c == 0.0) {
             return Err(Error::invalid("Halfspace.normal", "a non-zero vector", "the zero vector"));
         }
         Ok(Shape::Halfspace { normal, offset })

@@ -44,9 +44,15 @@ impl<const D: usize> AgentState<D> {
         }
     }
 
+    #[inline]
     pub fn is_finite(&self) -> bool {
-        self.x.iter().chain(self.v.iter()).chain(self.theta_hat.iter()).all(|c| c.is_finite())
-            && self.beta_hat.is_finite()
-            && self.delta.is_finite()
+        // Indexing without short-circuits compiles to a few branch-free compares; nalgebra's
+        // iterators cost several times more here, on the hot path.
+        let mut finite = self.beta_hat.is_finite() & self.delta.is_finite();
+        finite &= self.theta_hat[0].is_finite() & self.theta_hat[1].is_finite();
+        for k in 0..D {
+            finite &= self.x[k].is_finite() & self.v[k].is_finite();
+        }
+        finite
     }
 }

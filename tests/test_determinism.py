@@ -1,0 +1,75 @@
+"""The same scenario gives bitwise the same result on every run, in one piece or several, and for
+every thread count (each agent sums over its neighbours in one fixed order)."""
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+
+import regiontrack as rt
+
+
+def assert_identical(a, b):
+    assert a.arrays().keys() == b.arrays().keys()
+    for name, x in a.arrays().items():
+        assert np.array_equal(x, getattr(b, name)), name
+    assert a == b
+
+
+def test_repeated_runs_are_bitwise_identical():
+    sc = rt.scenarios.paper_2d()
+    assert_identical(rt.simulate(sc, 0.5, 0.01), rt.simulate(sc, 0.5, 0.01))
+    sim = rt.Simulation(sc)
+    first = sim.run(0.5, 0.01)
+    sim.reset()
+    assert_identical(first, sim.run(0.5, 0.01))
+
+
+def test_a_run_in_pieces_equals_a_run_in_one():
+    sc = rt.scenarios.paper_3d()
+    whole = rt.simulate(sc, 0.2, 0.01)
+    sim = rt.Simulation(sc)
+    sim.run(0.07, 0.01)
+    sim.run(0.13, 0.01)
+    assert_identical(whole, sim.run(0.2, 0.01))
+
+
+def test_a_pickled_simulation_continues_identically():
+    import pickle
+
+    sc = rt.scenarios.paper_2d()
+    whole = rt.Simulation(sc)
+    whole.run(0.2, 0.01)
+    sim = rt.Simulation(sc)
+    sim.run(0.1, 0.01)
+    copy = pickle.loads(pickle.dumps(sim))
+    copy.run(0.2, 0.01)
+    for name, a in whole.state().items():
+        assert np.array_equal(a, copy.state()[name]), name
+
+
+CHILD = textwrap.dedent("""
+    import sys
+    import regiontrack as rt
+    out = sys.argv[1]
+    rt.simulate(rt.scenarios.swarm(5000), 0.2, 0.01, record_every=4).save(out + "-2d.npz")
+    rt.simulate(rt.scenarios.swarm(4000, dim=3), 0.1, 0.01, record_every=5).save(out + "-3d.npz")
+""")
+
+
+def run_with_threads(threads, out):
+    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+    subprocess.run([sys.executable, "-c", CHILD, str(out)], env=env, check=True, timeout=120)
+
+
+def test_results_do_not_depend_on_the_thread_count(tmp_path):
+    run_with_threads(1, tmp_path / "one")
+    run_with_threads(2, tmp_path / "two")
+    for dim in ("2d", "3d"):
+        one, two = rt.load(tmp_path / f"one-{dim}.npz"), rt.load(tmp_path / f"two-{dim}.npz")
+        assert one.complete and two.complete
+        assert_identical(one, two)
+    # ... and on the thread count of this process (whatever it is).
+    here = rt.simulate(rt.scenarios.swarm(5000), 0.2, 0.01, record_every=4)
+    assert_identical(here, rt.load(tmp_path / "one-2d.npz"))

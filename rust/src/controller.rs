@@ -11,6 +11,10 @@ use crate::state::AgentState;
 use crate::neighbours::NeighbourList;
 use nalgebra::{SVector, Vector2};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Agents per parallel task.
+pub const AGENT_CHUNK: usize = 512;
 
 /// Per-agent controller gains.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,15 +77,13 @@ pub struct Workspace<const D: usize> {
     pub transformed: Vec<SVector<f64, D>>,
     /// T_i' = A' dx_i + A dx_i'
     pub transformed_rate: Vec<SVector<f64, D>>,
-    /// x_i, contiguous for the neighbour list's displacement check
-    pub positions: Vec<SVector<f64, D>>,
     pub neighbours: NeighbourList<D>,
 }
 
 impl<const D: usize> Workspace<D> {
     /// `skin`: the Verlet skin of the neighbour list, in T-space.
     pub fn new(skin: f64) -> Self {
-        Self { transformed: vec![], transformed_rate: vec![], positions: vec![], neighbours: NeighbourList::new(skin) }
+        Self { transformed: vec![], transformed_rate: vec![], neighbours: NeighbourList::new(skin) }
     }
 }
 
@@ -98,16 +100,21 @@ impl<const D: usize> ClosedLoop<D> {
         if gains.len() != plant.len() {
             return Err(Error::invalid("mass", format!("{} values, one per agent", gains.len()), plant.len()));
         }
+        // The names are formatted only for an error: a million agents are checked here.
+        let at = |check: fn(&str, f64) -> Result<f64>, name: &str, i: usize, value: f64| match check("", value) {
+            Ok(_) => Ok(()),
+            Err(_) => check(&format!("{name}[{i}]"), value).map(|_| ()),
+        };
         for (i, g) in gains.iter().enumerate() {
             for (name, value) in [("k_g", g.k_g), ("k_s", g.k_s), ("k_theta", g.k_theta), ("k_beta", g.k_beta), ("k_delta", g.k_delta), ("alpha", g.alpha)] {
-                check_non_negative(&format!("{name}[{i}]"), value)?;
+                at(check_non_negative, name, i, value)?;
             }
         }
         for (i, p) in plant.iter().enumerate() {
-            check_positive(&format!("mass[{i}]"), p.mass)?;
-            check_non_negative(&format!("damping[{i}]"), p.damping)?;
-            check_finite(&format!("disturbance_amplitude[{i}]"), p.disturbance_amplitude)?;
-            check_finite(&format!("disturbance_frequency[{i}]"), p.disturbance_frequency)?;
+            at(check_positive, "mass", i, p.mass)?;
+            at(check_non_negative, "damping", i, p.damping)?;
+            at(check_finite, "disturbance_amplitude", i, p.disturbance_amplitude)?;
+            at(check_finite, "disturbance_frequency", i, p.disturbance_frequency)?;
         }
         Ok(Self { region, potential, collision, gains, plant })
     }
@@ -124,17 +131,16 @@ impl<const D: usize> ClosedLoop<D> {
     fn prepare(&self, ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>]) {
         ws.transformed.resize(state.len(), SVector::zeros());
         ws.transformed_rate.resize(state.len(), SVector::zeros());
-        ws.positions.resize(state.len(), SVector::zeros());
-        (ws.transformed.par_iter_mut(), ws.transformed_rate.par_iter_mut(), ws.positions.par_iter_mut(), state.par_iter())
+        (ws.transformed.par_chunks_mut(AGENT_CHUNK), ws.transformed_rate.par_chunks_mut(AGENT_CHUNK), state.par_chunks(AGENT_CHUNK))
             .into_par_iter()
-            .with_min_len(1024)
-            .for_each(|(t, t_rate, x, agent)| {
-                let dx = agent.x - frame.center;
-                *t = frame.a * dx;
-                *t_rate = frame.a_rate * dx + frame.a * (agent.v - frame.center_rate);
-                *x = agent.x;
+            .for_each(|(t, t_rate, agents)| {
+                for ((t, t_rate), agent) in t.iter_mut().zip(t_rate.iter_mut()).zip(agents) {
+                    let dx = agent.x - frame.center;
+                    *t = frame.a * dx;
+                    *t_rate = frame.a_rate * dx + frame.a * (agent.v - frame.center_rate);
+                }
             });
-        ws.neighbours.update(&ws.positions, &ws.transformed, &frame.a, &frame.a_inv, self.collision.sensing_range);
+        ws.neighbours.update(&ws.transformed, &frame.a, &frame.a_inv, self.collision.sensing_range);
     }
 
     /// Evaluates every agent at (t, state) and stores `keep(i, terms)` in `out[i]`.
@@ -153,18 +159,25 @@ impl<const D: usize> ClosedLoop<D> {
         let frame = self.region.motion.frame(t);
         self.prepare(ws, &frame, state);
         let ws = &*ws;
-        let outcome = out
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(256)
-            .try_for_each(|(i, slot)| self.agent_terms(ws, &frame, t, state, i).map(|terms| *slot = keep(i, &terms)));
-        if outcome.is_err() {
-            // Which agent a parallel search stops at varies; report the first one, always.
+        // Fixed chunks with a plain loop inside: rayon's per-item plumbing costs as much as a
+        // short agent's maths. A failure only raises a flag; the error is found again below.
+        let failed = AtomicBool::new(false);
+        out.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, chunk)| {
+            for (k, slot) in chunk.iter_mut().enumerate() {
+                let i = c * AGENT_CHUNK + k;
+                match self.agent_terms(ws, &frame, t, state, i) {
+                    Ok(terms) => *slot = keep(i, &terms),
+                    Err(_) => failed.store(true, Ordering::Relaxed),
+                }
+            }
+        });
+        if failed.into_inner() {
+            // Report the lowest-numbered failing agent, whichever thread saw a failure first.
             for i in 0..state.len() {
                 self.agent_terms(ws, &frame, t, state, i)?;
             }
         }
-        outcome
+        Ok(())
     }
 
     /// The closed-loop time derivative of every agent's state.

@@ -1,6 +1,6 @@
 //! One classical RK4 step of the whole closed-loop state.
 
-use crate::controller::{ClosedLoop, Workspace};
+use crate::controller::{ClosedLoop, Workspace, AGENT_CHUNK};
 use crate::error::{Error, Result};
 use crate::state::AgentState;
 use rayon::prelude::*;
@@ -47,14 +47,15 @@ impl<const D: usize> Rk4<D> {
         closed_loop.rates(ws, t_next, &self.stage, k4)?;
 
         let (k1, k2, k3, k4) = (&*k1, &*k2, &*k3, &*k4);
-        let finite = self
-            .stage
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(1024)
-            .map(|(i, out)| {
-                *out = state[i].rk4_combined(dt, [&k1[i], &k2[i], &k3[i], &k4[i]]);
-                out.is_finite()
+        let finite = (self.stage.par_chunks_mut(AGENT_CHUNK), state.par_chunks(AGENT_CHUNK), k1.par_chunks(AGENT_CHUNK), k2.par_chunks(AGENT_CHUNK), k3.par_chunks(AGENT_CHUNK), k4.par_chunks(AGENT_CHUNK))
+            .into_par_iter()
+            .map(|(out, y, k1, k2, k3, k4)| {
+                let mut finite = true;
+                for i in 0..out.len() {
+                    out[i] = y[i].rk4_combined(dt, [&k1[i], &k2[i], &k3[i], &k4[i]]);
+                    finite &= out[i].is_finite();
+                }
+                finite
             })
             .reduce(|| true, |a, b| a & b);
         if !finite {
@@ -67,8 +68,9 @@ impl<const D: usize> Rk4<D> {
 }
 
 fn advance_into<const D: usize>(out: &mut [AgentState<D>], from: &[AgentState<D>], h: f64, rate: &[AgentState<D>]) {
-    out.par_iter_mut()
-        .zip(from.par_iter().zip(rate.par_iter()))
-        .with_min_len(1024)
-        .for_each(|(o, (y, k))| *o = y.advanced(h, k));
+    (out.par_chunks_mut(AGENT_CHUNK), from.par_chunks(AGENT_CHUNK), rate.par_chunks(AGENT_CHUNK)).into_par_iter().for_each(|(o, y, k)| {
+        for i in 0..o.len() {
+            o[i] = y[i].advanced(h, &k[i]);
+        }
+    });
 }

@@ -1,23 +1,27 @@
 //! Neighbour search in T-space: parry's BVH broadphase over the agents' boxes, its self-overlap
 //! traversal, then an exact distance test, kept as a Verlet list with a skin.
 //!
-//! The list holds every pair closer than the cutoff c = R + skin in T-space when it was built, at
-//! positions x_ref under the transformation A_ref. A pair left out had |A_ref d_ref| >= c; now
-//! T_i - T_j = A d with |d - d_ref| <= 2 m, m the largest displacement in x since the build, so
+//! The list holds every pair closer than the cutoff c = R + skin when it was built, at T_ref under
+//! the transformation A_ref. It stays valid while no pair left out can have come within R. For any
+//! matrix M, T_i - T_j = M (T_ref,i - T_ref,j) + (e_i - e_j) with e_i = T_i - M T_ref,i, so a pair
+//! left out (|T_ref,i - T_ref,j| >= c) has
 //!
 //! ```text
-//! |A d| >= sigma_min(A A_ref^-1) c - 2 |A| m
-//!       >= c / (1 + |A_ref A^-1 - I|_F) - 2 sqrt(|A|_1 |A|_inf) m,
+//! |T_i - T_j| >= sigma_min(M) c - |e_i - e_j| >= sigma_min(M) c - diag(box around all e_i),
 //! ```
 //!
-//! the second line with norms that need no decomposition and are tight when A has changed little.
-//! While that bound is >= R no pair outside the list can interact, and the exact q < R^2 test on the
-//! listed pairs finds exactly the pairs a fresh search would. Bounding through A A_ref^-1 rather than
-//! through T displacements matters: a stretching region moves far agents fast in T-space while their
-//! distances to their neighbours change slowly.
+//! and the list is kept while that bound is >= R for M = I (agents that ride along with the region
+//! keep their T) or for M = A A_ref^-1 (agents that stay put in x while the region moves:
+//! e_i = A (dx_i - dx_ref,i)), with sigma_min(M) >= 1 / (1 + |A_ref A^-1 - I|_F). Taking the box
+//! diagonal rather than twice the largest |e_i| lets a common drift of the whole swarm cancel, as it
+//! does in every pair's separation. The exact q < R^2 test on the listed pairs then finds exactly the
+//! pairs a fresh search would.
 
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
+
+/// Agents per parallel task of the validity check.
+const CHECK_CHUNK: usize = 4096;
 
 /// A Verlet neighbour list in compressed-row form: agent i's candidates are
 /// `neighbours[offsets[i]..offsets[i+1]]`, sorted ascending, and the relation is symmetric.
@@ -25,10 +29,11 @@ use rayon::prelude::*;
 pub struct NeighbourList<const D: usize> {
     skin: f64,
     cutoff: f64,
-    /// x at the last build
+    /// T at the last build
     reference: Vec<SVector<f64, D>>,
-    /// A at the last build
+    /// A and A^-1 at the last build
     reference_a: SMatrix<f64, D, D>,
+    reference_a_inv: SMatrix<f64, D, D>,
     offsets: Vec<u32>,
     neighbours: Vec<u32>,
     pairs: Vec<(u32, u32)>,
@@ -43,6 +48,7 @@ impl<const D: usize> NeighbourList<D> {
             cutoff: 0.0,
             reference: vec![],
             reference_a: SMatrix::identity(),
+            reference_a_inv: SMatrix::identity(),
             offsets: vec![0],
             neighbours: vec![],
             pairs: vec![],
@@ -66,52 +72,44 @@ impl<const D: usize> NeighbourList<D> {
         self.neighbours.len() / 2
     }
 
-    /// Makes the list valid for agents at `positions` (x) whose transformed positions are
-    /// `transformed` = A (x - x_o), for interaction `range`; rebuilds only when the bound in the module
-    /// doc fails. Returns whether it rebuilt.
-    pub fn update(
-        &mut self,
-        positions: &[SVector<f64, D>],
-        transformed: &[SVector<f64, D>],
-        a: &SMatrix<f64, D, D>,
-        a_inv: &SMatrix<f64, D, D>,
-        range: f64,
-    ) -> bool {
+    /// Makes the list valid for agents at `transformed` = A (x - x_o) for interaction `range`,
+    /// rebuilding only when the bound in the module doc fails. Returns whether it rebuilt.
+    pub fn update(&mut self, transformed: &[SVector<f64, D>], a: &SMatrix<f64, D, D>, a_inv: &SMatrix<f64, D, D>, range: f64) -> bool {
         let cutoff = range + self.skin;
-        if self.still_valid(positions, a_inv, a, range, cutoff) {
+        if self.still_valid(transformed, a, a_inv, range, cutoff) {
             return false;
         }
         self.rebuild(transformed, cutoff);
         self.reference.clear();
-        self.reference.extend_from_slice(positions);
+        self.reference.extend_from_slice(transformed);
         self.reference_a = *a;
+        self.reference_a_inv = *a_inv;
         true
     }
 
-    fn still_valid(
-        &self,
-        positions: &[SVector<f64, D>],
-        a_inv: &SMatrix<f64, D, D>,
-        a: &SMatrix<f64, D, D>,
-        range: f64,
-        cutoff: f64,
-    ) -> bool {
-        if self.reference.len() != positions.len() || self.cutoff != cutoff {
+    fn still_valid(&self, transformed: &[SVector<f64, D>], a: &SMatrix<f64, D, D>, a_inv: &SMatrix<f64, D, D>, range: f64, cutoff: f64) -> bool {
+        if self.reference.len() != transformed.len() || self.cutoff != cutoff {
             return false;
         }
+        let frame_change = a * self.reference_a_inv;
         let shrink = 1.0 / (1.0 + (self.reference_a * a_inv - SMatrix::<f64, D, D>::identity()).norm());
-        let (col_sums, row_sums) = (a.abs().row_sum().max(), a.abs().column_sum().max());
-        let stretch = (col_sums * row_sums).sqrt();
-        // max is exact in any order, so the decision does not depend on the thread count.
-        let moved = positions
-            .par_iter()
-            .zip(self.reference.par_iter())
-            .with_min_len(4096)
-            .map(|(p, r)| (p - r).norm_squared())
-            .reduce(|| 0.0, f64::max)
-            .sqrt();
+        // Boxes around e_i for M = I and M = A A_ref^-1; min and max are exact in any order, so the
+        // decision does not depend on the thread count. (A NaN T is caught as a non-finite state
+        // before any pair is looked at.)
+        let empty = || (Bounds::<D>::empty(), Bounds::<D>::empty());
+        let (riding, staying) = (transformed.par_chunks(CHECK_CHUNK), self.reference.par_chunks(CHECK_CHUNK))
+            .into_par_iter()
+            .map(|(t, t_ref)| {
+                let (mut riding, mut staying) = empty();
+                for (t, t_ref) in t.iter().zip(t_ref) {
+                    riding.grow(&(t - t_ref));
+                    staying.grow(&(t - frame_change * t_ref));
+                }
+                (riding, staying)
+            })
+            .reduce(empty, |(r1, s1), (r2, s2)| (r1.merged(&r2), s1.merged(&s2)));
         // Written so that a NaN anywhere means "rebuild".
-        shrink * cutoff - 2.0 * stretch * moved >= range
+        cutoff - riding.diagonal() >= range || shrink * cutoff - staying.diagonal() >= range
     }
 
     fn rebuild(&mut self, points: &[SVector<f64, D>], cutoff: f64) {
@@ -149,6 +147,45 @@ impl<const D: usize> NeighbourList<D> {
         }
         rows.par_iter_mut().with_min_len(1024).for_each(|row| row.sort_unstable());
         self.builds += 1;
+    }
+}
+
+/// An axis-aligned box, grown point by point.
+#[derive(Debug, Clone, Copy)]
+struct Bounds<const D: usize> {
+    min: SVector<f64, D>,
+    max: SVector<f64, D>,
+}
+
+impl<const D: usize> Bounds<D> {
+    fn empty() -> Self {
+        Self { min: SVector::repeat(f64::INFINITY), max: SVector::repeat(f64::NEG_INFINITY) }
+    }
+
+    #[inline]
+    fn grow(&mut self, p: &SVector<f64, D>) {
+        for k in 0..D {
+            self.min[k] = self.min[k].min(p[k]);
+            self.max[k] = self.max[k].max(p[k]);
+        }
+    }
+
+    fn merged(mut self, other: &Self) -> Self {
+        for k in 0..D {
+            self.min[k] = self.min[k].min(other.min[k]);
+            self.max[k] = self.max[k].max(other.max[k]);
+        }
+        self
+    }
+
+    /// Length of the diagonal: an upper bound on the distance between any two points inside.
+    fn diagonal(&self) -> f64 {
+        let mut d2 = 0.0;
+        for k in 0..D {
+            let side = self.max[k] - self.min[k];
+            d2 += side * side;
+        }
+        d2.sqrt()
     }
 }
 
@@ -256,7 +293,7 @@ mod tests {
             let a = Matrix3::from_diagonal(&Vector3::new(1.0 / (1.0 + s / 60.0), 1.0 / (1.0 - s / 150.0), 1.0));
             let a_inv = a.try_inverse().unwrap();
             let t: Vec<_> = points.iter().map(|p| a * p).collect();
-            list.update(&points, &t, &a, &a_inv, 1.0);
+            list.update(&t, &a, &a_inv, 1.0);
             assert_eq!(listed_in_range(&list, &t, 1.0), brute(&t, 1.0), "step {step}");
         }
         assert!(list.builds() > 1 && list.builds() < 40, "{} builds", list.builds());
@@ -269,7 +306,7 @@ mod tests {
         for step in 0..100 {
             let a = Matrix3::from_diagonal(&Vector3::new(1.0 / (1.0 + step as f64 * 1e-3), 1.0, 1.0));
             let t: Vec<_> = points.iter().map(|p| a * p).collect();
-            list.update(&points, &t, &a, &a.try_inverse().unwrap(), 1.0);
+            list.update(&t, &a, &a.try_inverse().unwrap(), 1.0);
             assert_eq!(listed_in_range(&list, &t, 1.0), brute(&t, 1.0));
         }
         // sigma_min falls 0.1 % a step: the 0.3 skin lasts many steps.

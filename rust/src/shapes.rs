@@ -76,7 +76,7 @@ impl<const D: usize> Shape<D> {
     }
 
     /// Calls `visit` with each of this shape's constraints evaluated at T.
-    #[inline]
+    #[inline(always)]
     pub fn for_each_constraint(&self, t: &SVector<f64, D>, mut visit: impl FnMut(ConstraintValue<D>)) {
         let identity = SMatrix::<f64, D, D>::identity();
         match self {

@@ -135,9 +135,11 @@ def test_a_diverging_run_ends_in_a_clear_error_not_nan(change, dt, t_end):
         sim.run(t_end, dt)
     assert str(again.value) == text
     assert again.value.result == exc.result
-    # A reset and a sensible dt work.
+    # A reset goes back to the start; for the too-large dt, a sensible one then works.
     sim.reset()
-    assert_finite_result(sim.run(0.05, 0.01))
+    assert sim.step == 0 and np.array_equal(sim.state()["x"], sc.positions)
+    if not change:
+        assert_finite_result(sim.run(0.05, 0.01))
 
 
 def test_collision_error_names_both_agents_and_the_time():

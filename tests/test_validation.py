@@ -10,7 +10,7 @@ from regiontrack import _core
 from regiontrack._scenario import AGENT_PARAMETERS
 
 
-def raises(exc, name, fn, *args, **kwargs):
+def raises(exc, name, fn, /, *args, **kwargs):
     """fn(...) raises `exc` whose message starts with (or names) `name` and says expected/got."""
     with pytest.raises(exc, match=re.escape(name)) as info:
         fn(*args, **kwargs)
@@ -201,7 +201,8 @@ def sim():
     (dict(dt=np.inf), ValueError, "dt"),
     (dict(dt=None), TypeError, "dt"),
     (dict(dt=5e-324), ValueError, "t_end / dt"),  # t_end / dt overflows
-    (dict(dt=1e-13), ValueError, "t_end / dt"),   # too many steps
+    (dict(dt=1e-16), ValueError, "t_end / dt"),   # too many steps
+    (dict(dt=1e-12), ValueError, "record_every"),  # 5e10 records cannot fit in memory
     (dict(record_every=0), ValueError, "record_every"),
     (dict(record_every=-1), ValueError, "record_every"),
     (dict(record_every=2**70), ValueError, "record_every"),

@@ -110,7 +110,7 @@ class Motion:
             raise ValueError(f"Motion.scale: expected every scale > 0, got {self.scale.values.min()}")
         widths = {kf.width for kf in (self.center, self.scale) if kf is not None}
         if len(widths) > 1:
-            raise ValueError(f"Motion: center and scale must have the same dimension, got {sorted(widths)}")
+            raise ValueError(f"Motion: expected center and scale of one dimension, got dimensions {sorted(widths)}")
         self.dim: Optional[int] = widths.pop() if widths else None
 
     def resolved(self, n: int) -> "Motion":
@@ -273,7 +273,7 @@ class Region:
     def dim(self) -> Optional[int]:
         dims = {d for d in [s.dim() for s in self.shapes] + [self.motion.dim] if d is not None}
         if len(dims) > 1:
-            raise ValueError(f"Region: shapes and motion disagree on the dimension: {sorted(dims)}")
+            raise ValueError(f"Region: expected shapes and motion of one dimension, got dimensions {sorted(dims)}")
         return dims.pop() if dims else None
 
     def resolved(self, n: int) -> "Region":

@@ -270,6 +270,7 @@ class Simulation:
         all of x, v, tau, zeta, theta_hat, beta_hat, delta). On an error or Ctrl-C the exception carries
         `.result`, what was recorded up to the last good step."""
         t_end, dt, record_every, fields = _run_arguments(t_end, dt, record_every, record)
+        _check_recording_fits(self.scenario, t_end, dt, record_every, fields)
         self._core.start(t_end, dt, record_every, fields)
         self._dt = dt
         total = self._core.total_steps
@@ -327,6 +328,30 @@ def _run_arguments(t_end: Any, dt: Any, record_every: Any, record: Any):
     if not steps <= MAX_STEPS:
         raise ValueError(f"t_end / dt: expected at most {MAX_STEPS:.0e} steps, got {steps:.3g} (t_end = {t_end}, dt = {dt})")
     return t_end, dt, record_every, fields
+
+
+def _physical_memory() -> Optional[int]:
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def _check_recording_fits(scenario: Scenario, t_end: float, dt: float, record_every: int, fields) -> None:
+    """A run whose recording could never fit in this machine's memory is refused up front: the
+    allocation failing mid-run would abort the process, losing everything."""
+    memory = _physical_memory()
+    if memory is None:
+        return
+    n, d = scenario.n_agents, scenario.dim
+    width = {"x": d, "v": d, "tau": d, "zeta": d, "theta_hat": 2, "beta_hat": 1, "delta": 1}
+    records = round(t_end / dt) // record_every + 2
+    needed = records * 8 * (6 + n * sum(width[f] for f in fields))
+    if needed > memory:
+        raise ValueError(
+            f"record_every: expected a recording that fits in memory ({memory / 1e9:.3g} GB), got {records:.3g} "
+            f"records of {n} agents needing {needed / 1e9:.3g} GB; record fewer steps (a larger record_every) or "
+            f"fewer fields (record=...)")
 
 
 def _validate_time(t: Any) -> float:

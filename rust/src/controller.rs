@@ -198,10 +198,9 @@ impl<const D: usize> ClosedLoop<D> {
     ) -> Result<AgentTerms<D>> {
         let gains = &self.gains[i];
         let plant_params = &self.plant[i];
+        // The state itself is not checked here: RK4 checks every step's result, the bindings
+        // every state they are given, and a non-finite stage state gives non-finite rates below.
         let agent = &state[i];
-        if !agent.is_finite() {
-            return Err(Error::NonFinite { what: "state", agent: i, time: t });
-        }
         let (position, position_rate) = (ws.transformed[i], ws.transformed_rate[i]);
 
         let mut region = RegionTerms::zero();

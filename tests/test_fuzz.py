@@ -19,6 +19,13 @@ ALLOWED = (ValueError, TypeError, rt.SimulationError)
 WILD_FLOATS = [math.nan, -math.nan, math.inf, -math.inf, 1e308, -1e308, 1.7976931348623157e308, -0.0, 0.0,
                5e-324, -5e-324, 2.2250738585072014e-308, 1e-300, 1e154, 1e-154]
 wild_float = st.one_of(st.sampled_from(WILD_FLOATS), st.floats(allow_nan=True, allow_infinity=True), st.floats(-5, 5))
+sane_float = st.floats(-3, 3)
+
+
+def mostly(good, bad, odds=4):
+    """`good` about odds times as often as `bad`."""
+    return st.integers(0, odds).flatmap(lambda k: bad if k == 0 else good)
+
 odd_value = st.one_of(
     st.none(), st.booleans(), st.text(max_size=3), st.complex_numbers(max_magnitude=10), st.integers(-10**400, 10**400),
     st.just([1.0, [2.0]]), st.just(object()), st.just(np.array([1, None], dtype=object)), st.just(b"1"),
@@ -28,14 +35,15 @@ odd_value = st.one_of(
 def arrays_of(shape):
     """Arrays of the given shape, usually valid floats, sometimes wild ones or another dtype."""
     size = int(np.prod(shape))
-    floats = st.lists(st.one_of(st.floats(-3, 3), wild_float), min_size=size, max_size=size)
-    return st.one_of(
-        floats.map(lambda v: np.array(v, dtype=float).reshape(shape)),
+    floats = st.lists(mostly(sane_float, wild_float, odds=2 * size), min_size=size, max_size=size)
+    as_array = floats.map(lambda v: np.array(v, dtype=float).reshape(shape))
+    other = st.one_of(
         floats.map(lambda v: np.array(v, dtype=float).reshape(shape).tolist()),
         st.just(np.zeros(shape, dtype=bool)), st.just(np.zeros(shape, dtype=complex)),
         st.just(np.zeros(shape, dtype=np.float32)), st.just(np.zeros(shape, dtype=object)),
         st.just(np.zeros(shape, dtype=np.int64)),
     )
+    return mostly(as_array, other)
 
 
 any_shape = st.lists(st.integers(0, 4), min_size=0, max_size=3).map(tuple)
@@ -78,8 +86,8 @@ PARAMETERS = ["k_g", "k_p", "sensing_range", "min_distance", "k_s", "k_theta", "
 
 
 @FUZZ
-@given(name=st.sampled_from(PARAMETERS), value=st.one_of(wild_float, odd_value, any_array),
-       dim=st.sampled_from([2, 3]), dt=st.one_of(st.sampled_from([0.01, 0.05]), wild_float))
+@given(name=st.sampled_from(PARAMETERS), value=st.one_of(wild_float, st.floats(0, 5), st.floats(0, 5), odd_value, any_array),
+       dim=st.sampled_from([2, 3]), dt=mostly(st.sampled_from([0.01, 0.05]), wild_float))
 def test_scenario_parameters_and_simulate(name, value, dim, dt):
     sc = outcome(small_scenario, dim=dim, **{name: value})
     if isinstance(sc, BaseException):
@@ -141,18 +149,18 @@ def core_kwargs(n=3):
 ARRAY_ARGS = {"positions": (3, 2), "velocities": (3, 2), "agent_params": (3, 10), "theta_hat": (3, 2),
               "beta_hat": (3,), "delta": (3,)}
 core_value = {
-    **{k: st.one_of(arrays_of(s), any_array) for k, s in ARRAY_ARGS.items()},
+    **{k: mostly(arrays_of(s), any_array) for k, s in ARRAY_ARGS.items()},
     "potential": st.one_of(st.sampled_from(["logcosh", "quadratic", "", "LOGCOSH"]), odd_value),
     "shapes": st.one_of(
         st.lists(st.tuples(st.sampled_from(["ball", "ellipsoid", "ring", "halfspace", "x"]),
                            st.lists(st.one_of(wild_float, st.floats(-3, 3)), max_size=5)), max_size=3),
         odd_value),
-    "center": st.one_of(st.tuples(any_array, any_array), st.tuples(arrays_of((2,)), arrays_of((2, 2))), odd_value),
+    "center": mostly(st.tuples(arrays_of((2,)), arrays_of((2, 2))), st.one_of(st.tuples(any_array, any_array), odd_value)),
     "scale": st.one_of(st.tuples(arrays_of((1,)), arrays_of((1, 2))), st.tuples(any_array, any_array), odd_value),
     "angle": st.one_of(st.tuples(arrays_of((2,)), arrays_of((2,))), st.tuples(any_array, any_array), odd_value),
-    "k_p": st.one_of(wild_float, odd_value),
-    "sensing_range": st.one_of(wild_float, odd_value),
-    "min_distance": st.one_of(wild_float, odd_value),
+    "k_p": mostly(wild_float, odd_value),
+    "sensing_range": mostly(wild_float, odd_value),
+    "min_distance": mostly(wild_float, odd_value),
 }
 
 
@@ -171,33 +179,47 @@ def test_core_constructor(data, names):
         assert not any(np.isnan(a).any() for k, a in rec.items() if k in ("x", "tau", "t"))
 
 
+METHOD_ARGS = {
+    "t": st.one_of(wild_float, odd_value),
+    "x": st.one_of(arrays_of((3, 2)), any_array), "v": st.one_of(arrays_of((3, 2)), any_array),
+    "theta_hat": st.one_of(arrays_of((3, 2)), any_array), "beta_hat": st.one_of(arrays_of((3,)), any_array),
+    "delta": st.one_of(arrays_of((3,)), any_array),
+    "t_end": st.one_of(wild_float, odd_value), "dt": st.one_of(wild_float, odd_value),
+    "record_every": st.one_of(st.integers(-3, 2**70), odd_value), "fields": st.one_of(st.lists(st.text(max_size=3)), odd_value),
+    "steps": st.one_of(st.integers(-3, 2**70), odd_value), "restore_step": st.one_of(st.integers(-3, 2**70), odd_value),
+}
+
+
 @FUZZ
-@given(t=st.one_of(wild_float, odd_value), x=st.one_of(arrays_of((3, 2)), any_array),
-       v=st.one_of(arrays_of((3, 2)), any_array), theta=st.one_of(arrays_of((3, 2)), any_array),
-       beta=st.one_of(arrays_of((3,)), any_array), delta=st.one_of(arrays_of((3,)), any_array),
-       start=st.tuples(st.one_of(wild_float, odd_value), st.one_of(wild_float, odd_value),
-                       st.one_of(st.integers(-2, 3), odd_value), st.one_of(st.just(["x"]), odd_value)),
-       steps=st.one_of(st.integers(-3, 20), odd_value), restore_step=st.one_of(st.integers(-1, 2**65), odd_value))
-def test_core_methods(t, x, v, theta, beta, delta, start, steps, restore_step):
+@given(data=st.data(), broken=st.sets(st.sampled_from(sorted(METHOD_ARGS)), max_size=2))
+def test_core_methods(data, broken):
+    """Every method of the core with one or two arguments broken and the rest valid."""
     core = _core.Core(**core_kwargs())
-    outcome(core.evaluate, t, x, v, theta, beta, delta)
-    outcome(core.lyapunov, t, x, v, theta, beta, delta)
-    t_end, dt, record_every, fields = start
-    if isinstance(t_end, float) and isinstance(dt, float) and math.isfinite(t_end) and dt > 0:
-        assume(t_end / dt <= 200)
-    if not isinstance(outcome(core.start, t_end, dt, record_every, fields), BaseException):
-        outcome(core.advance, steps)
-    outcome(core.restore, dt, restore_step, x, v, theta, beta, delta)
-    outcome(core.state)
-    outcome(core.recording)
-    if core.finished or core.total_steps is None:
-        return
-    outcome(core.advance, 5)
+    a = dict(t=0.01, **core.state(), t_end=0.05, dt=0.01, record_every=1, fields=["x", "tau"], steps=10, restore_step=5)
+    for name in sorted(broken):
+        a[name] = data.draw(METHOD_ARGS[name], label=name)
+    if isinstance(a["t_end"], float) and isinstance(a["dt"], float) and math.isfinite(a["t_end"]) and a["dt"] > 0:
+        assume(a["t_end"] / a["dt"] <= 200)
+    state = [a[k] for k in ("x", "v", "theta_hat", "beta_hat", "delta")]
+    for terms in (outcome(core.evaluate, a["t"], *state), outcome(core.lyapunov, a["t"], *state)):
+        if isinstance(terms, dict):
+            assert all(np.isfinite(v).all() for v in terms.values())
+        elif isinstance(terms, float):
+            assert not math.isnan(terms)
+    if not isinstance(outcome(core.start, a["t_end"], a["dt"], a["record_every"], a["fields"]), BaseException):
+        outcome(core.advance, a["steps"])
+    outcome(core.restore, a["dt"], a["restore_step"], *state)
+    assert all(np.isfinite(v).all() for v in core.state().values())
+    rec = core.recording()
+    assert not any(np.isnan(v).any() for k, v in rec.items() if k in ("x", "tau", "t"))
+    if core.total_steps is not None and not core.finished:
+        outcome(core.advance, 5)
 
 
 @FUZZ
-@given(t_end=st.one_of(wild_float, odd_value, st.floats(0, 0.1)), dt=st.one_of(wild_float, odd_value, st.floats(1e-3, 0.1)),
-       record_every=st.one_of(st.integers(-3, 2**70), odd_value),
+@given(t_end=mostly(st.floats(0, 0.1), st.one_of(wild_float, odd_value)),
+       dt=mostly(st.floats(1e-3, 0.1), st.one_of(wild_float, odd_value)),
+       record_every=mostly(st.integers(-3, 5), st.one_of(st.integers(-3, 2**70), odd_value)),
        record=st.one_of(st.none(), st.lists(st.sampled_from([*rt.FIELDS, "q"]), max_size=3), odd_value))
 def test_run_arguments(t_end, dt, record_every, record):
     if isinstance(t_end, float) and isinstance(dt, float) and math.isfinite(t_end) and dt > 0:

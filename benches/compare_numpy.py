@@ -7,7 +7,7 @@ Both run the same `rt.scenarios.swarm(n)` scenario from its initial state.
     python benches/compare_numpy.py            # the full table (N up to 1e6, a few minutes)
     python benches/compare_numpy.py --quick    # N = 2e4 only
 
-Prints agent-steps per second of each, their ratio, the cost per agent-step of regiontrack from
+Each number is the best of --repeats interleaved runs. Prints agent-steps per second of each, their ratio, the cost per agent-step of regiontrack from
 N = 2e4 to 1e6 (2-D and 3-D), and the peak memory of a 1e6-agent 2-D run that records only the final
 state, measured in a fresh subprocess.
 """
@@ -62,17 +62,18 @@ def regiontrack_rate(sc, steps: int) -> float:
 
 PEAK_MEMORY_CHILD = r"""
 import resource, sys
-import regiontrack as rt
-sc = rt.scenarios.swarm({n})
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-res = rt.simulate(sc, {steps} * 0.01, 0.01, record_every=10**9, record=("x",))
+import numpy, regiontrack as rt
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # the interpreter and the imports
+sim = rt.Simulation(rt.scenarios.swarm({n}))
+res = sim.run({steps} * 0.01, 0.01, record_every=10**9, record=("x",))
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(base, peak)
 """
 
 
 def peak_memory(n: int, steps: int):
-    """(peak RSS of the run above the scenario's own, in bytes per agent; whole-process peak, MiB)."""
+    """(peak RSS above the interpreter and its imports, in bytes per agent: the scenario, its
+    simulation and the run; whole-process peak, MiB)."""
     out = subprocess.run([sys.executable, "-c", PEAK_MEMORY_CHILD.format(n=n, steps=steps)],
                          check=True, capture_output=True, text=True).stdout.split()
     base, peak = (int(v) * 1024 for v in out)  # ru_maxrss is in KiB on Linux
@@ -82,13 +83,17 @@ def peak_memory(n: int, steps: int):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="only the N = 2e4 comparison")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats; the best of each is kept")
     args = parser.parse_args()
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"numpy {np.__version__}, RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'all cores')}")
     n = 20_000
     sc = rt.scenarios.swarm(n, dim=2)
-    ours, theirs = regiontrack_rate(sc, 50), numpy_rate(sc, 5)
+    # Interleaved repeats, best of each: a shared machine's noise only ever slows a run down.
+    ours, theirs = 0.0, 0.0
+    for _ in range(args.repeats):
+        ours, theirs = max(ours, regiontrack_rate(sc, 50)), max(theirs, numpy_rate(sc, 5))
     print(f"\nN = {n}, 2-D, RK4 dt = {DT}")
     print(f"  regiontrack     {ours:12.4g} agent-steps/s")
     print(f"  NumPy+cKDTree   {theirs:12.4g} agent-steps/s")
@@ -101,13 +106,14 @@ def main() -> None:
     for dim in (2, 3):
         first = None
         for n, steps in ((20_000, 50), (320_000, 10), (1_000_000, 5)):
-            rate = regiontrack_rate(rt.scenarios.swarm(n, dim=dim), steps)
+            sc = rt.scenarios.swarm(n, dim=dim)
+            rate = max(regiontrack_rate(sc, steps) for _ in range(args.repeats))
             first = first or rate
             print(f"  {dim:>3} {n:>9} {steps:>5} {rate:14.4g} {1e9 / rate:14.1f} {first / rate:9.2f}")
 
     per_agent, total = peak_memory(1_000_000, 5)
-    print(f"\npeak memory, N = 1e6, 2-D, recording only the final x: {per_agent:.0f} B/agent above the "
-          f"scenario itself ({total:.0f} MiB for the whole process)")
+    print(f"\npeak memory, N = 1e6, 2-D, recording only the final x: {per_agent:.0f} B/agent for scenario, "
+          f"simulation and run ({total:.0f} MiB for the whole process, interpreter included)")
 
 
 if __name__ == "__main__":

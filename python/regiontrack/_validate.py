@@ -86,7 +86,8 @@ def per_agent(name: str, value: Any, n: int, *, minimum: Optional[float] = None,
     except (ValueError, TypeError, OverflowError) as exc:  # ragged nested sequences
         raise ValueError(f"{name}: expected a number or an array of shape ({n},), got a ragged or invalid sequence") from exc
     if nd == 0 and not isinstance(value, (str, bytes)):
-        return np.full(n, scalar(name, value, minimum=minimum, strict=strict))
+        # A read-only broadcast view: a million agents sharing one gain cost 8 bytes, not 8 MB.
+        return np.broadcast_to(np.float64(scalar(name, value, minimum=minimum, strict=strict)), (n,))
     array = float_array(name, value, (n,))
     if minimum is not None:
         bad = array <= minimum if strict else array < minimum

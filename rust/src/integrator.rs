@@ -5,21 +5,23 @@ use crate::error::{Error, Result};
 use crate::state::AgentState;
 use rayon::prelude::*;
 
-/// The four stage rates and the stage state, kept between steps so a step allocates nothing.
+/// The stage rate, the running sum k1 + 2 k2 + 2 k3 and the stage state, kept between steps so a
+/// step allocates nothing. Three buffers rather than five: at a million agents each is 64 MB.
 #[derive(Debug, Clone, Default)]
 pub struct Rk4<const D: usize> {
-    rates: [Vec<AgentState<D>>; 4],
+    rate: Vec<AgentState<D>>,
+    sum: Vec<AgentState<D>>,
     stage: Vec<AgentState<D>>,
 }
 
 impl<const D: usize> Rk4<D> {
     pub fn new() -> Self {
-        Self { rates: Default::default(), stage: vec![] }
+        Self::default()
     }
 
     /// Advances `state` from t to `t_next` = t + dt with
     /// k1 = f(t, y), k2 = f(t + dt/2, y + dt/2 k1), k3 = f(t + dt/2, y + dt/2 k2), k4 = f(t_next, y + dt k3),
-    /// y <- y + dt/6 (k1 + 2 k2 + 2 k3 + k4). `t_next` is passed so that step k ends exactly at k dt.
+    /// y <- y + dt/6 (((k1 + 2 k2) + 2 k3) + k4). `t_next` is passed so that step k ends exactly at k dt.
     /// On error `state` is left as it was.
     pub fn step(
         &mut self,
@@ -30,29 +32,27 @@ impl<const D: usize> Rk4<D> {
         state: &mut Vec<AgentState<D>>,
     ) -> Result<()> {
         let n = state.len();
-        for r in self.rates.iter_mut() {
-            r.resize(n, AgentState::zero());
+        for buffer in [&mut self.rate, &mut self.sum, &mut self.stage] {
+            buffer.resize(n, AgentState::zero());
         }
-        self.stage.resize(n, AgentState::zero());
         let dt = t_next - t;
         let t_mid = t + 0.5 * dt;
-        let [k1, k2, k3, k4] = &mut self.rates;
 
-        closed_loop.rates(ws, t, state, k1)?;
-        advance_into(&mut self.stage, state, 0.5 * dt, k1);
-        closed_loop.rates(ws, t_mid, &self.stage, k2)?;
-        advance_into(&mut self.stage, state, 0.5 * dt, k2);
-        closed_loop.rates(ws, t_mid, &self.stage, k3)?;
-        advance_into(&mut self.stage, state, dt, k3);
-        closed_loop.rates(ws, t_next, &self.stage, k4)?;
+        closed_loop.rates(ws, t, state, &mut self.rate)?;
+        stage_and_sum(&mut self.stage, &mut self.sum, state, 0.5 * dt, &self.rate, None);
+        closed_loop.rates(ws, t_mid, &self.stage, &mut self.rate)?;
+        stage_and_sum(&mut self.stage, &mut self.sum, state, 0.5 * dt, &self.rate, Some(2.0));
+        closed_loop.rates(ws, t_mid, &self.stage, &mut self.rate)?;
+        stage_and_sum(&mut self.stage, &mut self.sum, state, dt, &self.rate, Some(2.0));
+        closed_loop.rates(ws, t_next, &self.stage, &mut self.rate)?;
 
-        let (k1, k2, k3, k4) = (&*k1, &*k2, &*k3, &*k4);
-        let finite = (self.stage.par_chunks_mut(AGENT_CHUNK), state.par_chunks(AGENT_CHUNK), k1.par_chunks(AGENT_CHUNK), k2.par_chunks(AGENT_CHUNK), k3.par_chunks(AGENT_CHUNK), k4.par_chunks(AGENT_CHUNK))
+        let w = dt / 6.0;
+        let finite = (self.stage.par_chunks_mut(AGENT_CHUNK), state.par_chunks(AGENT_CHUNK), self.sum.par_chunks(AGENT_CHUNK), self.rate.par_chunks(AGENT_CHUNK))
             .into_par_iter()
-            .map(|(out, y, k1, k2, k3, k4)| {
+            .map(|(out, y, sum, k4)| {
                 let mut finite = true;
                 for i in 0..out.len() {
-                    out[i] = y[i].rk4_combined(dt, [&k1[i], &k2[i], &k3[i], &k4[i]]);
+                    out[i] = y[i].advanced(w, &sum[i].advanced(1.0, &k4[i]));
                     finite &= out[i].is_finite();
                 }
                 finite
@@ -67,10 +67,24 @@ impl<const D: usize> Rk4<D> {
     }
 }
 
-fn advance_into<const D: usize>(out: &mut [AgentState<D>], from: &[AgentState<D>], h: f64, rate: &[AgentState<D>]) {
-    (out.par_chunks_mut(AGENT_CHUNK), from.par_chunks(AGENT_CHUNK), rate.par_chunks(AGENT_CHUNK)).into_par_iter().for_each(|(o, y, k)| {
-        for i in 0..o.len() {
-            o[i] = y[i].advanced(h, &k[i]);
-        }
-    });
+/// stage = y + h k, and sum = k (weight None) or sum + weight k.
+fn stage_and_sum<const D: usize>(
+    stage: &mut [AgentState<D>],
+    sum: &mut [AgentState<D>],
+    from: &[AgentState<D>],
+    h: f64,
+    rate: &[AgentState<D>],
+    weight: Option<f64>,
+) {
+    (stage.par_chunks_mut(AGENT_CHUNK), sum.par_chunks_mut(AGENT_CHUNK), from.par_chunks(AGENT_CHUNK), rate.par_chunks(AGENT_CHUNK))
+        .into_par_iter()
+        .for_each(|(stage, sum, y, k)| {
+            for i in 0..stage.len() {
+                stage[i] = y[i].advanced(h, &k[i]);
+                sum[i] = match weight {
+                    None => k[i],
+                    Some(w) => sum[i].advanced(w, &k[i]),
+                };
+            }
+        });
 }

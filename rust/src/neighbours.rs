@@ -36,7 +36,6 @@ pub struct NeighbourList<const D: usize> {
     reference_a_inv: SMatrix<f64, D, D>,
     offsets: Vec<u32>,
     neighbours: Vec<u32>,
-    pairs: Vec<(u32, u32)>,
     builds: usize,
 }
 
@@ -51,7 +50,6 @@ impl<const D: usize> NeighbourList<D> {
             reference_a_inv: SMatrix::identity(),
             offsets: vec![0],
             neighbours: vec![],
-            pairs: vec![],
             builds: 0,
         }
     }
@@ -114,14 +112,16 @@ impl<const D: usize> NeighbourList<D> {
 
     fn rebuild(&mut self, points: &[SVector<f64, D>], cutoff: f64) {
         self.cutoff = cutoff;
-        self.pairs.clear();
-        candidate_pairs(points, cutoff, &mut self.pairs);
+        // The pair list lives only while the rows are built: at a million agents it is the largest
+        // buffer here.
+        let mut pairs = Vec::new();
+        candidate_pairs(points, cutoff, &mut pairs);
 
         // Compressed rows, each sorted so that gathering over neighbours has one fixed order.
         let n = points.len();
         self.offsets.clear();
         self.offsets.resize(n + 1, 0);
-        for &(a, b) in &self.pairs {
+        for &(a, b) in &pairs {
             self.offsets[a as usize + 1] += 1;
             self.offsets[b as usize + 1] += 1;
         }
@@ -131,7 +131,7 @@ impl<const D: usize> NeighbourList<D> {
         self.neighbours.clear();
         self.neighbours.resize(self.offsets[n] as usize, 0);
         let mut fill: Vec<u32> = self.offsets[..n].to_vec();
-        for &(a, b) in &self.pairs {
+        for &(a, b) in &pairs {
             self.neighbours[fill[a as usize] as usize] = b;
             fill[a as usize] += 1;
             self.neighbours[fill[b as usize] as usize] = a;

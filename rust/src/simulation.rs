@@ -79,7 +79,9 @@ impl<const D: usize> Simulation<D> {
             ws,
             snapshots: vec![],
         };
-        if let Err(e) = sim.evaluate(0.0, &sim.initial.clone()) {
+        // Zero-sized outputs: the check keeps nothing, so it costs no memory per agent.
+        let mut nothing = vec![(); sim.initial.len()];
+        if let Err(e) = sim.closed_loop.evaluate_into(&mut sim.ws, 0.0, &sim.initial, &mut nothing, |_, _| ()) {
             return Err(match e {
                 Error::Collision { first, second, distance, min_distance, .. } => Error::invalid(
                     "positions",

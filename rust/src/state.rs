@@ -30,20 +30,6 @@ impl<const D: usize> AgentState<D> {
         }
     }
 
-    /// The RK4 combination self + h/6 (k1 + 2 k2 + 2 k3 + k4).
-    #[inline]
-    pub fn rk4_combined(&self, h: f64, k: [&Self; 4]) -> Self {
-        let w = h / 6.0;
-        let mix = |f: fn(&Self) -> f64| f(k[0]) + 2.0 * f(k[1]) + 2.0 * f(k[2]) + f(k[3]);
-        Self {
-            x: self.x + (k[0].x + 2.0 * k[1].x + 2.0 * k[2].x + k[3].x) * w,
-            v: self.v + (k[0].v + 2.0 * k[1].v + 2.0 * k[2].v + k[3].v) * w,
-            theta_hat: self.theta_hat + (k[0].theta_hat + 2.0 * k[1].theta_hat + 2.0 * k[2].theta_hat + k[3].theta_hat) * w,
-            beta_hat: self.beta_hat + mix(|s| s.beta_hat) * w,
-            delta: self.delta + mix(|s| s.delta) * w,
-        }
-    }
-
     #[inline]
     pub fn is_finite(&self) -> bool {
         // Indexing without short-circuits compiles to a few branch-free compares; nalgebra's

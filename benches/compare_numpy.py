@@ -60,14 +60,17 @@ def regiontrack_rate(sc, steps: int) -> float:
     return sc.n_agents * steps / (time.perf_counter() - began)
 
 
+# VmHWM, the peak resident size of this process's own memory: ru_maxrss would carry over the
+# parent's peak across fork and exec.
 PEAK_MEMORY_CHILD = r"""
-import resource, sys
 import numpy, regiontrack as rt
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # the interpreter and the imports
+def peak():
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
+base = peak()  # the interpreter and the imports
 sim = rt.Simulation(rt.scenarios.swarm({n}))
 res = sim.run({steps} * 0.01, 0.01, record_every=10**9, record=("x",))
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(base, peak)
+print(base, peak())
 """
 
 
@@ -76,7 +79,7 @@ def peak_memory(n: int, steps: int):
     simulation and the run; whole-process peak, MiB)."""
     out = subprocess.run([sys.executable, "-c", PEAK_MEMORY_CHILD.format(n=n, steps=steps)],
                          check=True, capture_output=True, text=True).stdout.split()
-    base, peak = (int(v) * 1024 for v in out)  # ru_maxrss is in KiB on Linux
+    base, peak = (int(v) * 1024 for v in out)  # VmHWM is in KiB
     return (peak - base) / n, peak / 2**20
 
 

@@ -68,7 +68,12 @@ def paper_3d() -> Scenario:
 def swarm(n: int, dim: int = 2, seed: int = 0) -> Scenario:
     """A large swarm for benchmarks: n agents on a jittered lattice of spacing 1.0 around
     (-4, 0[, 0]) in Ball(D), D = 0.75 n^(1/dim), k_g = 0.2 (4 / D)^2 (the seed's stiffness at any
-    size), the seed's motion and gains."""
+    size), the seed's motion and gains.
+
+    The region stretches at 1/15 per second, so robots far from its centre are asked for speeds up
+    to D / 20 m/s from rest; in 2-D above ~10^5 robots the outermost ones then need a smaller dt than
+    0.01 after the first ~0.1 s (they end in a CollisionError, not in NaN). 3-D swarms are compact
+    enough (D = 75 at 10^6)."""
     n = v.count("n", n)
     dim = v.count("dim", dim, minimum=2)
     if dim not in (2, 3):

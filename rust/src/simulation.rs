@@ -188,10 +188,11 @@ impl<const D: usize> Simulation<D> {
             }
         }
         self.plan = Some(plan);
-        if self.recording.len() == 0 || self.recording.last_step() != Some(self.step) {
-            if self.recording.len() == 0 || self.step % plan.record_every == 0 || self.step == plan.total_steps {
-                self.record()?;
-            }
+        // A new recording starts with the current state; a continued one records it only if it is a
+        // step the plan records and was not recorded before the run stopped.
+        let due = self.step % plan.record_every == 0 || self.step == plan.total_steps;
+        if self.recording.is_empty() || (due && self.recording.last_step() != Some(self.step)) {
+            self.record()?;
         }
         Ok(())
     }

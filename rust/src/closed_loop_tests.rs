@@ -169,3 +169,16 @@ fn a_collision_names_both_agents_and_leaves_the_state_at_the_last_good_step() {
     assert_eq!(last, sim.step_index());
     assert!(sim.state().iter().all(|a| a.is_finite()));
 }
+
+#[test]
+fn a_recording_that_cannot_fit_is_refused_before_the_run() {
+    let (closed_loop, state) = swarm::<2>(RegionPotential::LogCosh, 3, 1.1);
+    let mut sim = Simulation::new(closed_loop, state).unwrap();
+    // 1e12 steps of 9 agents, all recorded: far beyond any memory.
+    let err = sim.start(Plan::new(1.0e10, 0.01, 1, Fields::ALL).unwrap()).unwrap_err();
+    assert!(matches!(err, Error::InvalidArgument { ref name, .. } if name == "record_every"), "{err:?}");
+    assert_eq!(sim.step_index(), 0);
+    // A plan that fits still runs.
+    sim.run(Plan::new(0.05, 0.01, 1, Fields::ALL).unwrap()).unwrap();
+    assert_eq!(sim.recording().len(), 6);
+}

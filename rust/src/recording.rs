@@ -86,6 +86,42 @@ pub struct Recording<const D: usize> {
 }
 
 impl<const D: usize> Recording<D> {
+    /// Reserves room for `records` more recorded steps of `agents` agents, so that a plan whose
+    /// recording cannot fit is refused before it runs instead of aborting the process half-way.
+    pub fn reserve(&mut self, records: usize, agents: usize, fields: Fields) -> crate::Result<()> {
+        let per_agent = records.checked_mul(agents);
+        let refuse = || {
+            crate::Error::invalid(
+                "record_every",
+                "a recording that fits in memory (record less often, or fewer fields)",
+                format!("{records} records of {agents} agents"),
+            )
+        };
+        let per_agent = per_agent.ok_or_else(refuse)?;
+        fn room<T>(on: bool, v: &mut Vec<T>, n: usize) -> bool {
+            !on || v.try_reserve_exact(n).is_ok()
+        }
+        let fits = room(true, &mut self.t, records)
+            && room(true, &mut self.steps, records)
+            && room(true, &mut self.lyapunov, records)
+            && room(true, &mut self.min_distance, records)
+            && room(true, &mut self.inside_fraction, records)
+            && room(true, &mut self.max_violation, records)
+            && room(fields.x, &mut self.x, per_agent)
+            && room(fields.v, &mut self.v, per_agent)
+            && room(fields.tau, &mut self.tau, per_agent)
+            && room(fields.zeta, &mut self.zeta, per_agent)
+            && room(fields.theta_hat, &mut self.theta_hat, per_agent)
+            && room(fields.beta_hat, &mut self.beta_hat, per_agent)
+            && room(fields.delta, &mut self.delta, per_agent);
+        if fits {
+            Ok(())
+        } else {
+            *self = Recording::default();
+            Err(refuse())
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.t.len()
     }

@@ -187,6 +187,8 @@ impl<const D: usize> Simulation<D> {
                 self.recording = Recording::default();
             }
         }
+        let remaining = (plan.total_steps - self.step) / plan.record_every + 2;
+        self.recording.reserve(remaining, self.state.len(), plan.fields)?;
         self.plan = Some(plan);
         // A new recording starts with the current state; a continued one records it only if it is a
         // step the plan records and was not recorded before the run stopped.

@@ -8,6 +8,9 @@ from ._scenario import Ball, Ellipsoid, Halfspace, Keyframes, Motion, Region, Ri
 from ._simulation import FIELDS, Result, Simulation, Terms, load, simulate
 from . import scenarios
 
+# Tracebacks then read `regiontrack.CollisionError: ...`, where users catch them.
+SimulationError.__module__ = CollisionError.__module__ = __name__
+
 __all__ = [
     "Ball", "CollisionError", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion", "Region",
     "Result", "Ring", "Scenario", "Simulation", "SimulationError", "Terms", "__version__", "load",

@@ -207,8 +207,6 @@ class Simulation:
     def __init__(self, scenario: Scenario):
         if not isinstance(scenario, Scenario):
             raise TypeError(f"scenario: expected a regiontrack.Scenario, got {type(scenario).__name__}")
-        for name in ("mass_hat", "damping_hat", "beta_hat", "disturbance_amplitude", "disturbance_frequency"):
-            getattr(scenario, name)  # present on every Scenario; a clear AttributeError otherwise
         self.scenario = scenario
         self._core = _core_for(scenario)
         self._dt: Optional[float] = None

@@ -1,5 +1,6 @@
 """The Rust core against the independent NumPy reference (tests/reference.py)."""
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -69,7 +70,7 @@ def assert_close(actual, expected, rtol, what):
 @pytest.mark.parametrize("potential", ["logcosh", "quadratic"])
 @pytest.mark.parametrize("shapes", sorted(SHAPE_SETS))
 def test_evaluate_matches_reference_at_random_states(dim, potential, shapes):
-    rng = np.random.default_rng(hash((dim, potential, shapes)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{dim}-{potential}-{shapes}".encode()))  # stable across runs
     sc = heterogeneous_scenario(dim, potential, shapes, rng)
     sim = rt.Simulation(sc)
     checked_pairs = 0

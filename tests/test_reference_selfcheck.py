@@ -3,6 +3,8 @@ import math
 import os
 import sys
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -48,7 +50,7 @@ def _random_points(n, N, rng, spread=1.6):
 @pytest.mark.parametrize("potential", ["logcosh", "quadratic"])
 @pytest.mark.parametrize("shapes", list(SHAPE_SETS))
 def test_region_gradient_and_hessian(n, potential, shapes):
-    rng = np.random.default_rng(hash((n, potential, shapes)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(repr((n, potential, shapes)).encode()))  # stable across runs
     T = _random_points(n, 12, rng)
     sc = ref.make_scenario(T, SHAPE_SETS[shapes](n), potential=potential,
                            k_g=rng.uniform(0.1, 0.5, 12))

@@ -2,7 +2,8 @@
 //!
 //! The closed loop of `SPEC.md`, one module per concept: the region's [`motion`] and [`shapes`]
 //! ([`region`]), the [`potentials`], the [`neighbours`] search, the [`plant`], the [`controller`],
-//! the RK4 [`integrator`] and the [`simulation`] with its [`recording`]. Maths modules know nothing of
+//! the RK4 [`integrator`] over each agent's [`state`], and the [`simulation`] with its [`recording`];
+//! one [`error`] type throughout, and ready-made swarms in [`presets`]. Maths modules know nothing of
 //! Python; the bindings (feature `python`) only convert and validate.
 
 pub mod controller;

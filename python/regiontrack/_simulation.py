@@ -13,6 +13,7 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
+from ._progress import progress_bar
 from ._scenario import Scenario
 
 #: Per-agent fields a run can record; time and the diagnostics are always recorded.
@@ -272,7 +273,7 @@ class Simulation:
         self._core.start(t_end, dt, record_every, fields)
         self._dt = dt
         total = self._core.total_steps
-        bar = _progress_bar(total, self._core.step) if progress else None
+        bar = progress_bar(total, initial=self._core.step, unit="step", desc="regiontrack") if progress else None
         chunk = 1
         try:
             while not self._core.finished:
@@ -354,33 +355,6 @@ def _check_recording_fits(scenario: Scenario, t_end: float, dt: float, record_ev
 
 def _validate_time(t: Any) -> float:
     return v.scalar("t", t)
-
-
-class _PlainProgress:
-    """A minimal progress line on stderr for when tqdm is not installed."""
-
-    def __init__(self, total: int, initial: int):
-        import sys
-        self.total, self.done, self.stream, self.last = total, initial, sys.stderr, 0.0
-
-    def update(self, n: int) -> None:
-        self.done += n
-        now = time.perf_counter()
-        if now - self.last > 0.5 or self.done >= self.total:
-            self.last = now
-            self.stream.write(f"\rregiontrack: step {self.done}/{self.total} ({100.0 * self.done / max(self.total, 1):.0f}%)")
-            self.stream.flush()
-
-    def close(self) -> None:
-        self.stream.write("\n")
-
-
-def _progress_bar(total: int, initial: int):
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:
-        return _PlainProgress(total, initial)
-    return tqdm(total=total, initial=initial, unit="step", desc="regiontrack")
 
 
 def simulate(scenario: Scenario, t_end: float, dt: float, record_every: int = 1, progress: bool = False,

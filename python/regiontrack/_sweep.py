@@ -23,6 +23,8 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Seque
 
 import numpy as np
 
+from ._progress import progress_bar
+
 __all__ = ["sweep", "run_one", "convergence_time", "default_executor", "SUMMARY_FIELDS", "register_cli"]
 
 #: The per-agent fields `summary.summarize` reads; a sweep records only these unless told otherwise.
@@ -158,30 +160,6 @@ def default_executor(workers: Optional[int] = None) -> cf.ProcessPoolExecutor:
                                   initializer=_init_worker)
 
 
-class _PlainBar:
-    def __init__(self, total: int):
-        self.total, self.done, self.last = total, 0, 0.0
-
-    def update(self, n: int = 1) -> None:
-        self.done += n
-        now = time.perf_counter()
-        if now - self.last > 0.5 or self.done >= self.total:
-            self.last = now
-            sys.stderr.write(f"\rregiontrack sweep: {self.done}/{self.total} runs")
-            sys.stderr.flush()
-
-    def close(self) -> None:
-        sys.stderr.write("\n")
-
-
-def _bar(total: int):
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:
-        return _PlainBar(total)
-    return tqdm(total=total, unit="run", desc="regiontrack sweep")
-
-
 def sweep(scenarios: Iterable[Any], *, t_end: float, dt: float, record_every: int = 10,
           executor: Optional[cf.Executor] = None, metrics: Metrics = None, progress: bool = False,
           record: Sequence[str] = SUMMARY_FIELDS) -> List[Dict[str, Any]]:
@@ -227,7 +205,7 @@ def sweep(scenarios: Iterable[Any], *, t_end: float, dt: float, record_every: in
         executor = default_executor(min(os.cpu_count() or 1, len(items)))
 
     rows: List[Optional[Dict[str, Any]]] = [None] * len(items)
-    bar = _bar(len(items)) if progress else None
+    bar = progress_bar(len(items), unit="run", desc="regiontrack sweep") if progress else None
 
     def collect(i: int, future) -> None:
         try:

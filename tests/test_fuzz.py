@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import regiontrack as rt
+from regiontrack._simulation import core_arguments
 from regiontrack import _core
 
 FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
@@ -133,17 +134,7 @@ def test_shape_and_keyframe_constructors(kind, a, b):
 # --- the compiled core, bypassing every Python check -----------------------------------------------
 
 def core_kwargs(n=3):
-    sc = small_scenario(n)
-    m = sc.region.motion
-    return dict(
-        positions=sc.positions, velocities=sc.velocities, potential=sc.potential,
-        shapes=[(s.kind, s.parameters(sc.dim)) for s in sc.region.shapes],
-        center=(m.center.times, m.center.values), scale=(m.scale.times, m.scale.values),
-        angle=(m.angle.times, m.angle.values), k_p=sc.k_p, sensing_range=sc.sensing_range,
-        min_distance=sc.min_distance,
-        agent_params=np.column_stack([getattr(sc, k) for k in _core.AGENT_PARAM_NAMES]),
-        theta_hat=np.column_stack([sc.mass_hat, sc.damping_hat]), beta_hat=sc.beta_hat, delta=sc.delta,
-    )
+    return core_arguments(small_scenario(n))
 
 
 ARRAY_ARGS = {"positions": (3, 2), "velocities": (3, 2), "agent_params": (3, 10), "theta_hat": (3, 2),

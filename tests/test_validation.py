@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import regiontrack as rt
+from regiontrack._simulation import core_arguments
 from regiontrack import _core
 from regiontrack._scenario import AGENT_PARAMETERS
 
@@ -244,17 +245,7 @@ def test_continuing_with_another_dt_asks_for_reset():
 # --- the Rust checks, called directly (no Python validation in between) ------------------------
 
 def core_kwargs(sc=None):
-    sc = sc or scenario()
-    m = sc.region.motion
-    return dict(
-        positions=sc.positions, velocities=sc.velocities, potential=sc.potential,
-        shapes=[(s.kind, s.parameters(sc.dim)) for s in sc.region.shapes],
-        center=(m.center.times, m.center.values), scale=(m.scale.times, m.scale.values),
-        angle=(m.angle.times, m.angle.values), k_p=sc.k_p, sensing_range=sc.sensing_range,
-        min_distance=sc.min_distance,
-        agent_params=np.column_stack([getattr(sc, n) for n in _core.AGENT_PARAM_NAMES]),
-        theta_hat=np.column_stack([sc.mass_hat, sc.damping_hat]), beta_hat=sc.beta_hat, delta=sc.delta,
-    )
+    return core_arguments(sc or scenario())
 
 
 def params_with(column, value):

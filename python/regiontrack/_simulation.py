@@ -178,11 +178,13 @@ def _fsync_folder(folder: str) -> None:
         os.close(fd)
 
 
-def _core_for(scenario: Scenario) -> "_core.Core":
+def core_arguments(scenario: Scenario) -> Dict[str, Any]:
+    """The keyword arguments of `_core.Core` for a scenario (tests use them to reach the Rust checks
+    directly)."""
     sc = scenario
     motion = sc.region.motion
     params = np.column_stack([getattr(sc, name) for name in _core.AGENT_PARAM_NAMES])
-    return _core.Core(
+    return dict(
         positions=sc.positions,
         velocities=sc.velocities,
         potential=sc.potential,
@@ -198,6 +200,10 @@ def _core_for(scenario: Scenario) -> "_core.Core":
         beta_hat=sc.beta_hat,
         delta=sc.delta,
     )
+
+
+def _core_for(scenario: Scenario) -> "_core.Core":
+    return _core.Core(**core_arguments(scenario))
 
 
 class Simulation:

@@ -216,3 +216,70 @@ fn a_recording_that_cannot_fit_is_refused_before_the_run() {
     sim.run(Plan::new(0.05, 0.01, 1, Fields::ALL).unwrap()).unwrap();
     assert_eq!(sim.recording().len(), 6);
 }
+
+/// Runs `run` once on every CPU path this machine has and asserts that all give bitwise the same
+/// result as the scalar path (no other test changes the path).
+fn on_every_cpu_path<T: PartialEq + std::fmt::Debug>(run: impl Fn() -> T) {
+    use crate::lanes::{cpu_path, set_cpu_path, CpuPath};
+    let before = cpu_path();
+    let mut results = vec![];
+    for path in CpuPath::ALL.into_iter().filter(|p| p.available()) {
+        set_cpu_path(path).unwrap();
+        results.push((path, run()));
+    }
+    set_cpu_path(before).unwrap();
+    assert!(results.len() >= 2, "at least the scalar and the baseline lanes");
+    for (path, result) in &results[1..] {
+        assert_eq!(&results[0].1, result, "{path:?} differs from the scalar path");
+    }
+}
+
+/// The bits of every state value, so that -0.0 != 0.0 and NaN == NaN.
+fn bits<const D: usize>(states: &[AgentState<D>]) -> Vec<u64> {
+    crate::state::as_flat(states).iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn every_cpu_path_gives_bitwise_the_same_run() {
+    // 7^2 = 49 and 5^3 = 125 agents: whole blocks of lanes and a tail; a ring the swarm starts
+    // partly outside of (both potentials' region terms active), pairs in range, per-agent gains and
+    // plant, sigma-modifications on some agents (theta_hat(0) anchors) and not on others.
+    fn case<const D: usize>(potential: RegionPotential, side: usize) -> (Vec<u64>, Recording<D>, RunExtremes) {
+        let (closed_loop, state) = swarm_with::<D>(potential, side, 1.1, |gains, plant, shapes, _| {
+            *shapes = vec![Shape::ball(2.5, SVector::zeros()).unwrap()];
+            for (k, g) in gains.iter_mut().enumerate() {
+                // The quadratic potential's force grows with the distance outside: keep it gentle.
+                let scale = if potential == RegionPotential::Quadratic { 1e-3 } else { 1.0 };
+                g.k_g = scale * (0.01 + 0.001 * k as f64);
+                if k % 3 == 0 {
+                    (g.sigma_theta, g.sigma_beta, g.delta_min) = (0.01, 0.1, 1e-3);
+                }
+            }
+            plant.iter_mut().for_each(|p| p.mass = 1.0);
+        });
+        let outside = |sim: &Simulation<D>| {
+            let frame = sim.closed_loop().region().motion().frame(0.0);
+            let inside = |t: SVector<f64, D>| sim.closed_loop().region().shapes().iter().all(|s| s.contains(&t));
+            sim.state().iter().filter(|a| !inside(frame.a * (a.x - frame.center))).count()
+        };
+        let mut sim = Simulation::new(closed_loop, state).unwrap();
+        assert!(outside(&sim) > 0, "some agents start outside the region");
+        sim.run(Plan::new(0.3, 0.01, 5, Fields::ALL).unwrap()).unwrap();
+        (bits(sim.state()), sim.recording().clone(), sim.extremes())
+    }
+    on_every_cpu_path(|| case::<2>(RegionPotential::LogCosh, 7));
+    on_every_cpu_path(|| case::<2>(RegionPotential::Quadratic, 7));
+    on_every_cpu_path(|| case::<3>(RegionPotential::LogCosh, 5));
+}
+
+#[test]
+fn every_cpu_path_reports_the_same_collision() {
+    on_every_cpu_path(|| {
+        let (closed_loop, mut state) = swarm_with::<2>(RegionPotential::LogCosh, 5, 0.83, |_, _, _, k_p| *k_p = 0.0);
+        state[0].v = Vector2::new(3.0, 0.0);
+        state[1].v = Vector2::new(-3.0, 0.0);
+        let mut sim = Simulation::new(closed_loop, state).unwrap();
+        let err = sim.run(Plan::new(2.0, 0.01, 1, Fields::ALL).unwrap()).unwrap_err();
+        (format!("{err:?}"), bits(sim.state()), sim.step_index())
+    });
+}

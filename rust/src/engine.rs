@@ -6,7 +6,8 @@
 //! split into fixed chunks, so results are bitwise the same for any number of threads.
 
 use crate::error::{check_finite, check_non_negative, check_positive, Error, Result};
-use crate::law::{self, AgentInputs, AgentTerms, Gains, PairSums};
+use crate::lanes::{self, CpuPath, Lanes, Real};
+use crate::law::{self, AgentInputs, AgentTerms, Gains, LawInputs, PairSums};
 use crate::motion::Frame;
 use crate::neighbours::NeighbourList;
 use crate::plant::{self, PlantParams};
@@ -222,16 +223,22 @@ impl Extremes {
     /// Observes agent i's terms.
     #[inline(always)]
     pub fn observe<const D: usize>(&mut self, i: usize, terms: &AgentTerms<D>) {
-        let tau = terms.tau.norm();
+        // |tau| as sqrt(tau . tau), the lanes' way (nalgebra's norm is the same value).
+        let tau = lanes::dot(&terms.tau, &terms.tau).sqrt();
+        self.observe_norm(i, tau, (terms.nearest_squared, terms.nearest_index), terms.violation);
+    }
+
+    /// Observes agent i's |tau_i|, its nearest listed neighbour (q, j) and max_l f_l(T_i).
+    #[inline(always)]
+    fn observe_norm(&mut self, i: usize, tau: f64, (nearest_squared, j): (f64, usize), violation: f64) {
         if tau > self.peak_tau.0 {
             self.peak_tau = (tau, i);
         }
-        if terms.nearest_squared < self.closest_squared.0 {
-            let j = terms.nearest_index;
-            self.closest_squared = (terms.nearest_squared, (i.min(j), i.max(j)));
+        if nearest_squared < self.closest_squared.0 {
+            self.closest_squared = (nearest_squared, (i.min(j), i.max(j)));
         }
-        if terms.violation > self.worst_violation.0 {
-            self.worst_violation = (terms.violation, i);
+        if violation > self.worst_violation.0 {
+            self.worst_violation = (violation, i);
         }
     }
 
@@ -281,19 +288,27 @@ impl ChunkOutcome {
     }
 }
 
-/// The three per-agent buffers of an RK4 step: the running sum k1 + 2 k2 + 2 k3, the stage state and
-/// the finished step.
+/// Agents per block of the RK4 buffers: agent i is lane i % BLOCK of block i / BLOCK, so that W = BLOCK
+/// agents' values load and store as whole SIMD registers.
+pub const BLOCK: usize = 8;
+
+/// BLOCK agents' states, one per lane.
+pub type Block<const D: usize> = AgentState<D, Lanes<BLOCK>>;
+
+/// The two per-agent buffers of an RK4 step, in blocks of [`BLOCK`] agents: the running sum
+/// k1 + 2 k2 + 2 k3, and the stage state (the finished step after the last pass).
 #[derive(Debug, Clone, Default)]
 pub struct Rk4Buffers<const D: usize> {
-    sum: Vec<AgentState<D>>,
-    stage: Vec<AgentState<D>>,
+    sum: Vec<Block<D>>,
+    stage: Vec<Block<D>>,
 }
 
 impl<const D: usize> Rk4Buffers<D> {
     /// Reserves both buffers for `n` agents.
     pub fn reserve(&mut self, n: usize) -> Result<()> {
-        crate::error::reserve("the RK4 sum", &mut self.sum, n)?;
-        crate::error::reserve("the RK4 stage", &mut self.stage, n)
+        let blocks = n.div_ceil(BLOCK);
+        crate::error::reserve("the RK4 sum", &mut self.sum, blocks)?;
+        crate::error::reserve("the RK4 stage", &mut self.stage, blocks)
     }
 
     /// Bytes per agent.
@@ -311,6 +326,71 @@ enum StageUpdate {
     Mid { h: f64 },
     /// stage = y + w (sum + k) (the last stage: the finished step, w = dt/6)
     Last { w: f64 },
+}
+
+/// What every chunk of a fused RK4 pass reads.
+struct Pass<'a, const D: usize> {
+    ws: &'a Workspace<D>,
+    /// the step's start state
+    y: &'a [AgentState<D>],
+    /// the stage's time and frame
+    t: f64,
+    frame: &'a Frame<D>,
+    /// the frame T, T' of the next stage are computed in
+    next_frame: &'a Frame<D>,
+    update: StageUpdate,
+    /// whether the extremes are observed (the step's first pass)
+    observe: bool,
+    /// whether the disturbance cache holds d_i(t)
+    cached: bool,
+}
+
+impl<const D: usize> Pass<'_, D> {
+    fn first(&self) -> bool {
+        matches!(self.update, StageUpdate::First { .. })
+    }
+
+    fn last(&self) -> bool {
+        matches!(self.update, StageUpdate::Last { .. })
+    }
+}
+
+/// One chunk's part of the buffers a fused pass writes; agent `first + k` is at index k (lane k % BLOCK
+/// of block k / BLOCK).
+struct Chunk<'a, const D: usize> {
+    first: usize,
+    sum: &'a mut [Block<D>],
+    stage: &'a mut [Block<D>],
+    next_t: &'a mut [SVector<f64, D>],
+    next_t_rate: &'a mut [SVector<f64, D>],
+    dist: &'a mut [f64],
+}
+
+/// [`PairSums`] of W agents, one per lane, without the energy.
+struct LanePairSums<const D: usize, const W: usize> {
+    rho: SVector<Lanes<W>, D>,
+    rho_rate: SVector<Lanes<W>, D>,
+    nearest_squared: Lanes<W>,
+    nearest_index: [usize; W],
+}
+
+/// What every lane group of a chunk shares: the frames in every lane, and the gains and plant when
+/// every agent has the same.
+struct LaneConstants<const D: usize, const W: usize> {
+    frame: Frame<D, Lanes<W>>,
+    next_frame: Frame<D, Lanes<W>>,
+    uniform: Option<(Gains<Lanes<W>>, PlantParams<Lanes<W>>)>,
+}
+
+impl<const D: usize, const W: usize> LaneConstants<D, W> {
+    #[inline(always)]
+    fn new(cl: &ClosedLoop<D>, pass: &Pass<'_, D>) -> Self {
+        Self {
+            frame: pass.frame.splat(),
+            next_frame: pass.next_frame.splat(),
+            uniform: cl.params.uniform.map(|(g, p)| (g.splat(), p.splat())),
+        }
+    }
 }
 
 /// The closed loop of N agents: region, potentials and every agent's gains and plant.
@@ -466,9 +546,7 @@ impl<const D: usize> ClosedLoop<D> {
             .into_par_iter()
             .for_each(|(t, t_rate, agents)| {
                 for ((t, t_rate), agent) in t.iter_mut().zip(t_rate.iter_mut()).zip(agents) {
-                    let dx = agent.x - frame.center;
-                    *t = frame.a * dx;
-                    *t_rate = frame.a_rate * dx + frame.a * (agent.v - frame.center_rate);
+                    (*t, *t_rate) = frame.transform(&agent.x, &agent.v);
                 }
             });
         ws.neighbours.update(&ws.transformed, &frame.a, &frame.a_inv, self.collision.sensing_range())?;
@@ -545,23 +623,10 @@ impl<const D: usize> ClosedLoop<D> {
         self.agent_terms_at(ws, frame, t, &state[i], i, d)
     }
 
-    /// The law for agent i in `agent` (whose T, T' are `ws`'s), with the disturbance d = d_i(t).
+    /// Agent i's sums over its listed neighbours at T, T' of `ws`, or the collision.
     #[inline(always)]
-    fn agent_terms_at(
-        &self,
-        ws: &Workspace<D>,
-        frame: &Frame<D>,
-        t: f64,
-        agent: &AgentState<D>,
-        i: usize,
-        disturbance: f64,
-    ) -> Result<AgentTerms<D>> {
-        let (gains, plant_params) = self.params.agent(i);
-        // The state itself is not checked here: the integrators check every step's result, the
-        // bindings every state they are given, and a non-finite stage state gives non-finite rates.
+    fn pair_sums(&self, ws: &Workspace<D>, t: f64, i: usize) -> Result<PairSums<D>> {
         let (position, position_rate) = (ws.transformed[i], ws.transformed_rate[i]);
-        let region = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &position);
-
         let mut pairs = PairSums::empty();
         for &j in ws.neighbours.of(i) {
             let j = j as usize;
@@ -577,7 +642,33 @@ impl<const D: usize> ClosedLoop<D> {
                 });
             }
         }
-        let anchor = self.theta_anchor.get(i).copied().unwrap_or_else(Vector2::zeros);
+        Ok(pairs)
+    }
+
+    /// theta_hat_i(0) (zero while no agent uses the sigma-modification).
+    #[inline(always)]
+    fn anchor(&self, i: usize) -> Vector2<f64> {
+        self.theta_anchor.get(i).copied().unwrap_or_else(Vector2::zeros)
+    }
+
+    /// The law for agent i in `agent` (whose T, T' are `ws`'s), with the disturbance d = d_i(t).
+    #[inline(always)]
+    fn agent_terms_at(
+        &self,
+        ws: &Workspace<D>,
+        frame: &Frame<D>,
+        t: f64,
+        agent: &AgentState<D>,
+        i: usize,
+        disturbance: f64,
+    ) -> Result<AgentTerms<D>> {
+        let (gains, plant_params) = self.params.agent(i);
+        // The state itself is not checked here: the integrators check every step's result, the
+        // bindings every state they are given, and a non-finite stage state gives non-finite rates.
+        let position_rate = ws.transformed_rate[i];
+        let region = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &ws.transformed[i]);
+        let pairs = self.pair_sums(ws, t, i)?;
+        let anchor = self.anchor(i);
         let inputs = AgentInputs {
             gains: &gains,
             plant: &plant_params,
@@ -617,13 +708,20 @@ impl<const D: usize> ClosedLoop<D> {
         buffers: &mut Rk4Buffers<D>,
         t: f64,
         t_next: f64,
-        state: &mut Vec<AgentState<D>>,
+        state: &mut [AgentState<D>],
     ) -> Result<Extremes> {
         let n = state.len();
         ws.reserve_for_steps(n)?;
         buffers.reserve(n)?;
-        buffers.sum.resize(n, AgentState::zero());
-        buffers.stage.resize(n, AgentState::zero());
+        let zero = AgentState {
+            x: SVector::zeros(),
+            v: SVector::zeros(),
+            theta_hat: Vector2::zeros(),
+            beta_hat: Lanes::splat(0.0),
+            delta: Lanes::splat(0.0),
+        };
+        buffers.sum.resize(n.div_ceil(BLOCK), zero);
+        buffers.stage.resize(n.div_ceil(BLOCK), zero);
         ws.next_transformed.resize(n, SVector::zeros());
         ws.next_transformed_rate.resize(n, SVector::zeros());
         ws.disturbance.resize(n, 0.0);
@@ -641,7 +739,13 @@ impl<const D: usize> ClosedLoop<D> {
         self.fused_pass(ws, buffers, state, (t_mid, &mid), &end, StageUpdate::Mid { h: dt }, false)?;
         self.next_stage(ws, &end)?;
         self.fused_pass(ws, buffers, state, (t_next, &end), &end, StageUpdate::Last { w: dt / 6.0 }, false)?;
-        std::mem::swap(state, &mut buffers.stage);
+        let stage = &buffers.stage;
+        state.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, agents)| {
+            for (k, agent) in agents.iter_mut().enumerate() {
+                let i = c * AGENT_CHUNK + k;
+                *agent = stage[i / BLOCK].lane(i % BLOCK);
+            }
+        });
         // The T, T' computed in the last pass are those of the new state at t_next: the next step's
         // first `prepare` recomputes them identically, so they are not carried over.
         Ok(extremes)
@@ -658,7 +762,8 @@ impl<const D: usize> ClosedLoop<D> {
     /// One fused pass of [`ClosedLoop::rk4_step`]: evaluates every agent at the stage state (`y` for
     /// the first pass, `buffers.stage` after), updates the sum and the stage, and writes T, T' of the
     /// new stage state under `next_frame`. Agent i reads only its own stage state and the neighbours'
-    /// current T, T', so the stage is updated in place.
+    /// current T, T', so the stage is updated in place. Each chunk runs on the CPU path of
+    /// [`lanes::cpu_path`]; every path gives bitwise the same result.
     #[allow(clippy::too_many_arguments)]
     fn fused_pass(
         &self,
@@ -675,12 +780,11 @@ impl<const D: usize> ClosedLoop<D> {
         let mut disturbance = std::mem::take(&mut ws.disturbance);
         let mut next_t = std::mem::take(&mut ws.next_transformed);
         let mut next_t_rate = std::mem::take(&mut ws.next_transformed_rate);
-        let ws_read = &*ws;
-        let first = matches!(update, StageUpdate::First { .. });
-        let last = matches!(update, StageUpdate::Last { .. });
+        let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached };
+        let path = lanes::cpu_path();
         let outcome = (
-            buffers.sum.par_chunks_mut(AGENT_CHUNK),
-            buffers.stage.par_chunks_mut(AGENT_CHUNK),
+            buffers.sum.par_chunks_mut(AGENT_CHUNK / BLOCK),
+            buffers.stage.par_chunks_mut(AGENT_CHUNK / BLOCK),
             next_t.par_chunks_mut(AGENT_CHUNK),
             next_t_rate.par_chunks_mut(AGENT_CHUNK),
             disturbance.par_chunks_mut(AGENT_CHUNK),
@@ -688,55 +792,8 @@ impl<const D: usize> ClosedLoop<D> {
             .into_par_iter()
             .enumerate()
             .map(|(c, (sum, stage, next_t, next_t_rate, dist))| {
-                let mut outcome = ChunkOutcome::new();
-                for k in 0..sum.len() {
-                    let i = c * AGENT_CHUNK + k;
-                    let agent = if first { y[i] } else { stage[k] };
-                    let d = if cached {
-                        dist[k]
-                    } else {
-                        let d = plant::disturbance(&self.params.agent(i).1, i, t);
-                        dist[k] = d;
-                        d
-                    };
-                    let terms = match self.agent_terms_at(ws_read, frame, t, &agent, i, d) {
-                        Ok(terms) => terms,
-                        Err(e) => {
-                            outcome.failure = Some((i, e));
-                            break;
-                        }
-                    };
-                    if observe {
-                        outcome.extremes.observe(i, &terms);
-                    }
-                    let rate = &terms.rate;
-                    let next = match update {
-                        StageUpdate::First { h } => {
-                            sum[k] = *rate;
-                            y[i].advanced(h, rate)
-                        }
-                        StageUpdate::Mid { h } => {
-                            sum[k] = sum[k].advanced(2.0, rate);
-                            y[i].advanced(h, rate)
-                        }
-                        StageUpdate::Last { w } => {
-                            let next = y[i].advanced(w, &sum[k].advanced(1.0, rate));
-                            if !next.is_finite() {
-                                outcome.failure = Some((i, Error::NonFinite { what: "state", agent: i, time: t }));
-                                break;
-                            }
-                            next
-                        }
-                    };
-                    stage[k] = next;
-                    // The last pass's T, T' would be the next step's, which its `prepare` computes anyway.
-                    if !last {
-                        let dx = next.x - next_frame.center;
-                        next_t[k] = next_frame.a * dx;
-                        next_t_rate[k] = next_frame.a_rate * dx + next_frame.a * (next.v - next_frame.center_rate);
-                    }
-                }
-                outcome
+                let mut chunk = Chunk { first: c * AGENT_CHUNK, sum, stage, next_t, next_t_rate, dist };
+                self.pass_chunk_on(path, &pass, &mut chunk)
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged);
         ws.disturbance = disturbance;
@@ -745,6 +802,262 @@ impl<const D: usize> ClosedLoop<D> {
         // A failed pass may have filled only part of the cache.
         ws.disturbance_time = if outcome.failure.is_none() { t } else { f64::NAN };
         outcome.result()
+    }
+
+    /// [`ClosedLoop::pass_chunk`] compiled for `path`'s instructions.
+    fn pass_chunk_on(&self, path: CpuPath, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            fn avx2<const D: usize>(cl: &ClosedLoop<D>, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome {
+                cl.pass_chunk::<true>(pass, chunk)
+            }
+            #[target_feature(enable = "avx512f")]
+            fn avx512<const D: usize>(
+                cl: &ClosedLoop<D>,
+                pass: &Pass<'_, D>,
+                chunk: &mut Chunk<'_, D>,
+            ) -> ChunkOutcome {
+                cl.pass_chunk::<true>(pass, chunk)
+            }
+            match path {
+                // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
+                CpuPath::Avx2 => return unsafe { avx2(self, pass, chunk) },
+                CpuPath::Avx512 => return unsafe { avx512(self, pass, chunk) },
+                _ => {}
+            }
+        }
+        match path {
+            CpuPath::Scalar => self.pass_chunk::<false>(pass, chunk),
+            _ => self.pass_chunk::<true>(pass, chunk),
+        }
+    }
+
+    /// One chunk of a fused pass, a whole block of BLOCK agents at a time in lanes (`LANES`) and the
+    /// rest one by one (all one by one without `LANES`). A block that fails in any way is redone one
+    /// by one, which finds the same failure the scalar path reports (the lowest agent's, a law error
+    /// before a state error).
+    #[inline(always)]
+    fn pass_chunk<const LANES: bool>(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome {
+        let mut outcome = ChunkOutcome::new();
+        let n = chunk.next_t.len();
+        let mut k = 0;
+        if LANES {
+            let lanes = LaneConstants::<D, BLOCK>::new(self, pass);
+            while k + BLOCK <= n {
+                if !self.lane_block(pass, &lanes, chunk, k, &mut outcome) {
+                    for l in 0..BLOCK {
+                        if !self.scalar_agent(pass, chunk, k + l, &mut outcome) {
+                            return outcome;
+                        }
+                    }
+                }
+                k += BLOCK;
+            }
+        }
+        while k < n {
+            if !self.scalar_agent(pass, chunk, k, &mut outcome) {
+                return outcome;
+            }
+            k += 1;
+        }
+        outcome
+    }
+
+    /// Agent `chunk.first + k` of a fused pass through the `f64` law; false (with the failure in
+    /// `outcome`) when it fails.
+    #[inline(always)]
+    fn scalar_agent(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>, k: usize, outcome: &mut ChunkOutcome) -> bool {
+        let i = chunk.first + k;
+        let (b, l) = (k / BLOCK, k % BLOCK);
+        let agent = if pass.first() { pass.y[i] } else { chunk.stage[b].lane(l) };
+        let d = self.stage_disturbance(pass, chunk, k);
+        let terms = match self.agent_terms_at(pass.ws, pass.frame, pass.t, &agent, i, d) {
+            Ok(terms) => terms,
+            Err(e) => {
+                outcome.failure = Some((i, e));
+                return false;
+            }
+        };
+        if pass.observe {
+            outcome.extremes.observe(i, &terms);
+        }
+        let (y, rate) = (&pass.y[i], &terms.rate);
+        let next = match pass.update {
+            StageUpdate::First { h } => {
+                chunk.sum[b].set_lane(l, rate);
+                y.advanced(h, rate)
+            }
+            StageUpdate::Mid { h } => {
+                chunk.sum[b].set_lane(l, &chunk.sum[b].lane(l).advanced(2.0, rate));
+                y.advanced(h, rate)
+            }
+            StageUpdate::Last { w } => {
+                let next = y.advanced(w, &chunk.sum[b].lane(l).advanced(1.0, rate));
+                if !next.is_finite() {
+                    outcome.failure = Some((i, Error::NonFinite { what: "state", agent: i, time: pass.t }));
+                    return false;
+                }
+                next
+            }
+        };
+        chunk.stage[b].set_lane(l, &next);
+        // The last pass's T, T' would be the next step's, which its `prepare` computes anyway.
+        if !pass.last() {
+            let (t, t_rate) = pass.next_frame.transform(&next.x, &next.v);
+            chunk.next_t[k] = t;
+            chunk.next_t_rate[k] = t_rate;
+        }
+        true
+    }
+
+    /// d_i at the pass's time: from the cache, or computed and cached.
+    #[inline(always)]
+    fn stage_disturbance(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>, k: usize) -> f64 {
+        if pass.cached {
+            return chunk.dist[k];
+        }
+        let i = chunk.first + k;
+        let d = plant::disturbance(&self.params.agent(i).1, i, pass.t);
+        chunk.dist[k] = d;
+        d
+    }
+
+    /// The block of agents `chunk.first + k ..` (k a multiple of BLOCK) of a fused pass, the law and
+    /// the RK4 update in BLOCK lanes (the region terms and pair sums, which branch per agent, one by
+    /// one). False when anything in the block fails: nothing is then written but the disturbance
+    /// cache, and the caller redoes the block.
+    #[inline(always)]
+    fn lane_block(
+        &self,
+        pass: &Pass<'_, D>,
+        lanes: &LaneConstants<D, BLOCK>,
+        chunk: &mut Chunk<'_, D>,
+        k: usize,
+        outcome: &mut ChunkOutcome,
+    ) -> bool {
+        const W: usize = BLOCK;
+        let (i0, b) = (chunk.first + k, k / BLOCK);
+        let ws = pass.ws;
+        let position = lanes::gather::<W, D>(|l| ws.transformed[i0 + l]);
+        let position_rate = lanes::gather::<W, D>(|l| ws.transformed_rate[i0 + l]);
+        let (gains, plant) = lanes.uniform.unwrap_or_else(|| {
+            (Gains::gather(|l| self.params.agent(i0 + l).0), PlantParams::gather(|l| self.params.agent(i0 + l).1))
+        });
+        let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &position);
+        let Some(pairs) = self.lane_pair_sums(ws, i0, &position, &position_rate) else {
+            return false;
+        };
+        let disturbance = if pass.cached {
+            Lanes::from_fn(|l| chunk.dist[k + l])
+        } else {
+            Lanes::from_fn(|l| self.stage_disturbance(pass, chunk, k + l))
+        };
+        let y = Block::<D>::gather(|l| pass.y[i0 + l]);
+        let agent = if pass.first() { y } else { chunk.stage[b] };
+        let inputs = LawInputs {
+            gains,
+            plant,
+            region_force: region.force,
+            region_hessian: region.hessian,
+            rho: pairs.rho,
+            rho_rate: pairs.rho_rate,
+            position_rate,
+            disturbance,
+            theta_hat0: if self.theta_anchor.is_empty() {
+                Vector2::zeros()
+            } else {
+                lanes::gather(|l| self.theta_anchor[i0 + l])
+            },
+        };
+        let out = law::closed_loop(&lanes.frame, &agent, &inputs);
+        let rate = &out.rate;
+        if !rate.all_finite() {
+            return false;
+        }
+        let next = match pass.update {
+            StageUpdate::First { h } | StageUpdate::Mid { h } => y.advanced(Lanes::splat(h), rate),
+            StageUpdate::Last { w } => {
+                let next = y.advanced(Lanes::splat(w), &chunk.sum[b].advanced(Lanes::splat(1.0), rate));
+                if !next.all_finite() {
+                    return false;
+                }
+                next
+            }
+        };
+        match pass.update {
+            StageUpdate::First { .. } => chunk.sum[b] = *rate,
+            StageUpdate::Mid { .. } => chunk.sum[b] = chunk.sum[b].advanced(Lanes::splat(2.0), rate),
+            StageUpdate::Last { .. } => {}
+        }
+        chunk.stage[b] = next;
+        if !pass.last() {
+            let (t, t_rate) = lanes.next_frame.transform(&next.x, &next.v);
+            for l in 0..W {
+                chunk.next_t[k + l] = lanes::lane_of(&t, l);
+                chunk.next_t_rate[k + l] = lanes::lane_of(&t_rate, l);
+            }
+        }
+        if pass.observe {
+            let tau_norm = lanes::dot(&out.tau, &out.tau).sqrt();
+            for l in 0..W {
+                let nearest = (pairs.nearest_squared.lane(l), pairs.nearest_index[l]);
+                outcome.extremes.observe_norm(i0 + l, tau_norm.lane(l), nearest, violation.lane(l));
+            }
+        }
+        true
+    }
+
+    /// [`ClosedLoop::pair_sums`] of the W agents from i0 in lanes: slot m of every lane's row at once
+    /// (lanes whose row is shorter sit out), in each row's order, so each lane's sums are the scalar
+    /// ones bit for bit. None when a pair has collided (the scalar path then names it). The pair
+    /// energy is not summed: a fused pass does not report it.
+    #[inline(always)]
+    fn lane_pair_sums<const W: usize>(
+        &self,
+        ws: &Workspace<D>,
+        i0: usize,
+        position: &SVector<Lanes<W>, D>,
+        position_rate: &SVector<Lanes<W>, D>,
+    ) -> Option<LanePairSums<D, W>> {
+        let rows: [&[u32]; W] = std::array::from_fn(|l| ws.neighbours.of(i0 + l));
+        let longest = rows.iter().map(|r| r.len()).max().unwrap_or(0);
+        let range2 = Lanes::splat(self.collision.range_squared());
+        let min2 = Lanes::splat(self.collision.min_distance_squared());
+        let mut rho = SVector::<Lanes<W>, D>::zeros();
+        let mut rho_rate = SVector::<Lanes<W>, D>::zeros();
+        let mut nearest = Lanes::splat(f64::INFINITY);
+        let mut nearest_j = Lanes::splat(-1.0);
+        for m in 0..longest {
+            // A lane past its row's end looks at itself (offset 0) and is masked out.
+            let j: [usize; W] = std::array::from_fn(|l| rows[l].get(m).map_or(i0 + l, |&j| j as usize));
+            let listed = Lanes::from_fn(|l| if m < rows[l].len() { 1.0 } else { 0.0 });
+            let offset = position - lanes::gather::<W, D>(|l| ws.transformed[j[l]]);
+            let relative_rate = position_rate - lanes::gather::<W, D>(|l| ws.transformed_rate[j[l]]);
+            let q = lanes::dot(&offset, &offset);
+            let closer = listed * q.lt(nearest);
+            nearest = closer.select_nonzero(q, nearest);
+            nearest_j = closer.select_nonzero(Lanes::from_fn(|l| j[l] as f64), nearest_j);
+            let interacting = listed * q.lt(range2);
+            if (interacting * q.le(min2)).any_nonzero() {
+                return None;
+            }
+            if !interacting.any_nonzero() {
+                continue;
+            }
+            let (force, jacobian_rate, _) = law::pair_contribution(&self.collision, q, &offset, &relative_rate);
+            rho = (rho + force).zip_map(&rho, |new, old| interacting.select_nonzero(new, old));
+            rho_rate = (rho_rate + jacobian_rate).zip_map(&rho_rate, |new, old| interacting.select_nonzero(new, old));
+        }
+        let nearest_index = std::array::from_fn(|l| {
+            let j = nearest_j.lane(l);
+            if j < 0.0 {
+                usize::MAX
+            } else {
+                j as usize
+            }
+        });
+        Some(LanePairSums { rho, rho_rate, nearest_squared: nearest, nearest_index })
     }
 
     /// Agent i's part of the Lyapunov function (B5), see [`law::lyapunov_part`].

@@ -31,7 +31,7 @@ impl<const D: usize> Rk4<D> {
         ws: &mut Workspace<D>,
         t: f64,
         t_next: f64,
-        state: &mut Vec<AgentState<D>>,
+        state: &mut [AgentState<D>],
     ) -> Result<Extremes> {
         closed_loop.rk4_step(ws, &mut self.buffers, t, t_next, state)
     }

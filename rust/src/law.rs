@@ -3,34 +3,70 @@
 //! The [`engine`](crate::engine) evaluates it for every agent of a swarm; the live controllers of
 //! [`live`](crate::live) evaluate it for measured robots. Theory: docs/theory.md, sections 7-10.
 
+use crate::lanes::{dot, Lanes, Real};
 use crate::motion::Frame;
 use crate::plant::{self, PlantParams};
 use crate::potentials::{CollisionPotential, RegionPotential, RegionTerms};
 use crate::shapes::Shape;
 use crate::state::AgentState;
-use nalgebra::{SVector, Vector2};
+use nalgebra::{SMatrix, SVector, Vector2};
 
 /// One agent's controller gains, including the optional robustness modifications (0 = the seed's law).
+/// `R` = [`Lanes`]: W agents' gains, one per lane.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Gains {
+pub struct Gains<R = f64> {
     /// k_g, region potential gain
-    pub k_g: f64,
+    pub k_g: R,
     /// k_s, sliding-variable feedback gain
-    pub k_s: f64,
+    pub k_s: R,
     /// k_theta, parameter adaptation gain
-    pub k_theta: f64,
+    pub k_theta: R,
     /// k_beta, robust-bound adaptation gain
-    pub k_beta: f64,
+    pub k_beta: R,
     /// k_delta, decay rate of delta
-    pub k_delta: f64,
+    pub k_delta: R,
     /// alpha_i, weight of the region force in zeta
-    pub alpha: f64,
+    pub alpha: R,
     /// sigma_theta, sigma-modification of the parameter law (0: off)
-    pub sigma_theta: f64,
+    pub sigma_theta: R,
     /// sigma_beta, sigma-modification of the robust-bound law (0: off)
-    pub sigma_beta: f64,
+    pub sigma_beta: R,
     /// delta_min, the floor delta decays to (0: the seed's decay to zero)
-    pub delta_min: f64,
+    pub delta_min: R,
+}
+
+/// `Gains { field: f(|g| g.field), ... }` for every field.
+macro_rules! map_gains {
+    ($f:expr) => {
+        Gains {
+            k_g: $f(|g: &Gains| g.k_g),
+            k_s: $f(|g: &Gains| g.k_s),
+            k_theta: $f(|g: &Gains| g.k_theta),
+            k_beta: $f(|g: &Gains| g.k_beta),
+            k_delta: $f(|g: &Gains| g.k_delta),
+            alpha: $f(|g: &Gains| g.alpha),
+            sigma_theta: $f(|g: &Gains| g.sigma_theta),
+            sigma_beta: $f(|g: &Gains| g.sigma_beta),
+            delta_min: $f(|g: &Gains| g.delta_min),
+        }
+    };
+}
+
+impl Gains {
+    /// These gains in every lane of `R`.
+    #[inline(always)]
+    pub fn splat<R: Real>(&self) -> Gains<R> {
+        map_gains!(|field: fn(&Gains) -> f64| R::splat(field(self)))
+    }
+}
+
+impl<const W: usize> Gains<Lanes<W>> {
+    /// Agent l's gains in lane l.
+    #[inline(always)]
+    pub fn gather(of: impl Fn(usize) -> Gains) -> Self {
+        let g: [Gains; W] = std::array::from_fn(of);
+        map_gains!(|field: fn(&Gains) -> f64| Lanes::from_fn(|l| field(&g[l])))
+    }
 }
 
 impl Gains {
@@ -104,7 +140,7 @@ impl<const D: usize> PairSums<D> {
         offset: &SVector<f64, D>,
         relative_rate: &SVector<f64, D>,
     ) -> Result<(), f64> {
-        let q = offset.norm_squared();
+        let q = dot(offset, offset);
         self.nearest_squared = self.nearest_squared.min(q);
         if q >= collision.range_squared() {
             return Ok(());
@@ -112,25 +148,40 @@ impl<const D: usize> PairSums<D> {
         if q <= collision.min_distance_squared() {
             return Err(q);
         }
-        let (g, g_prime) = collision.force_factors(q);
-        self.rho += offset * g;
-        self.rho_rate += relative_rate * g + offset * (2.0 * g_prime * offset.dot(relative_rate));
-        self.energy += collision.energy(q);
+        let (force, jacobian_rate, energy) = pair_contribution(collision, q, offset, relative_rate);
+        self.rho += force;
+        self.rho_rate += jacobian_rate;
+        self.energy += energy;
         Ok(())
     }
 }
 
+/// One pair's contribution at dT = T_i - T_j, dT' = T_i' - T_j', q = |dT|^2 in (r^2, R^2):
+/// (F_ij = g dT, J_ij dT' = g dT' + 2 g' (dT . dT') dT, U_Rij), lane by lane for `R` = `Lanes<W>`.
+#[inline(always)]
+pub fn pair_contribution<R: Real, const D: usize>(
+    collision: &CollisionPotential,
+    q: R,
+    offset: &SVector<R, D>,
+    relative_rate: &SVector<R, D>,
+) -> (SVector<R, D>, SVector<R, D>, R) {
+    let (g, g_prime) = collision.force_factors(q);
+    let jacobian_rate = relative_rate * g + offset * (R::splat(2.0) * g_prime * dot(offset, relative_rate));
+    (offset * g, jacobian_rate, collision.energy(q))
+}
+
 /// The region potential of the intersection at T (summed over every constraint of every shape), with
 /// max_l f_l(T), how far outside the agent is (<= 0 inside).
+/// Lane by lane for `R` = `Lanes<W>`.
 #[inline(always)]
-pub fn region_terms<const D: usize>(
+pub fn region_terms<R: Real, const D: usize>(
     shapes: &[Shape<D>],
     potential: RegionPotential,
-    k_g: f64,
-    position: &SVector<f64, D>,
-) -> (RegionTerms<D>, f64) {
+    k_g: R,
+    position: &SVector<R, D>,
+) -> (RegionTerms<D, R>, R) {
     let mut region = RegionTerms::zero();
-    let mut violation = f64::NEG_INFINITY;
+    let mut violation = R::splat(f64::NEG_INFINITY);
     for shape in shapes {
         shape.for_each_constraint(position, |c| {
             violation = violation.max(c.f);
@@ -209,7 +260,48 @@ pub struct AgentInputs<'a, const D: usize> {
     pub disturbance: f64,
 }
 
-/// The controller (3) and the adaptation laws for one agent:
+/// What the law needs of one agent (or of W agents, one per lane) besides its state and the frame.
+#[derive(Debug, Clone, Copy)]
+pub struct LawInputs<R, const D: usize> {
+    /// the agents' gains
+    pub gains: Gains<R>,
+    /// the true plant (used only for the plant's acceleration, never by the controller)
+    pub plant: PlantParams<R>,
+    /// xi = dP_G/dT at T_i
+    pub region_force: SVector<R, D>,
+    /// H_G = d xi/dT at T_i
+    pub region_hessian: SMatrix<R, D, D>,
+    /// rho_i
+    pub rho: SVector<R, D>,
+    /// rho_i'
+    pub rho_rate: SVector<R, D>,
+    /// T_i'
+    pub position_rate: SVector<R, D>,
+    /// d in tau_d,i = d 1_n
+    pub disturbance: R,
+    /// theta_hat_i(0), the anchor of the sigma-modification (read only where sigma_theta != 0)
+    pub theta_hat0: Vector2<R>,
+}
+
+/// The law's outputs for one agent (or W agents, one per lane).
+#[derive(Debug, Clone, Copy)]
+pub struct LawOutputs<R, const D: usize> {
+    /// zeta_i
+    pub zeta: SVector<R, D>,
+    /// xr_i'
+    pub reference_velocity: SVector<R, D>,
+    /// xr_i''
+    pub reference_acceleration: SVector<R, D>,
+    /// s_i
+    pub sliding_variable: SVector<R, D>,
+    /// tau_i
+    pub tau: SVector<R, D>,
+    /// (x', x'', theta_hat', beta_hat', delta')
+    pub rate: AgentState<D, R>,
+}
+
+/// The controller (3) and the adaptation laws, written once for one agent (`R = f64`) and for W agents
+/// in SIMD lanes (`R = Lanes<W>`, bitwise the same per agent):
 ///
 /// ```text
 /// zeta = alpha xi + rho,                 zeta' = alpha H_G T' + rho'
@@ -221,7 +313,55 @@ pub struct AgentInputs<'a, const D: usize> {
 /// beta_hat'  = k_beta (|s| - sigma_beta beta_hat),   delta' = -k_delta (delta - delta_min)
 /// ```
 ///
-/// with dx = x - x_o. `theta_hat0` is theta_hat(0), used only when sigma_theta > 0.
+/// with dx = x - x_o. A term whose sigma is 0 is left out exactly (not added as 0).
+#[inline(always)]
+pub fn closed_loop<R: Real, const D: usize>(
+    frame: &Frame<D, R>,
+    agent: &AgentState<D, R>,
+    inputs: &LawInputs<R, D>,
+) -> LawOutputs<R, D> {
+    use crate::lanes::{dot, mat_t_vec, mat_vec};
+    let gains = &inputs.gains;
+    let zeta = inputs.region_force * gains.alpha + inputs.rho;
+    let zeta_rate = mat_vec(&inputs.region_hessian, &inputs.position_rate) * gains.alpha + inputs.rho_rate;
+
+    let dx = agent.x - frame.center;
+    let dx_rate = agent.v - frame.center_rate;
+    let w = mat_vec(&frame.a_rate, &dx) + zeta;
+    let w_rate = mat_vec(&frame.a_accel, &dx) + mat_vec(&frame.a_rate, &dx_rate) + zeta_rate;
+    let a_inv_w = mat_vec(&frame.a_inv, &w);
+    let reference_velocity = frame.center_rate - a_inv_w;
+    let reference_acceleration = mat_vec(&frame.a_inv, &(mat_vec(&frame.a_rate, &a_inv_w) - w_rate));
+    let sliding_variable = agent.v - reference_velocity;
+
+    // A zero denominator means beta_hat |s| = 0 and delta = 0: the robust term is then 0.
+    let s_norm = dot(&sliding_variable, &sliding_variable).sqrt();
+    let denominator = agent.beta_hat * s_norm + agent.delta;
+    let robust_factor = -agent.beta_hat * agent.beta_hat / denominator;
+    let robust = sliding_variable.map(|s| denominator.select_nonzero(s * robust_factor, R::zero()));
+    let tau = -sliding_variable * gains.k_s - mat_t_vec(&frame.a, &zeta)
+        + plant::regressor_product(&reference_acceleration, &reference_velocity, &agent.theta_hat)
+        + robust;
+
+    let theta_rate =
+        plant::regressor_transpose_product(&reference_acceleration, &reference_velocity, &sliding_variable);
+    let pulled = theta_rate + (agent.theta_hat - inputs.theta_hat0) * gains.sigma_theta;
+    let theta_rate = theta_rate.zip_map(&pulled, |plain, pulled| gains.sigma_theta.select_nonzero(pulled, plain));
+    let beta_rate = gains
+        .sigma_beta
+        .select_nonzero(gains.k_beta * (s_norm - gains.sigma_beta * agent.beta_hat), gains.k_beta * s_norm);
+    let rate = AgentState {
+        x: agent.v,
+        v: plant::acceleration(&inputs.plant, &tau, &agent.v, inputs.disturbance),
+        theta_hat: -theta_rate * gains.k_theta,
+        beta_hat: beta_rate,
+        delta: -gains.k_delta * (agent.delta - gains.delta_min),
+    };
+    LawOutputs { zeta, reference_velocity, reference_acceleration, sliding_variable, tau, rate }
+}
+
+/// [`closed_loop`] for one agent, with everything else the engine and the live controllers report.
+/// `theta_hat0` is theta_hat(0), used only when sigma_theta > 0.
 #[inline(always)]
 pub fn agent_terms<const D: usize>(
     frame: &Frame<D>,
@@ -229,59 +369,30 @@ pub fn agent_terms<const D: usize>(
     theta_hat0: &Vector2<f64>,
     inputs: &AgentInputs<'_, D>,
 ) -> AgentTerms<D> {
-    let (gains, (region, violation), pairs) = (inputs.gains, inputs.region, inputs.pairs);
-    let zeta = region.force * gains.alpha + pairs.rho;
-    let zeta_rate = region.hessian * inputs.position_rate * gains.alpha + pairs.rho_rate;
-
-    let dx = agent.x - frame.center;
-    let dx_rate = agent.v - frame.center_rate;
-    let w = frame.a_rate * dx + zeta;
-    let w_rate = frame.a_accel * dx + frame.a_rate * dx_rate + zeta_rate;
-    let a_inv_w = frame.a_inv * w;
-    let reference_velocity = frame.center_rate - a_inv_w;
-    let reference_acceleration = frame.a_inv * (frame.a_rate * a_inv_w - w_rate);
-    let sliding_variable = agent.v - reference_velocity;
-
-    // A zero denominator means beta_hat |s| = 0 and delta = 0: the robust term is then 0.
-    let s_norm = sliding_variable.norm();
-    let denominator = agent.beta_hat * s_norm + agent.delta;
-    let robust = if denominator != 0.0 {
-        sliding_variable * (-agent.beta_hat * agent.beta_hat / denominator)
-    } else {
-        SVector::zeros()
+    let (region, violation) = inputs.region;
+    let law_inputs = LawInputs {
+        gains: *inputs.gains,
+        plant: *inputs.plant,
+        region_force: region.force,
+        region_hessian: region.hessian,
+        rho: inputs.pairs.rho,
+        rho_rate: inputs.pairs.rho_rate,
+        position_rate: inputs.position_rate,
+        disturbance: inputs.disturbance,
+        theta_hat0: *theta_hat0,
     };
-    let tau = -sliding_variable * gains.k_s - frame.a.transpose() * zeta
-        + plant::regressor_product(&reference_acceleration, &reference_velocity, &agent.theta_hat)
-        + robust;
-
-    let mut theta_rate =
-        plant::regressor_transpose_product(&reference_acceleration, &reference_velocity, &sliding_variable);
-    if gains.sigma_theta != 0.0 {
-        theta_rate += (agent.theta_hat - theta_hat0) * gains.sigma_theta;
-    }
-    let beta_rate = if gains.sigma_beta != 0.0 {
-        gains.k_beta * (s_norm - gains.sigma_beta * agent.beta_hat)
-    } else {
-        gains.k_beta * s_norm
-    };
-    let rate = AgentState {
-        x: agent.v,
-        v: plant::acceleration(inputs.plant, &tau, &agent.v, inputs.disturbance),
-        theta_hat: -theta_rate * gains.k_theta,
-        beta_hat: beta_rate,
-        delta: -gains.k_delta * (agent.delta - gains.delta_min),
-    };
+    let out = closed_loop(frame, agent, &law_inputs);
     AgentTerms {
-        zeta,
-        reference_velocity,
-        reference_acceleration,
-        sliding_variable,
-        tau,
-        rate,
+        zeta: out.zeta,
+        reference_velocity: out.reference_velocity,
+        reference_acceleration: out.reference_acceleration,
+        sliding_variable: out.sliding_variable,
+        tau: out.tau,
+        rate: out.rate,
         region_energy: region.energy,
-        pair_energy: pairs.energy,
-        nearest_squared: pairs.nearest_squared,
-        nearest_index: pairs.nearest_index,
+        pair_energy: inputs.pairs.energy,
+        nearest_squared: inputs.pairs.nearest_squared,
+        nearest_index: inputs.pairs.nearest_index,
         violation: *violation,
     }
 }

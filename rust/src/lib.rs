@@ -16,6 +16,7 @@ pub mod dopri5;
 pub mod engine;
 pub mod error;
 pub mod integrator;
+pub mod lanes;
 pub mod law;
 pub mod live;
 pub mod memory;

@@ -124,21 +124,47 @@ pub struct Motion<const D: usize> {
     angle: Keyframes,
 }
 
-/// A(t) and everything the controller needs of it at one time.
+/// A(t) and everything the controller needs of it at one time (`R` = [`Lanes`](crate::lanes::Lanes):
+/// the same frame in every lane).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Frame<const D: usize> {
+pub struct Frame<const D: usize, R = f64> {
     /// x_o(t)
-    pub center: SVector<f64, D>,
+    pub center: SVector<R, D>,
     /// x_o'(t)
-    pub center_rate: SVector<f64, D>,
+    pub center_rate: SVector<R, D>,
     /// A = S^-1 R^T
-    pub a: SMatrix<f64, D, D>,
+    pub a: SMatrix<R, D, D>,
     /// A'
-    pub a_rate: SMatrix<f64, D, D>,
+    pub a_rate: SMatrix<R, D, D>,
     /// A''
-    pub a_accel: SMatrix<f64, D, D>,
+    pub a_accel: SMatrix<R, D, D>,
     /// A^-1 = R S
-    pub a_inv: SMatrix<f64, D, D>,
+    pub a_inv: SMatrix<R, D, D>,
+}
+
+impl<const D: usize, R: crate::lanes::Real> Frame<D, R> {
+    /// T = A (x - x_o) and T' = A' (x - x_o) + A (x' - x_o') of a point at x moving at x'.
+    #[inline(always)]
+    pub fn transform(&self, x: &SVector<R, D>, v: &SVector<R, D>) -> (SVector<R, D>, SVector<R, D>) {
+        use crate::lanes::mat_vec;
+        let dx = x - self.center;
+        (mat_vec(&self.a, &dx), mat_vec(&self.a_rate, &dx) + mat_vec(&self.a, &(v - self.center_rate)))
+    }
+}
+
+impl<const D: usize> Frame<D> {
+    /// This frame in every lane of `R`.
+    #[inline(always)]
+    pub fn splat<R: crate::lanes::Real>(&self) -> Frame<D, R> {
+        Frame {
+            center: self.center.map(R::splat),
+            center_rate: self.center_rate.map(R::splat),
+            a: self.a.map(R::splat),
+            a_rate: self.a_rate.map(R::splat),
+            a_accel: self.a_accel.map(R::splat),
+            a_inv: self.a_inv.map(R::splat),
+        }
+    }
 }
 
 impl<const D: usize> Motion<D> {

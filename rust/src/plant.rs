@@ -4,19 +4,47 @@
 //!
 //! Theory: docs/theory.md, sections 1 and 7.
 
+use crate::lanes::{Lanes, Real};
 use nalgebra::{SVector, Vector2};
 
-/// The true plant parameters of one agent and its disturbance.
+/// The true plant parameters of one agent and its disturbance (`R` = [`Lanes`]: W agents').
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlantParams {
+pub struct PlantParams<R = f64> {
     /// M_i
-    pub mass: f64,
+    pub mass: R,
     /// eta_i
-    pub damping: f64,
+    pub damping: R,
     /// a
-    pub disturbance_amplitude: f64,
+    pub disturbance_amplitude: R,
     /// w
-    pub disturbance_frequency: f64,
+    pub disturbance_frequency: R,
+}
+
+impl PlantParams {
+    /// These parameters in every lane of `R`.
+    #[inline(always)]
+    pub fn splat<R: Real>(&self) -> PlantParams<R> {
+        PlantParams {
+            mass: R::splat(self.mass),
+            damping: R::splat(self.damping),
+            disturbance_amplitude: R::splat(self.disturbance_amplitude),
+            disturbance_frequency: R::splat(self.disturbance_frequency),
+        }
+    }
+}
+
+impl<const W: usize> PlantParams<Lanes<W>> {
+    /// Agent l's parameters in lane l.
+    #[inline(always)]
+    pub fn gather(of: impl Fn(usize) -> PlantParams) -> Self {
+        let p: [PlantParams; W] = std::array::from_fn(of);
+        PlantParams {
+            mass: Lanes::from_fn(|l| p[l].mass),
+            damping: Lanes::from_fn(|l| p[l].damping),
+            disturbance_amplitude: Lanes::from_fn(|l| p[l].disturbance_amplitude),
+            disturbance_frequency: Lanes::from_fn(|l| p[l].disturbance_frequency),
+        }
+    }
 }
 
 impl PlantParams {
@@ -33,31 +61,31 @@ pub fn disturbance(p: &PlantParams, index: usize, t: f64) -> f64 {
 
 /// Y_i theta with Y_i = [xr'', xr'] and theta = [M, eta].
 #[inline]
-pub fn regressor_product<const D: usize>(
-    xr_ddot: &SVector<f64, D>,
-    xr_dot: &SVector<f64, D>,
-    theta: &Vector2<f64>,
-) -> SVector<f64, D> {
+pub fn regressor_product<R: Real, const D: usize>(
+    xr_ddot: &SVector<R, D>,
+    xr_dot: &SVector<R, D>,
+    theta: &Vector2<R>,
+) -> SVector<R, D> {
     xr_ddot * theta[0] + xr_dot * theta[1]
 }
 
 /// Y_i^T s.
 #[inline]
-pub fn regressor_transpose_product<const D: usize>(
-    xr_ddot: &SVector<f64, D>,
-    xr_dot: &SVector<f64, D>,
-    s: &SVector<f64, D>,
-) -> Vector2<f64> {
-    Vector2::new(xr_ddot.dot(s), xr_dot.dot(s))
+pub fn regressor_transpose_product<R: Real, const D: usize>(
+    xr_ddot: &SVector<R, D>,
+    xr_dot: &SVector<R, D>,
+    s: &SVector<R, D>,
+) -> Vector2<R> {
+    Vector2::new(crate::lanes::dot(xr_ddot, s), crate::lanes::dot(xr_dot, s))
 }
 
 /// x'' = (tau - eta x' - tau_d) / M with tau_d = d 1_n.
 #[inline]
-pub fn acceleration<const D: usize>(
-    p: &PlantParams,
-    tau: &SVector<f64, D>,
-    velocity: &SVector<f64, D>,
-    disturbance: f64,
-) -> SVector<f64, D> {
+pub fn acceleration<R: Real, const D: usize>(
+    p: &PlantParams<R>,
+    tau: &SVector<R, D>,
+    velocity: &SVector<R, D>,
+    disturbance: R,
+) -> SVector<R, D> {
     (tau - velocity * p.damping).add_scalar(-disturbance) / p.mass
 }

@@ -4,6 +4,7 @@
 //! Theory: docs/theory.md, sections 4-5.
 
 use crate::error::{check_positive, Error, Result};
+use crate::lanes::{outer, Real};
 use crate::shapes::ConstraintValue;
 use nalgebra::{SMatrix, SVector};
 
@@ -16,21 +17,23 @@ pub enum RegionPotential {
     Quadratic,
 }
 
-/// The region potential of one agent summed over its constraints: P_G, xi = dP_G/dT and H_G.
+/// The region potential of one agent summed over its constraints: P_G, xi = dP_G/dT and H_G (`R` =
+/// [`Lanes`](crate::lanes::Lanes): W agents').
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RegionTerms<const D: usize> {
+pub struct RegionTerms<const D: usize, R = f64> {
     /// P_G^i
-    pub energy: f64,
+    pub energy: R,
     /// xi_i = (dP_G/dT)^T
-    pub force: SVector<f64, D>,
+    pub force: SVector<R, D>,
     /// H_G,i = d xi_i / dT
-    pub hessian: SMatrix<f64, D, D>,
+    pub hessian: SMatrix<R, D, D>,
 }
 
-impl<const D: usize> RegionTerms<D> {
+impl<const D: usize, R: Real> RegionTerms<D, R> {
     /// No constraint violated: all zero.
+    #[inline(always)]
     pub fn zero() -> Self {
-        Self { energy: 0.0, force: SVector::zeros(), hessian: SMatrix::zeros() }
+        Self { energy: R::zero(), force: SVector::zeros(), hessian: SMatrix::zeros() }
     }
 }
 
@@ -59,30 +62,37 @@ impl RegionPotential {
         }
     }
 
-    /// Adds one constraint's contribution; nothing where f <= 0.
+    /// Adds one constraint's contribution; nothing where f <= 0 (lane by lane for `R` = `Lanes<W>`).
     ///
     /// logcosh:   k_g ln cosh f,  k_g tanh(f) grad f,  k_g [sech^2(f) grad f grad f^T + tanh(f) Hess f]
     /// quadratic: k_g f^2,        2 k_g f grad f,      2 k_g [grad f grad f^T + f Hess f]
-    #[inline]
-    pub fn accumulate<const D: usize>(self, k_g: f64, c: &ConstraintValue<D>, terms: &mut RegionTerms<D>) {
-        if c.f <= 0.0 {
+    #[inline(always)]
+    pub fn accumulate<R: Real, const D: usize>(self, k_g: R, c: &ConstraintValue<D, R>, terms: &mut RegionTerms<D, R>) {
+        // Inside (f <= 0) contributes nothing; a NaN f goes on, so that it surfaces as a NaN force.
+        if !c.f.any_not_at_most_zero() {
             return;
         }
-        let outer = c.gradient * c.gradient.transpose();
-        match self {
+        let outer = outer(&c.gradient, &c.gradient);
+        let (energy, force, hessian) = match self {
             Self::LogCosh => {
-                let tanh = c.f.tanh();
-                let sech2 = 1.0 - tanh * tanh;
-                terms.energy += k_g * ln_cosh(c.f);
-                terms.force += (k_g * tanh) * c.gradient;
-                terms.hessian += (k_g * sech2) * outer + (k_g * tanh) * c.hessian;
+                let tanh = c.f.map_lanes(f64::tanh);
+                let sech2 = R::one() - tanh * tanh;
+                (
+                    terms.energy + k_g * c.f.map_lanes(ln_cosh),
+                    terms.force + c.gradient * (k_g * tanh),
+                    terms.hessian + (outer * (k_g * sech2) + c.hessian * (k_g * tanh)),
+                )
             }
-            Self::Quadratic => {
-                terms.energy += k_g * c.f * c.f;
-                terms.force += (2.0 * k_g * c.f) * c.gradient;
-                terms.hessian += (2.0 * k_g) * (outer + c.f * c.hessian);
-            }
-        }
+            Self::Quadratic => (
+                terms.energy + k_g * c.f * c.f,
+                terms.force + c.gradient * (R::splat(2.0) * k_g * c.f),
+                terms.hessian + (outer + c.hessian * c.f) * (R::splat(2.0) * k_g),
+            ),
+        };
+        let f = c.f;
+        terms.energy = f.select_not_positive_or(energy, terms.energy);
+        terms.force = force.zip_map(&terms.force, |new, old| f.select_not_positive_or(new, old));
+        terms.hessian = hessian.zip_map(&terms.hessian, |new, old| f.select_not_positive_or(new, old));
     }
 }
 
@@ -144,25 +154,25 @@ impl CollisionPotential {
         self.min_distance * self.min_distance
     }
 
-    /// U_Rij(q) (0 at q >= R^2).
-    #[inline]
-    pub fn energy(&self, q: f64) -> f64 {
-        let active = (q - self.range_squared()).min(0.0);
-        let gap = q - self.min_distance_squared();
-        self.gain * active * active / (gap * gap)
+    /// U_Rij(q) for q < R^2 (lane by lane for `R` = `Lanes<W>`).
+    #[inline(always)]
+    pub fn energy<R: Real>(&self, q: R) -> R {
+        let active = q - R::splat(self.range_squared());
+        let gap = q - R::splat(self.min_distance_squared());
+        R::splat(self.gain) * active * active / (gap * gap)
     }
 
     /// g(q) and g'(q) with F_ij = g dT and J_ij = g I + 2 g' dT dT^T, for r^2 < q < R^2:
     /// g = 4 k_p (R^2 - r^2)(q - R^2) / (q - r^2)^3,
     /// g' = 4 k_p (R^2 - r^2) [1/(q - r^2)^3 - 3 (q - R^2)/(q - r^2)^4].
-    #[inline]
-    pub fn force_factors(&self, q: f64) -> (f64, f64) {
+    #[inline(always)]
+    pub fn force_factors<R: Real>(&self, q: R) -> (R, R) {
         let (range2, min2) = (self.range_squared(), self.min_distance_squared());
-        let scale = 4.0 * self.gain * (range2 - min2);
-        let active = q - range2;
-        let inv_gap = 1.0 / (q - min2);
+        let scale = R::splat(4.0 * self.gain * (range2 - min2));
+        let active = q - R::splat(range2);
+        let inv_gap = R::one() / (q - R::splat(min2));
         let inv_gap3 = inv_gap * inv_gap * inv_gap;
-        (scale * active * inv_gap3, scale * inv_gap3 * (1.0 - 3.0 * active * inv_gap))
+        (scale * active * inv_gap3, scale * inv_gap3 * (R::one() - R::splat(3.0) * active * inv_gap))
     }
 }
 

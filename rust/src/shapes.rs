@@ -4,17 +4,19 @@
 //! Theory: docs/theory.md, section 3 (shapes).
 
 use crate::error::{check_finite, check_positive, Error, Result};
+use crate::lanes::{dot, Real};
 use nalgebra::{SMatrix, SVector};
 
-/// One constraint evaluated at a point: f, its gradient and its Hessian with respect to T.
+/// One constraint evaluated at a point: f, its gradient and its Hessian with respect to T (`R` =
+/// [`Lanes`](crate::lanes::Lanes): at W points, one per lane).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ConstraintValue<const D: usize> {
+pub struct ConstraintValue<const D: usize, R = f64> {
     /// f_l(T)
-    pub f: f64,
+    pub f: R,
     /// grad f_l(T)
-    pub gradient: SVector<f64, D>,
+    pub gradient: SVector<R, D>,
     /// Hess f_l(T)
-    pub hessian: SMatrix<f64, D, D>,
+    pub hessian: SMatrix<R, D, D>,
 }
 
 /// A base shape, validated by its constructors ([`Shape::ball`], ...): its parameters are private.
@@ -133,36 +135,44 @@ impl<const D: usize> Shape<D> {
         }
     }
 
-    /// Calls `visit` with each of this shape's constraints evaluated at T.
+    /// Calls `visit` with each of this shape's constraints evaluated at T (at W points in lanes for
+    /// `R` = `Lanes<W>`, the same operations per lane).
     #[inline(always)]
-    pub fn for_each_constraint(&self, t: &SVector<f64, D>, mut visit: impl FnMut(ConstraintValue<D>)) {
-        let identity = SMatrix::<f64, D, D>::identity();
+    pub fn for_each_constraint<R: Real>(&self, t: &SVector<R, D>, mut visit: impl FnMut(ConstraintValue<D, R>)) {
+        let two = R::splat(2.0);
+        let splat = |v: &SVector<f64, D>| v.map(R::splat);
+        let identity = SMatrix::<R, D, D>::identity();
         match &self.0 {
             Kind::Ball { radius, center } => {
-                let d = t - center;
+                let d = t - splat(center);
                 visit(ConstraintValue {
-                    f: d.norm_squared() - radius * radius,
-                    gradient: 2.0 * d,
-                    hessian: 2.0 * identity,
+                    f: dot(&d, &d) - R::splat(radius * radius),
+                    gradient: d * two,
+                    hessian: identity * two,
                 });
             }
             Kind::Ellipsoid { semi_axes, center } => {
-                let inv_sq = semi_axes.map(|a| 1.0 / (a * a));
-                let d = t - center;
+                let inv_sq = splat(&semi_axes.map(|a| 1.0 / (a * a)));
+                let d = t - splat(center);
                 visit(ConstraintValue {
-                    f: d.component_mul(&d).dot(&inv_sq) - 1.0,
-                    gradient: 2.0 * d.component_mul(&inv_sq),
-                    hessian: SMatrix::from_diagonal(&(2.0 * inv_sq)),
+                    f: dot(&d.component_mul(&d), &inv_sq) - R::one(),
+                    gradient: d.component_mul(&inv_sq) * two,
+                    hessian: SMatrix::from_diagonal(&(inv_sq * two)),
                 });
             }
             Kind::Ring { inner, outer, center } => {
-                let d = t - center;
-                let q = d.norm_squared();
-                visit(ConstraintValue { f: q - outer * outer, gradient: 2.0 * d, hessian: 2.0 * identity });
-                visit(ConstraintValue { f: inner * inner - q, gradient: -2.0 * d, hessian: -2.0 * identity });
+                let d = t - splat(center);
+                let q = dot(&d, &d);
+                visit(ConstraintValue { f: q - R::splat(outer * outer), gradient: d * two, hessian: identity * two });
+                visit(ConstraintValue { f: R::splat(inner * inner) - q, gradient: d * -two, hessian: identity * -two });
             }
             Kind::Halfspace { normal, offset } => {
-                visit(ConstraintValue { f: normal.dot(t) - offset, gradient: *normal, hessian: SMatrix::zeros() });
+                let normal = splat(normal);
+                visit(ConstraintValue {
+                    f: dot(&normal, t) - R::splat(*offset),
+                    gradient: normal,
+                    hessian: SMatrix::zeros(),
+                });
             }
         }
     }

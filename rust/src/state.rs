@@ -2,23 +2,90 @@
 //!
 //! Theory: docs/theory.md, sections 1 and 8.
 
+use crate::lanes::{self, Lanes, Real};
 use nalgebra::{SVector, Vector2};
 
 /// x_i, x_i', theta_hat_i = [M_hat, eta_hat], beta_hat_i, delta_i. A derivative is stored in the same
-/// struct: (x', x'', theta_hat', beta_hat', delta').
+/// struct: (x', x'', theta_hat', beta_hat', delta'). `R` = [`Lanes`] holds W agents, one per lane.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
-pub struct AgentState<const D: usize> {
+pub struct AgentState<const D: usize, R = f64> {
     /// x_i (or x_i' in a rate)
-    pub x: SVector<f64, D>,
+    pub x: SVector<R, D>,
     /// x_i' (or x_i'')
-    pub v: SVector<f64, D>,
+    pub v: SVector<R, D>,
     /// theta_hat_i = [M_hat_i, eta_hat_i] (or its rate)
-    pub theta_hat: Vector2<f64>,
+    pub theta_hat: Vector2<R>,
     /// beta_hat_i (or its rate)
-    pub beta_hat: f64,
+    pub beta_hat: R,
     /// delta_i (or its rate)
-    pub delta: f64,
+    pub delta: R,
+}
+
+impl<const D: usize, R: Real> AgentState<D, R> {
+    /// self + h * rate
+    #[inline(always)]
+    pub fn advanced(&self, h: R, rate: &Self) -> Self {
+        Self {
+            x: self.x + rate.x * h,
+            v: self.v + rate.v * h,
+            theta_hat: self.theta_hat + rate.theta_hat * h,
+            beta_hat: self.beta_hat + rate.beta_hat * h,
+            delta: self.delta + rate.delta * h,
+        }
+    }
+}
+
+impl<const D: usize, const W: usize> AgentState<D, Lanes<W>> {
+    /// The states of W agents, agent l in lane l.
+    #[inline(always)]
+    pub fn gather(agent: impl Fn(usize) -> AgentState<D>) -> Self {
+        let agents: [AgentState<D>; W] = std::array::from_fn(agent);
+        Self {
+            x: lanes::gather(|l| agents[l].x),
+            v: lanes::gather(|l| agents[l].v),
+            theta_hat: lanes::gather(|l| agents[l].theta_hat),
+            beta_hat: Lanes::from_fn(|l| agents[l].beta_hat),
+            delta: Lanes::from_fn(|l| agents[l].delta),
+        }
+    }
+
+    /// Puts `agent` in lane l.
+    #[inline(always)]
+    pub fn set_lane(&mut self, l: usize, agent: &AgentState<D>) {
+        for r in 0..D {
+            self.x[r].0[l] = agent.x[r];
+            self.v[r].0[l] = agent.v[r];
+        }
+        self.theta_hat[0].0[l] = agent.theta_hat[0];
+        self.theta_hat[1].0[l] = agent.theta_hat[1];
+        self.beta_hat.0[l] = agent.beta_hat;
+        self.delta.0[l] = agent.delta;
+    }
+
+    /// Whether every value of every lane is finite (0 x is 0 exactly when x is finite).
+    #[inline(always)]
+    pub fn all_finite(&self) -> bool {
+        let zero = Lanes::splat(0.0);
+        let mut probe = self.beta_hat * zero + self.delta * zero;
+        for r in 0..D {
+            probe += self.x[r] * zero + self.v[r] * zero;
+        }
+        probe += self.theta_hat[0] * zero + self.theta_hat[1] * zero;
+        probe.0.iter().all(|z| *z == 0.0)
+    }
+
+    /// The state in lane l.
+    #[inline(always)]
+    pub fn lane(&self, l: usize) -> AgentState<D> {
+        AgentState {
+            x: lanes::lane_of(&self.x, l),
+            v: lanes::lane_of(&self.v, l),
+            theta_hat: lanes::lane_of(&self.theta_hat, l),
+            beta_hat: self.beta_hat.lane(l),
+            delta: self.delta.lane(l),
+        }
+    }
 }
 
 impl<const D: usize> AgentState<D> {
@@ -35,18 +102,6 @@ impl<const D: usize> AgentState<D> {
     /// All zeros.
     pub fn zero() -> Self {
         Self { x: SVector::zeros(), v: SVector::zeros(), theta_hat: Vector2::zeros(), beta_hat: 0.0, delta: 0.0 }
-    }
-
-    /// self + h * rate
-    #[inline]
-    pub fn advanced(&self, h: f64, rate: &Self) -> Self {
-        Self {
-            x: self.x + rate.x * h,
-            v: self.v + rate.v * h,
-            theta_hat: self.theta_hat + rate.theta_hat * h,
-            beta_hat: self.beta_hat + rate.beta_hat * h,
-            delta: self.delta + rate.delta * h,
-        }
     }
 
     /// Whether every value is finite.

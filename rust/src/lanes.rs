@@ -1,0 +1,375 @@
+//! The scalar the control law is written in: one agent (`f64`) or W agents side by side
+//! ([`Lanes<W>`]), and the CPU paths that run the lanes.
+//!
+//! The law ([`law::closed_loop`](crate::law::closed_loop)) is generic over [`Real`], so it is written
+//! once; the engine runs it on `Lanes<W>` for W agents at a time and on `f64` for the rest. A lane
+//! operation is the same IEEE-754 operation on each lane (a plain loop over `[f64; W]` that the compiler
+//! turns into SSE2, AVX2 or AVX-512 instructions), Rust never contracts a * b + c into a fused
+//! multiply-add, and transcendental functions stay scalar: so every agent's result is bitwise the same
+//! on every path, for every W, and as `f64` code. The tests compare the paths bit for bit.
+//!
+//! Theory: docs/theory.md, section 16.
+
+use nalgebra::{SMatrix, SVector};
+use num_traits::{One, Zero};
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// The scalar of the law: `f64`, or [`Lanes<W>`] (W agents, one per lane).
+pub trait Real:
+    nalgebra::Scalar
+    + Copy
+    + Zero
+    + One
+    + nalgebra::ClosedAddAssign
+    + nalgebra::ClosedSubAssign
+    + nalgebra::ClosedMulAssign
+    + nalgebra::ClosedDivAssign
+    + Neg<Output = Self>
+{
+    /// x in every lane.
+    fn splat(x: f64) -> Self;
+    /// The correctly rounded square root, lane by lane.
+    fn sqrt(self) -> Self;
+    /// `then` in the lanes where `self != 0`, `otherwise` in the others (both are computed).
+    fn select_nonzero(self, then: Self, otherwise: Self) -> Self;
+    /// `then` in the lanes where `!(self <= 0)` (positive or NaN), `otherwise` in the others.
+    fn select_not_positive_or(self, then: Self, otherwise: Self) -> Self;
+    /// Whether some lane has `!(self <= 0)` (positive or NaN).
+    fn any_not_at_most_zero(self) -> bool;
+    /// f64::max, lane by lane (a NaN loses to a number).
+    fn max(self, other: Self) -> Self;
+    /// `f` of every lane, one lane at a time (for the transcendental functions, which stay scalar).
+    fn map_lanes(self, f: impl Fn(f64) -> f64) -> Self;
+}
+
+impl Real for f64 {
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn select_nonzero(self, then: Self, otherwise: Self) -> Self {
+        if self != 0.0 {
+            then
+        } else {
+            otherwise
+        }
+    }
+    #[inline(always)]
+    fn select_not_positive_or(self, then: Self, otherwise: Self) -> Self {
+        if self <= 0.0 {
+            otherwise
+        } else {
+            then
+        }
+    }
+    #[inline(always)]
+    fn any_not_at_most_zero(self) -> bool {
+        !(self <= 0.0)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        f64::max(self, other)
+    }
+    #[inline(always)]
+    fn map_lanes(self, f: impl Fn(f64) -> f64) -> Self {
+        f(self)
+    }
+}
+
+/// W values of f64, one per agent; every operation acts lane by lane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(32))]
+pub struct Lanes<const W: usize>(pub [f64; W]);
+
+impl<const W: usize> Lanes<W> {
+    /// Lane l is `f(l)`.
+    #[inline(always)]
+    pub fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+        Self(std::array::from_fn(f))
+    }
+
+    /// Lane l.
+    #[inline(always)]
+    pub fn lane(self, l: usize) -> f64 {
+        self.0[l]
+    }
+}
+
+macro_rules! lane_op {
+    ($op:ident, $method:ident, $assign:ident, $assign_method:ident, $sym:tt) => {
+        impl<const W: usize> $op for Lanes<W> {
+            type Output = Self;
+            #[inline(always)]
+            fn $method(mut self, other: Self) -> Self {
+                self.$assign_method(other);
+                self
+            }
+        }
+        impl<const W: usize> $assign for Lanes<W> {
+            #[inline(always)]
+            fn $assign_method(&mut self, other: Self) {
+                for l in 0..W {
+                    self.0[l] $sym other.0[l];
+                }
+            }
+        }
+    };
+}
+lane_op!(Add, add, AddAssign, add_assign, +=);
+lane_op!(Sub, sub, SubAssign, sub_assign, -=);
+lane_op!(Mul, mul, MulAssign, mul_assign, *=);
+lane_op!(Div, div, DivAssign, div_assign, /=);
+
+impl<const W: usize> Neg for Lanes<W> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(mut self) -> Self {
+        for l in 0..W {
+            self.0[l] = -self.0[l];
+        }
+        self
+    }
+}
+
+impl<const W: usize> Zero for Lanes<W> {
+    #[inline(always)]
+    fn zero() -> Self {
+        Self([0.0; W])
+    }
+    fn is_zero(&self) -> bool {
+        self.0.iter().all(|x| *x == 0.0)
+    }
+}
+
+impl<const W: usize> One for Lanes<W> {
+    #[inline(always)]
+    fn one() -> Self {
+        Self([1.0; W])
+    }
+}
+
+impl<const W: usize> Real for Lanes<W> {
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        Self([x; W])
+    }
+    #[inline(always)]
+    fn sqrt(mut self) -> Self {
+        for l in 0..W {
+            self.0[l] = self.0[l].sqrt();
+        }
+        self
+    }
+    #[inline(always)]
+    fn select_nonzero(self, mut then: Self, otherwise: Self) -> Self {
+        for l in 0..W {
+            if self.0[l] == 0.0 {
+                then.0[l] = otherwise.0[l];
+            }
+        }
+        then
+    }
+    #[inline(always)]
+    fn select_not_positive_or(self, mut then: Self, otherwise: Self) -> Self {
+        for l in 0..W {
+            if self.0[l] <= 0.0 {
+                then.0[l] = otherwise.0[l];
+            }
+        }
+        then
+    }
+    #[inline(always)]
+    fn any_not_at_most_zero(self) -> bool {
+        let mut any = false;
+        for l in 0..W {
+            any |= !(self.0[l] <= 0.0);
+        }
+        any
+    }
+    #[inline(always)]
+    fn max(mut self, other: Self) -> Self {
+        for l in 0..W {
+            self.0[l] = self.0[l].max(other.0[l]);
+        }
+        self
+    }
+    #[inline(always)]
+    fn map_lanes(mut self, f: impl Fn(f64) -> f64) -> Self {
+        for l in 0..W {
+            self.0[l] = f(self.0[l]);
+        }
+        self
+    }
+}
+
+impl<const W: usize> Lanes<W> {
+    /// 1 in the lanes where `self < other`, 0 in the others (a mask for [`Real::select_nonzero`];
+    /// masks combine by multiplication).
+    #[inline(always)]
+    pub fn lt(self, other: Self) -> Self {
+        Self::from_fn(|l| if self.0[l] < other.0[l] { 1.0 } else { 0.0 })
+    }
+
+    /// 1 in the lanes where `self <= other`, 0 in the others.
+    #[inline(always)]
+    pub fn le(self, other: Self) -> Self {
+        Self::from_fn(|l| if self.0[l] <= other.0[l] { 1.0 } else { 0.0 })
+    }
+
+    /// Whether some lane is non-zero.
+    #[inline(always)]
+    pub fn any_nonzero(self) -> bool {
+        let mut any = false;
+        for l in 0..W {
+            any |= self.0[l] != 0.0;
+        }
+        any
+    }
+}
+
+/// M v, summed over columns in order: (M v)_r = ((M_r0 v_0 + M_r1 v_1) + ...). Written out because
+/// nalgebra's generic product calls an out-of-line kernel for a non-primitive scalar.
+#[inline(always)]
+pub fn mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+    SVector::from_fn(|r, _| {
+        let mut sum = m[(r, 0)] * v[0];
+        for c in 1..D {
+            sum += m[(r, c)] * v[c];
+        }
+        sum
+    })
+}
+
+/// M^T v, in the order of [`mat_vec`].
+#[inline(always)]
+pub fn mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+    SVector::from_fn(|r, _| {
+        let mut sum = m[(0, r)] * v[0];
+        for c in 1..D {
+            sum += m[(c, r)] * v[c];
+        }
+        sum
+    })
+}
+
+/// u . v = ((u_0 v_0 + u_1 v_1) + ...).
+#[inline(always)]
+pub fn dot<R: Real, const D: usize>(u: &SVector<R, D>, v: &SVector<R, D>) -> R {
+    let mut sum = u[0] * v[0];
+    for k in 1..D {
+        sum += u[k] * v[k];
+    }
+    sum
+}
+
+/// u v^T.
+#[inline(always)]
+pub fn outer<R: Real, const D: usize>(u: &SVector<R, D>, v: &SVector<R, D>) -> SMatrix<R, D, D> {
+    SMatrix::from_fn(|r, c| u[r] * v[c])
+}
+
+/// The vector whose lane l is `column(l)`.
+#[inline(always)]
+pub fn gather<const W: usize, const D: usize>(column: impl Fn(usize) -> SVector<f64, D>) -> SVector<Lanes<W>, D> {
+    let columns: [SVector<f64, D>; W] = std::array::from_fn(column);
+    SVector::from_fn(|r, _| Lanes::from_fn(|l| columns[l][r]))
+}
+
+/// The matrix whose lane l is `matrix(l)`.
+#[inline(always)]
+pub fn gather_matrix<const W: usize, const D: usize>(
+    matrix: impl Fn(usize) -> SMatrix<f64, D, D>,
+) -> SMatrix<Lanes<W>, D, D> {
+    let matrices: [SMatrix<f64, D, D>; W] = std::array::from_fn(matrix);
+    SMatrix::from_fn(|r, c| Lanes::from_fn(|l| matrices[l][(r, c)]))
+}
+
+/// Lane l of a vector.
+#[inline(always)]
+pub fn lane_of<const W: usize, const D: usize>(v: &SVector<Lanes<W>, D>, l: usize) -> SVector<f64, D> {
+    SVector::from_fn(|r, _| v[r].0[l])
+}
+
+/// A set of CPU instructions the engine's lanes can run on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CpuPath {
+    /// No lanes: every agent through the `f64` law (the reference the others are tested against)
+    Scalar,
+    /// 4 lanes in the baseline x86-64 (SSE2) or target instructions
+    Baseline,
+    /// 4 lanes in AVX2 registers
+    Avx2,
+    /// 8 lanes in AVX-512 registers
+    Avx512,
+}
+
+impl CpuPath {
+    /// Every path, in order of preference from last to first.
+    pub const ALL: [CpuPath; 4] = [CpuPath::Scalar, CpuPath::Baseline, CpuPath::Avx2, CpuPath::Avx512];
+
+    /// The name Python uses.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Scalar => "scalar",
+            Self::Baseline => "baseline",
+            Self::Avx2 => "avx2",
+            Self::Avx512 => "avx512",
+        }
+    }
+
+    /// Whether this CPU can run the path (checked at run time, so one build runs everywhere).
+    pub fn available(self) -> bool {
+        match self {
+            Self::Scalar | Self::Baseline => true,
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            Self::Avx2 | Self::Avx512 => false,
+        }
+    }
+
+    /// The fastest path this CPU can run.
+    pub fn best() -> Self {
+        *Self::ALL.iter().rev().find(|p| p.available()).expect("the scalar path is always available")
+    }
+
+    /// The path called `name`, if this CPU can run it.
+    pub fn from_name(name: &str) -> crate::Result<Self> {
+        let known: Vec<&str> = Self::ALL.iter().map(|p| p.name()).collect();
+        match Self::ALL.iter().find(|p| p.name() == name) {
+            Some(p) if p.available() => Ok(*p),
+            Some(_) => Err(crate::Error::invalid("cpu_path", "a path this CPU has", format!("{name:?}"))),
+            None => Err(crate::Error::invalid("cpu_path", format!("one of {known:?}"), format!("{name:?}"))),
+        }
+    }
+}
+
+/// 0: not chosen yet (the best path); otherwise 1 + the index in [`CpuPath::ALL`].
+static CHOSEN: AtomicU8 = AtomicU8::new(0);
+
+/// The path the engine uses: [`CpuPath::best`] unless [`set_cpu_path`] chose another.
+pub fn cpu_path() -> CpuPath {
+    match CHOSEN.load(Ordering::Relaxed) {
+        0 => CpuPath::best(),
+        k => CpuPath::ALL[k as usize - 1],
+    }
+}
+
+/// Makes the engine use `path` from now on (for comparisons and benchmarks; results do not depend
+/// on it). Refuses a path this CPU cannot run.
+pub fn set_cpu_path(path: CpuPath) -> crate::Result<()> {
+    if !path.available() {
+        return Err(crate::Error::invalid("cpu_path", "a path this CPU has", path.name()));
+    }
+    let k = CpuPath::ALL.iter().position(|p| *p == path).expect("a listed path");
+    CHOSEN.store(k as u8 + 1, Ordering::Relaxed);
+    Ok(())
+}

@@ -77,3 +77,48 @@ def test_results_do_not_depend_on_the_thread_count(tmp_path):
     # ... and on the thread count of this process (whatever it is).
     here = rt.simulate(rt.scenarios.swarm(5000), 0.2, 0.01, record_every=4)
     assert_identical(here, rt.load(tmp_path / "one-2d.npz"))
+
+
+def _bits(result):
+    """Every recorded array as its raw 64-bit patterns (so -0.0 != 0.0 and NaN == NaN)."""
+    return {name: np.ascontiguousarray(x).view(np.uint64) for name, x in result.arrays().items()}
+
+
+def test_every_cpu_path_gives_bitwise_the_same_results():
+    # The engine runs blocks of 8 robots in SIMD lanes (plain SSE2, AVX2 or AVX-512 code) or one
+    # robot at a time ("scalar"); each lane does the scalar path's operations in its order, so the
+    # results agree to the last bit, here for a 2-D swarm that is not a whole number of blocks, the
+    # paper's 3-D run (robots outside the region) and per-robot gains.
+    before = rt.cpu_path()
+    paths = rt.cpu_paths()
+    assert paths[0] == "scalar" and "baseline" in paths and before == paths[-1]
+    gains = np.linspace(0.5, 1.5, 49)
+    cases = [
+        (rt.scenarios.swarm(1001), 0.3),
+        (rt.scenarios.paper_3d(), 1.0),
+        (rt.scenarios.paper_2d(k_s=gains, sigma_theta=0.01, sigma_beta=0.1, delta_min=1e-3), 1.0),
+    ]
+    try:
+        for sc, t_end in cases:
+            runs = {}
+            for path in paths:
+                rt.set_cpu_path(path)
+                assert rt.cpu_path() == path
+                runs[path] = rt.simulate(sc, t_end, 0.01, record_every=5)
+            scalar = _bits(runs["scalar"])
+            for path, result in runs.items():
+                got = _bits(result)
+                for name in scalar:
+                    assert np.array_equal(scalar[name], got[name]), (path, name)
+                assert result.info == runs["scalar"].info, path
+    finally:
+        rt.set_cpu_path(before)
+
+
+def test_an_unknown_cpu_path_is_refused_and_changes_nothing():
+    import pytest
+
+    before = rt.cpu_path()
+    with pytest.raises(ValueError, match="cpu_path"):
+        rt.set_cpu_path("neon")
+    assert rt.cpu_path() == before

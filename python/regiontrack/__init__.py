@@ -15,6 +15,8 @@ parallel, `convergence_study` measures the integration error against dt, and `Sw
 `RobotController` run the same law on measured states at a fixed rate. `plot`, `viewer`, `summary`,
 `sweep`, `convergence_time` and `convergence_study` are imported on first use (matplotlib only with
 `plot`). The equations are in docs/theory.md; every Scenario keyword is documented in `help(Scenario)`.
+The engine runs the law eight robots at a time in SIMD lanes on the best CPU path it finds (`cpu_path`,
+`cpu_paths`, `set_cpu_path`); every path gives bitwise the same results.
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from . import scenarios
-from ._core import CollisionError, SimulationError, __version__
+from ._core import CollisionError, SimulationError, __version__, cpu_path, cpu_paths, set_cpu_path
 from ._live import RobotController, SwarmController
 from ._scenario import Ball, Ellipsoid, Halfspace, Keyframes, Motion, Region, Ring, Scenario
 from ._simulation import DIAGNOSTICS, FIELDS, Result, Simulation, Terms, load, simulate
@@ -48,8 +50,8 @@ _LAZY: dict[str, tuple[str, str | None]] = {
 __all__ = [
     "Ball", "CollisionError", "DIAGNOSTICS", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion", "Region",
     "Result", "Ring", "RobotController", "Scenario", "Simulation", "SimulationError", "SwarmController", "Terms",
-    "__version__", "convergence_study", "convergence_time", "load", "plot", "scenarios", "simulate", "summary", "sweep",
-    "viewer",
+    "__version__", "convergence_study", "convergence_time", "cpu_path", "cpu_paths", "load", "plot", "scenarios",
+    "set_cpu_path", "simulate", "summary", "sweep", "viewer",
 ]
 
 

@@ -30,6 +30,9 @@ __all__ = [
     "seed_keyframes",
     "lattice",
     "mission_scales",
+    "cpu_paths",
+    "cpu_path",
+    "set_cpu_path",
     "__version__",
 ]
 
@@ -91,6 +94,17 @@ def check_shape(kind: str, parameters: Sequence[float], dim: int) -> None:
 def mission_scales(n: int, dim: int) -> tuple[float, float]:
     """(D, c) of the swarm preset: the Ball's radius D = 0.75 n^(1/dim) in m and the time scale
     c = max(1, D/4) by which the seed's motion is slowed."""
+
+def cpu_paths() -> list[str]:
+    """The CPU paths this machine can run, slowest first, from "scalar", "baseline" (4-wide SSE2
+    code), "avx2", "avx512"; the engine picks the last. Every path gives bitwise the same results."""
+
+def cpu_path() -> str:
+    """The CPU path the engine runs now."""
+
+def set_cpu_path(name: str) -> None:
+    """Makes the engine run `name` (one of `cpu_paths()`) from now on, for comparisons and benchmarks;
+    ValueError naming `cpu_path` for a path this CPU cannot run."""
 
 class _CoreArguments(TypedDict):
     """The keywords every closed loop of the core is built from (`Core`, `LiveSwarm`, `LiveRobot`),

@@ -1020,8 +1020,11 @@ impl<const D: usize> ClosedLoop<D> {
         position: &SVector<Lanes<W>, D>,
         position_rate: &SVector<Lanes<W>, D>,
     ) -> Option<LanePairSums<D, W>> {
-        let rows: [&[u32]; W] = std::array::from_fn(|l| ws.neighbours.of(i0 + l));
-        let longest = rows.iter().map(|r| r.len()).max().unwrap_or(0);
+        let (offsets, list) = ws.neighbours.rows();
+        let start: [usize; W] = std::array::from_fn(|l| offsets[i0 + l] as usize);
+        let len: [usize; W] = std::array::from_fn(|l| offsets[i0 + l + 1] as usize - start[l]);
+        let longest = len.iter().copied().max().unwrap_or(0);
+        let (t, t_rate) = (&ws.transformed, &ws.transformed_rate);
         let range2 = Lanes::splat(self.collision.range_squared());
         let min2 = Lanes::splat(self.collision.min_distance_squared());
         let mut rho = SVector::<Lanes<W>, D>::zeros();
@@ -1030,14 +1033,29 @@ impl<const D: usize> ClosedLoop<D> {
         let mut nearest_j = Lanes::splat(-1.0);
         for m in 0..longest {
             // A lane past its row's end looks at itself (offset 0) and is masked out.
-            let j: [usize; W] = std::array::from_fn(|l| rows[l].get(m).map_or(i0 + l, |&j| j as usize));
-            let listed = Lanes::from_fn(|l| if m < rows[l].len() { 1.0 } else { 0.0 });
-            let offset = position - lanes::gather::<W, D>(|l| ws.transformed[j[l]]);
-            let relative_rate = position_rate - lanes::gather::<W, D>(|l| ws.transformed_rate[j[l]]);
+            let mut other = SVector::<Lanes<W>, D>::zeros();
+            let mut other_rate = SVector::<Lanes<W>, D>::zeros();
+            let (mut listed, mut j_lanes) = (Lanes::splat(0.0), Lanes::splat(0.0));
+            for l in 0..W {
+                let j = if m < len[l] {
+                    listed.0[l] = 1.0;
+                    list[start[l] + m] as usize
+                } else {
+                    i0 + l
+                };
+                j_lanes.0[l] = j as f64;
+                let (p, p_rate) = (&t[j], &t_rate[j]);
+                for r in 0..D {
+                    other[r].0[l] = p[r];
+                    other_rate[r].0[l] = p_rate[r];
+                }
+            }
+            let offset = position - other;
+            let relative_rate = position_rate - other_rate;
             let q = lanes::dot(&offset, &offset);
             let closer = listed * q.lt(nearest);
             nearest = closer.select_nonzero(q, nearest);
-            nearest_j = closer.select_nonzero(Lanes::from_fn(|l| j[l] as f64), nearest_j);
+            nearest_j = closer.select_nonzero(j_lanes, nearest_j);
             let interacting = listed * q.lt(range2);
             if (interacting * q.le(min2)).any_nonzero() {
                 return None;

@@ -63,6 +63,12 @@ impl<const D: usize> NeighbourList<D> {
         &self.neighbours[self.offsets[i] as usize..self.offsets[i + 1] as usize]
     }
 
+    /// The compressed rows: agent i's candidates are `list[offsets[i]..offsets[i + 1]]`.
+    #[inline]
+    pub fn rows(&self) -> (&[u32], &[u32]) {
+        (&self.offsets, &self.neighbours)
+    }
+
     /// How many times the list was built from scratch.
     pub fn builds(&self) -> usize {
         self.builds

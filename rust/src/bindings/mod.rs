@@ -350,6 +350,26 @@ fn mission_scales(n: usize, dim: usize) -> (f64, f64) {
     (crate::presets::mission_radius(n, dim), crate::presets::mission_time_scale(n, dim))
 }
 
+/// `cpu_paths()`: the CPU paths this machine can run, slowest first ("scalar", "baseline", "avx2",
+/// "avx512"); every one gives bitwise the same results.
+#[pyfunction]
+fn cpu_paths() -> Vec<&'static str> {
+    crate::lanes::CpuPath::ALL.iter().filter(|p| p.available()).map(|p| p.name()).collect()
+}
+
+/// `cpu_path()`: the path the engine runs now.
+#[pyfunction]
+fn cpu_path() -> &'static str {
+    crate::lanes::cpu_path().name()
+}
+
+/// `set_cpu_path(name)`: makes the engine run `name` (one of `cpu_paths()`), for comparisons and
+/// benchmarks; ValueError naming `cpu_path` otherwise.
+#[pyfunction]
+fn set_cpu_path(name: &str) -> PyResult<()> {
+    crate::lanes::set_cpu_path(crate::lanes::CpuPath::from_name(name).py()?).py()
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -372,6 +392,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_shape, m)?)?;
     m.add_function(wrap_pyfunction!(lattice, m)?)?;
     m.add_function(wrap_pyfunction!(mission_scales, m)?)?;
+    m.add_function(wrap_pyfunction!(cpu_paths, m)?)?;
+    m.add_function(wrap_pyfunction!(cpu_path, m)?)?;
+    m.add_function(wrap_pyfunction!(set_cpu_path, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -53,6 +53,17 @@ def regiontrack_run(sc: rt.Scenario, steps: int):
     return sc.n_agents * steps / (time.perf_counter() - began), result.x[-1]
 
 
+def scalar_path_run(sc: rt.Scenario, steps: int):
+    """regiontrack_run on the engine's scalar path (no SIMD lanes: one robot at a time), the
+    before-and-after of the lanes in one process."""
+    best = rt.cpu_path()
+    rt.set_cpu_path("scalar")
+    try:
+        return regiontrack_run(sc, steps)
+    finally:
+        rt.set_cpu_path(best)
+
+
 def numpy_run(sc: rt.Scenario, steps: int):
     from peers.numpy_peer import NumPyPeer
 
@@ -83,8 +94,8 @@ def side_by_side(n: int, dim: int, steps: int, repeats: int) -> None:
     NumbaPeer(sc).simulate(1, DT)  # compiles the kernels for this dimension
     compile_seconds = time.perf_counter() - began
     rt.simulate(sc, DT, DT, record=("x",))  # starts regiontrack's thread pool
-    runs = (("regiontrack", regiontrack_run, steps), ("Numba peer", numba_run, steps),
-            ("NumPy peer", numpy_run, numpy_steps))
+    runs = (("regiontrack", regiontrack_run, steps), ("regiontrack, scalar path", scalar_path_run, steps),
+            ("Numba peer", numba_run, steps), ("NumPy peer", numpy_run, numpy_steps))
     best = {name: 0.0 for name, _, _ in runs}
     finals = {}
     for _ in range(repeats):
@@ -200,7 +211,7 @@ def main() -> int:
 
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; Python "
           f"{platform.python_version()}, NumPy {np.__version__}, Numba {numba.__version__} "
-          f"({numba.config.NUMBA_NUM_THREADS} threads), regiontrack {rt.__version__} "
+          f"({numba.config.NUMBA_NUM_THREADS} threads), regiontrack {rt.__version__} (CPU path {rt.cpu_path()}) "
           f"(RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'unset: all cores')})")
     print("scenario: `mission(N, dim)` of benches/compare.py (Ball of radius D = 0.75 N^(1/dim), the seed's motion "
           "slowed D/4-fold)")

@@ -9,12 +9,12 @@ use crate::error::{check_finite, check_non_negative, check_positive, Error, Resu
 use crate::lanes::{self, CpuPath, Lanes, Real};
 use crate::law::{self, AgentInputs, AgentTerms, Gains, LawInputs, PairSums};
 use crate::motion::Frame;
-use crate::neighbours::NeighbourList;
+use crate::neighbours::{Drift, NeighbourList};
 use crate::plant::{self, PlantParams};
 use crate::potentials::{CollisionPotential, RegionPotential};
 use crate::region::Region;
 use crate::state::AgentState;
-use nalgebra::{SVector, Vector2};
+use nalgebra::{SMatrix, SVector, Vector2};
 use rayon::prelude::*;
 
 /// Agents per parallel task.
@@ -260,30 +260,32 @@ impl Extremes {
     }
 }
 
-/// The outcome of one chunk of agents in a parallel pass: its extremes and its first failure.
-struct ChunkOutcome {
+/// The outcome of one chunk of agents in a parallel pass: its extremes, its first failure and the
+/// drift of the T it computed since the neighbour list's last build.
+struct ChunkOutcome<const D: usize> {
     extremes: Extremes,
     failure: Option<(usize, Error)>,
+    drift: Drift<D>,
 }
 
-impl ChunkOutcome {
+impl<const D: usize> ChunkOutcome<D> {
     fn new() -> Self {
-        Self { extremes: Extremes::none(), failure: None }
+        Self { extremes: Extremes::none(), failure: None, drift: Drift::none() }
     }
 
-    /// Both chunks' outcomes: the extremes merged, the lowest-numbered failure kept.
+    /// Both chunks' outcomes: the extremes and drifts merged, the lowest-numbered failure kept.
     fn merged(self, other: Self) -> Self {
         let failure = match (self.failure, other.failure) {
             (Some(a), Some(b)) => Some(if a.0 <= b.0 { a } else { b }),
             (a, b) => a.or(b),
         };
-        Self { extremes: self.extremes.merged(other.extremes), failure }
+        Self { extremes: self.extremes.merged(other.extremes), failure, drift: self.drift.merged(&other.drift) }
     }
 
-    fn result(self) -> Result<Extremes> {
+    fn result(self) -> Result<(Extremes, Drift<D>)> {
         match self.failure {
             Some((_, e)) => Err(e),
-            None => Ok(self.extremes),
+            None => Ok((self.extremes, self.drift)),
         }
     }
 }
@@ -343,6 +345,8 @@ struct Pass<'a, const D: usize> {
     observe: bool,
     /// whether the disturbance cache holds d_i(t)
     cached: bool,
+    /// M and T_ref of the neighbour list's drift under `next_frame`, when it has a reference
+    drift: Option<(SMatrix<f64, D, D>, &'a [SVector<f64, D>])>,
 }
 
 impl<const D: usize> Pass<'_, D> {
@@ -380,6 +384,8 @@ struct LaneConstants<const D: usize, const W: usize> {
     frame: Frame<D, Lanes<W>>,
     next_frame: Frame<D, Lanes<W>>,
     uniform: Option<(Gains<Lanes<W>>, PlantParams<Lanes<W>>)>,
+    /// M of the neighbour list's drift
+    frame_change: Option<SMatrix<Lanes<W>, D, D>>,
 }
 
 impl<const D: usize, const W: usize> LaneConstants<D, W> {
@@ -389,6 +395,7 @@ impl<const D: usize, const W: usize> LaneConstants<D, W> {
             frame: pass.frame.splat(),
             next_frame: pass.next_frame.splat(),
             uniform: cl.params.uniform.map(|(g, p)| (g.splat(), p.splat())),
+            frame_change: pass.drift.as_ref().map(|(m, _)| m.map(Lanes::splat)),
         }
     }
 }
@@ -538,18 +545,29 @@ impl<const D: usize> ClosedLoop<D> {
         ws.reserve(state.len())?;
         ws.transformed.resize(state.len(), SVector::zeros());
         ws.transformed_rate.resize(state.len(), SVector::zeros());
-        (
+        // The list's check grows its drift here, where T is computed, instead of in a pass of its own.
+        let (frame_change, reference) = ws.neighbours.drift_reference(&frame.a);
+        let tracked = reference.len() == state.len();
+        let drift = (
             ws.transformed.par_chunks_mut(AGENT_CHUNK),
             ws.transformed_rate.par_chunks_mut(AGENT_CHUNK),
             state.par_chunks(AGENT_CHUNK),
         )
             .into_par_iter()
-            .for_each(|(t, t_rate, agents)| {
-                for ((t, t_rate), agent) in t.iter_mut().zip(t_rate.iter_mut()).zip(agents) {
+            .enumerate()
+            .map(|(c, (t, t_rate, agents))| {
+                let mut drift = Drift::none();
+                for (k, ((t, t_rate), agent)) in t.iter_mut().zip(t_rate.iter_mut()).zip(agents).enumerate() {
                     (*t, *t_rate) = frame.transform(&agent.x, &agent.v);
+                    if tracked {
+                        drift.grow(t, &reference[c * AGENT_CHUNK + k], &frame_change);
+                    }
                 }
-            });
-        ws.neighbours.update(&ws.transformed, &frame.a, &frame.a_inv, self.collision.sensing_range())?;
+                drift
+            })
+            .reduce(Drift::none, |a, b| a.merged(&b));
+        let range = self.collision.sensing_range();
+        ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, &drift)?;
         Ok(())
     }
 
@@ -574,7 +592,7 @@ impl<const D: usize> ClosedLoop<D> {
         out.par_chunks_mut(AGENT_CHUNK)
             .enumerate()
             .map(|(c, chunk)| {
-                let mut outcome = ChunkOutcome::new();
+                let mut outcome = ChunkOutcome::<D>::new();
                 for (k, slot) in chunk.iter_mut().enumerate() {
                     let i = c * AGENT_CHUNK + k;
                     match self.agent_terms(ws, &frame, t, state, i) {
@@ -592,6 +610,7 @@ impl<const D: usize> ClosedLoop<D> {
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged)
             .result()
+            .map(|(extremes, _)| extremes)
     }
 
     /// The closed-loop time derivative of every agent's state.
@@ -731,13 +750,14 @@ impl<const D: usize> ClosedLoop<D> {
             (self.region.motion().frame(t), self.region.motion().frame(t_mid), self.region.motion().frame(t_next));
 
         self.prepare(ws, &start, state)?;
-        let extremes =
+        let (extremes, drift) =
             self.fused_pass(ws, buffers, state, (t, &start), &mid, StageUpdate::First { h: 0.5 * dt }, true)?;
-        self.next_stage(ws, &mid)?;
-        self.fused_pass(ws, buffers, state, (t_mid, &mid), &mid, StageUpdate::Mid { h: 0.5 * dt }, false)?;
-        self.next_stage(ws, &mid)?;
-        self.fused_pass(ws, buffers, state, (t_mid, &mid), &end, StageUpdate::Mid { h: dt }, false)?;
-        self.next_stage(ws, &end)?;
+        self.next_stage(ws, &mid, &drift)?;
+        let (_, drift) =
+            self.fused_pass(ws, buffers, state, (t_mid, &mid), &mid, StageUpdate::Mid { h: 0.5 * dt }, false)?;
+        self.next_stage(ws, &mid, &drift)?;
+        let (_, drift) = self.fused_pass(ws, buffers, state, (t_mid, &mid), &end, StageUpdate::Mid { h: dt }, false)?;
+        self.next_stage(ws, &end, &drift)?;
         self.fused_pass(ws, buffers, state, (t_next, &end), &end, StageUpdate::Last { w: dt / 6.0 }, false)?;
         let stage = &buffers.stage;
         state.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, agents)| {
@@ -751,11 +771,13 @@ impl<const D: usize> ClosedLoop<D> {
         Ok(extremes)
     }
 
-    /// Makes the next stage's T, T' current and the neighbour list valid for them.
-    fn next_stage(&self, ws: &mut Workspace<D>, frame: &Frame<D>) -> Result<()> {
+    /// Makes the next stage's T, T' current and the neighbour list valid for them (their drift was
+    /// grown by the pass that computed them).
+    fn next_stage(&self, ws: &mut Workspace<D>, frame: &Frame<D>, drift: &Drift<D>) -> Result<()> {
         std::mem::swap(&mut ws.transformed, &mut ws.next_transformed);
         std::mem::swap(&mut ws.transformed_rate, &mut ws.next_transformed_rate);
-        ws.neighbours.update(&ws.transformed, &frame.a, &frame.a_inv, self.collision.sensing_range())?;
+        let range = self.collision.sensing_range();
+        ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, drift)?;
         Ok(())
     }
 
@@ -774,13 +796,16 @@ impl<const D: usize> ClosedLoop<D> {
         next_frame: &Frame<D>,
         update: StageUpdate,
         observe: bool,
-    ) -> Result<Extremes> {
+    ) -> Result<(Extremes, Drift<D>)> {
         // The disturbance at t is computed in this pass unless the cache holds it already.
         let cached = ws.disturbance_time == t;
         let mut disturbance = std::mem::take(&mut ws.disturbance);
         let mut next_t = std::mem::take(&mut ws.next_transformed);
         let mut next_t_rate = std::mem::take(&mut ws.next_transformed_rate);
-        let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached };
+        let (frame_change, reference) = ws.neighbours.drift_reference(&next_frame.a);
+        let drift = (reference.len() == y.len() && !matches!(update, StageUpdate::Last { .. }))
+            .then_some((frame_change, reference));
+        let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached, drift };
         let path = lanes::cpu_path();
         let outcome = (
             buffers.sum.par_chunks_mut(AGENT_CHUNK / BLOCK),
@@ -805,11 +830,15 @@ impl<const D: usize> ClosedLoop<D> {
     }
 
     /// [`ClosedLoop::pass_chunk`] compiled for `path`'s instructions.
-    fn pass_chunk_on(&self, path: CpuPath, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome {
+    fn pass_chunk_on(&self, path: CpuPath, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome<D> {
         #[cfg(target_arch = "x86_64")]
         {
             #[target_feature(enable = "avx2")]
-            fn avx2<const D: usize>(cl: &ClosedLoop<D>, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome {
+            fn avx2<const D: usize>(
+                cl: &ClosedLoop<D>,
+                pass: &Pass<'_, D>,
+                chunk: &mut Chunk<'_, D>,
+            ) -> ChunkOutcome<D> {
                 cl.pass_chunk::<true>(pass, chunk)
             }
             #[target_feature(enable = "avx512f")]
@@ -817,7 +846,7 @@ impl<const D: usize> ClosedLoop<D> {
                 cl: &ClosedLoop<D>,
                 pass: &Pass<'_, D>,
                 chunk: &mut Chunk<'_, D>,
-            ) -> ChunkOutcome {
+            ) -> ChunkOutcome<D> {
                 cl.pass_chunk::<true>(pass, chunk)
             }
             match path {
@@ -838,7 +867,7 @@ impl<const D: usize> ClosedLoop<D> {
     /// by one, which finds the same failure the scalar path reports (the lowest agent's, a law error
     /// before a state error).
     #[inline(always)]
-    fn pass_chunk<const LANES: bool>(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome {
+    fn pass_chunk<const LANES: bool>(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome<D> {
         let mut outcome = ChunkOutcome::new();
         let n = chunk.next_t.len();
         let mut k = 0;
@@ -867,7 +896,13 @@ impl<const D: usize> ClosedLoop<D> {
     /// Agent `chunk.first + k` of a fused pass through the `f64` law; false (with the failure in
     /// `outcome`) when it fails.
     #[inline(always)]
-    fn scalar_agent(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>, k: usize, outcome: &mut ChunkOutcome) -> bool {
+    fn scalar_agent(
+        &self,
+        pass: &Pass<'_, D>,
+        chunk: &mut Chunk<'_, D>,
+        k: usize,
+        outcome: &mut ChunkOutcome<D>,
+    ) -> bool {
         let i = chunk.first + k;
         let (b, l) = (k / BLOCK, k % BLOCK);
         let agent = if pass.first() { pass.y[i] } else { chunk.stage[b].lane(l) };
@@ -907,6 +942,9 @@ impl<const D: usize> ClosedLoop<D> {
             let (t, t_rate) = pass.next_frame.transform(&next.x, &next.v);
             chunk.next_t[k] = t;
             chunk.next_t_rate[k] = t_rate;
+            if let Some((frame_change, reference)) = &pass.drift {
+                outcome.drift.grow(&t, &reference[i], frame_change);
+            }
         }
         true
     }
@@ -934,7 +972,7 @@ impl<const D: usize> ClosedLoop<D> {
         lanes: &LaneConstants<D, BLOCK>,
         chunk: &mut Chunk<'_, D>,
         k: usize,
-        outcome: &mut ChunkOutcome,
+        outcome: &mut ChunkOutcome<D>,
     ) -> bool {
         const W: usize = BLOCK;
         let (i0, b) = (chunk.first + k, k / BLOCK);
@@ -996,6 +1034,9 @@ impl<const D: usize> ClosedLoop<D> {
             for l in 0..W {
                 chunk.next_t[k + l] = lanes::lane_of(&t, l);
                 chunk.next_t_rate[k + l] = lanes::lane_of(&t_rate, l);
+            }
+            if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
+                outcome.drift.grow_lanes(&t, &lanes::gather(|l| reference[i0 + l]), frame_change);
             }
         }
         if pass.observe {

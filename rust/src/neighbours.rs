@@ -20,6 +20,7 @@
 //! Theory: docs/theory.md, section 6 (verlet).
 
 use crate::error::{reserve, Error, Result};
+use crate::lanes::Lanes;
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
@@ -88,6 +89,17 @@ impl<const D: usize> NeighbourList<D> {
         if self.still_valid(transformed, a, a_inv, range, cutoff) {
             return Ok(false);
         }
+        self.update_rebuilding(transformed, a, a_inv, cutoff)
+    }
+
+    /// Rebuilds the list for `transformed` and makes it the reference.
+    fn update_rebuilding(
+        &mut self,
+        transformed: &[SVector<f64, D>],
+        a: &SMatrix<f64, D, D>,
+        a_inv: &SMatrix<f64, D, D>,
+        cutoff: f64,
+    ) -> Result<bool> {
         if let Err(e) = self.rebuild(transformed, cutoff) {
             self.reference.clear();
             self.neighbours.clear();
@@ -103,6 +115,29 @@ impl<const D: usize> NeighbourList<D> {
         Ok(true)
     }
 
+    /// M = A A_ref^-1 for the transformation `a` (what [`Drift::grow`] needs), and the reference
+    /// positions T_ref (empty before the first build).
+    pub fn drift_reference(&self, a: &SMatrix<f64, D, D>) -> (SMatrix<f64, D, D>, &[SVector<f64, D>]) {
+        (a * self.reference_a_inv, &self.reference)
+    }
+
+    /// [`NeighbourList::update`] with the agents' [`Drift`] since the last build already grown (under
+    /// [`NeighbourList::drift_reference`] of this `a`): no pass over the agents unless it rebuilds.
+    pub fn update_with_drift(
+        &mut self,
+        transformed: &[SVector<f64, D>],
+        a: &SMatrix<f64, D, D>,
+        a_inv: &SMatrix<f64, D, D>,
+        range: f64,
+        drift: &Drift<D>,
+    ) -> Result<bool> {
+        let cutoff = range + self.skin;
+        if self.reference.len() == transformed.len() && self.cutoff == cutoff && self.holds(a_inv, range, drift) {
+            return Ok(false);
+        }
+        self.update_rebuilding(transformed, a, a_inv, cutoff)
+    }
+
     fn still_valid(
         &self,
         transformed: &[SVector<f64, D>],
@@ -114,25 +149,26 @@ impl<const D: usize> NeighbourList<D> {
         if self.reference.len() != transformed.len() || self.cutoff != cutoff {
             return false;
         }
-        let frame_change = a * self.reference_a_inv;
-        let shrink = 1.0 / (1.0 + (self.reference_a * a_inv - SMatrix::<f64, D, D>::identity()).norm());
-        // Boxes around e_i for M = I and M = A A_ref^-1; min and max are exact in any order, so the
-        // decision does not depend on the thread count. (A NaN T is caught as a non-finite state
-        // before any pair is looked at.)
-        let empty = || (Bounds::<D>::empty(), Bounds::<D>::empty());
-        let (riding, staying) = (transformed.par_chunks(CHECK_CHUNK), self.reference.par_chunks(CHECK_CHUNK))
+        let (frame_change, reference) = self.drift_reference(a);
+        // (A NaN T is caught as a non-finite state before any pair is looked at.)
+        let drift = (transformed.par_chunks(CHECK_CHUNK), reference.par_chunks(CHECK_CHUNK))
             .into_par_iter()
             .map(|(t, t_ref)| {
-                let (mut riding, mut staying) = empty();
+                let mut drift = Drift::none();
                 for (t, t_ref) in t.iter().zip(t_ref) {
-                    riding.grow(&(t - t_ref));
-                    staying.grow(&(t - frame_change * t_ref));
+                    drift.grow(t, t_ref, &frame_change);
                 }
-                (riding, staying)
+                drift
             })
-            .reduce(empty, |(r1, s1), (r2, s2)| (r1.merged(&r2), s1.merged(&s2)));
+            .reduce(Drift::none, |a, b| a.merged(&b));
+        self.holds(a_inv, range, &drift)
+    }
+
+    /// Whether the bound of the module doc keeps every left-out pair beyond `range`.
+    fn holds(&self, a_inv: &SMatrix<f64, D, D>, range: f64, drift: &Drift<D>) -> bool {
+        let shrink = 1.0 / (1.0 + (self.reference_a * a_inv - SMatrix::<f64, D, D>::identity()).norm());
         // Written so that a NaN anywhere means "rebuild".
-        cutoff - riding.diagonal() >= range || shrink * cutoff - staying.diagonal() >= range
+        self.cutoff - drift.riding.diagonal() >= range || shrink * self.cutoff - drift.staying.diagonal() >= range
     }
 
     fn rebuild(&mut self, points: &[SVector<f64, D>], cutoff: f64) -> Result<()> {
@@ -183,6 +219,51 @@ impl<const D: usize> NeighbourList<D> {
         rows.par_iter_mut().with_min_len(1024).for_each(|row| row.sort_unstable());
         self.builds += 1;
         Ok(())
+    }
+}
+
+/// The boxes of the module doc around e_i = T_i - T_ref,i (agents riding along with the region) and
+/// e_i = T_i - M T_ref,i with M = A A_ref^-1 (agents staying put), grown agent by agent where T is
+/// computed (the engine's passes), so that checking the list needs no pass of its own. Min and max
+/// are exact, so boxes grown in any order and merged are the same.
+#[derive(Debug, Clone, Copy)]
+pub struct Drift<const D: usize> {
+    riding: Bounds<D>,
+    staying: Bounds<D>,
+}
+
+impl<const D: usize> Drift<D> {
+    /// No agent yet.
+    pub fn none() -> Self {
+        Self { riding: Bounds::empty(), staying: Bounds::empty() }
+    }
+
+    /// Adds an agent at T with reference position T_ref; `frame_change` = M.
+    #[inline(always)]
+    pub fn grow(&mut self, t: &SVector<f64, D>, t_ref: &SVector<f64, D>, frame_change: &SMatrix<f64, D, D>) {
+        self.riding.grow(&(t - t_ref));
+        self.staying.grow(&(t - crate::lanes::mat_vec(frame_change, t_ref)));
+    }
+
+    /// [`Drift::grow`] for the W agents in the lanes of T and T_ref (M in every lane).
+    #[inline(always)]
+    pub fn grow_lanes<const W: usize>(
+        &mut self,
+        t: &SVector<Lanes<W>, D>,
+        t_ref: &SVector<Lanes<W>, D>,
+        frame_change: &SMatrix<Lanes<W>, D, D>,
+    ) {
+        let riding = t - t_ref;
+        let staying = t - crate::lanes::mat_vec(frame_change, t_ref);
+        for l in 0..W {
+            self.riding.grow(&crate::lanes::lane_of(&riding, l));
+            self.staying.grow(&crate::lanes::lane_of(&staying, l));
+        }
+    }
+
+    /// Both sets of agents.
+    pub fn merged(self, other: &Self) -> Self {
+        Self { riding: self.riding.merged(&other.riding), staying: self.staying.merged(&other.staying) }
     }
 }
 

@@ -309,8 +309,8 @@ impl<const D: usize> Rk4Buffers<D> {
     /// Reserves both buffers for `n` agents.
     pub fn reserve(&mut self, n: usize) -> Result<()> {
         let blocks = n.div_ceil(BLOCK);
-        crate::error::reserve("the RK4 sum", &mut self.sum, blocks)?;
-        crate::error::reserve("the RK4 stage", &mut self.stage, blocks)
+        crate::error::reserve_len("the RK4 sum", &mut self.sum, blocks)?;
+        crate::error::reserve_len("the RK4 stage", &mut self.stage, blocks)
     }
 
     /// Bytes per agent.
@@ -445,16 +445,16 @@ impl<const D: usize> Workspace<D> {
 
     /// Reserves T and T' for `n` agents, so that a run that cannot fit fails before it starts.
     pub fn reserve(&mut self, n: usize) -> Result<()> {
-        crate::error::reserve("T(t)", &mut self.transformed, n)?;
-        crate::error::reserve("T'(t)", &mut self.transformed_rate, n)
+        crate::error::reserve_len("T(t)", &mut self.transformed, n)?;
+        crate::error::reserve_len("T'(t)", &mut self.transformed_rate, n)
     }
 
     /// Reserves everything an RK4 step needs besides the state buffers.
     pub fn reserve_for_steps(&mut self, n: usize) -> Result<()> {
         self.reserve(n)?;
-        crate::error::reserve("T of the next RK4 stage", &mut self.next_transformed, n)?;
-        crate::error::reserve("T' of the next RK4 stage", &mut self.next_transformed_rate, n)?;
-        crate::error::reserve("the disturbance cache", &mut self.disturbance, n)
+        crate::error::reserve_len("T of the next RK4 stage", &mut self.next_transformed, n)?;
+        crate::error::reserve_len("T' of the next RK4 stage", &mut self.next_transformed_rate, n)?;
+        crate::error::reserve_len("the disturbance cache", &mut self.disturbance, n)
     }
 
     /// Bytes this workspace holds per agent when reserved for steps (for the memory budget).

@@ -74,6 +74,12 @@ pub fn reserve<T>(what: &str, v: &mut Vec<T>, additional: usize) -> Result<()> {
     v.try_reserve_exact(additional).map_err(|_| Error::OutOfMemory { what: what.to_string(), bytes })
 }
 
+/// [`reserve`] so that `v` holds `len` elements in all (`additional` is relative to `v.len()`, so a
+/// buffer reused at the same size would otherwise double its capacity).
+pub fn reserve_len<T>(what: &str, v: &mut Vec<T>, len: usize) -> Result<()> {
+    reserve(what, v, len.saturating_sub(v.len()))
+}
+
 /// A vector of `n` copies of `value`, allocated fallibly (see [`reserve`]).
 pub fn filled<T: Clone>(what: &str, n: usize, value: T) -> Result<Vec<T>> {
     let mut v = Vec::new();

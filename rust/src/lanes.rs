@@ -8,7 +8,7 @@
 //! multiply-add, and transcendental functions stay scalar: so every agent's result is bitwise the same
 //! on every path, for every W, and as `f64` code. The tests compare the paths bit for bit.
 //!
-//! Theory: docs/theory.md, section 16.
+//! Theory: docs/theory.md, section 17 (lanes).
 
 use nalgebra::{SMatrix, SVector};
 use num_traits::{One, Zero};

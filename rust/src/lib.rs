@@ -2,7 +2,8 @@
 //!
 //! The closed loop of docs/theory.md, one module per concept: the region's [`motion`] and [`shapes`]
 //! ([`region`]), the [`potentials`], the [`neighbours`] search, the [`plant`], the control [`law`] of
-//! one agent and the parallel [`engine`] that evaluates it for a swarm, the RK4 [`integrator`] and the
+//! one agent (written over the scalar of [`lanes`]: one agent, or eight in SIMD lanes) and the
+//! parallel [`engine`] that evaluates it for a swarm, the RK4 [`integrator`] and the
 //! error-controlled [`dopri5`] over each agent's [`state`],
 //! and the [`simulation`] with its [`recording`]; one [`error`] type throughout, and the seed's
 //! experiments in [`presets`]. Maths modules know nothing of Python; the bindings (feature `python`)

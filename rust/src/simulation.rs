@@ -580,7 +580,7 @@ impl<const D: usize> Simulation<D> {
     fn record(&mut self, observe: bool) -> Result<()> {
         let plan = self.plan.expect("a plan is set before recording");
         let t = self.step as f64 * plan.dt;
-        crate::error::reserve("the recorded terms", &mut self.snapshots, self.state.len())?;
+        crate::error::reserve_len("the recorded terms", &mut self.snapshots, self.state.len())?;
         self.snapshots.resize(self.state.len(), Snapshot::default());
         let (closed_loop, state) = (&self.closed_loop, &self.state);
         let extremes = closed_loop.evaluate_into(&mut self.ws, t, state, &mut self.snapshots, |i, terms| Snapshot {

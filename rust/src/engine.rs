@@ -1071,12 +1071,13 @@ impl<const D: usize> ClosedLoop<D> {
         let mut rho = SVector::<Lanes<W>, D>::zeros();
         let mut rho_rate = SVector::<Lanes<W>, D>::zeros();
         let mut nearest = Lanes::splat(f64::INFINITY);
-        let mut nearest_j = Lanes::splat(-1.0);
+        // The slot of each lane's nearest neighbour (-1: none yet); its j is looked up at the end.
+        let mut nearest_slot = Lanes::splat(-1.0);
         for m in 0..longest {
             // A lane past its row's end looks at itself (offset 0) and is masked out.
             let mut other = SVector::<Lanes<W>, D>::zeros();
             let mut other_rate = SVector::<Lanes<W>, D>::zeros();
-            let (mut listed, mut j_lanes) = (Lanes::splat(0.0), Lanes::splat(0.0));
+            let mut listed = Lanes::splat(0.0);
             for l in 0..W {
                 let j = if m < len[l] {
                     listed.0[l] = 1.0;
@@ -1084,7 +1085,6 @@ impl<const D: usize> ClosedLoop<D> {
                 } else {
                     i0 + l
                 };
-                j_lanes.0[l] = j as f64;
                 let (p, p_rate) = (&t[j], &t_rate[j]);
                 for r in 0..D {
                     other[r].0[l] = p[r];
@@ -1096,7 +1096,7 @@ impl<const D: usize> ClosedLoop<D> {
             let q = lanes::dot(&offset, &offset);
             let closer = listed * q.lt(nearest);
             nearest = closer.select_nonzero(q, nearest);
-            nearest_j = closer.select_nonzero(j_lanes, nearest_j);
+            nearest_slot = closer.select_nonzero(Lanes::splat(m as f64), nearest_slot);
             let interacting = listed * q.lt(range2);
             if (interacting * q.le(min2)).any_nonzero() {
                 return None;
@@ -1109,11 +1109,11 @@ impl<const D: usize> ClosedLoop<D> {
             rho_rate = (rho_rate + jacobian_rate).zip_map(&rho_rate, |new, old| interacting.select_nonzero(new, old));
         }
         let nearest_index = std::array::from_fn(|l| {
-            let j = nearest_j.lane(l);
-            if j < 0.0 {
+            let slot = nearest_slot.lane(l);
+            if slot < 0.0 {
                 usize::MAX
             } else {
-                j as usize
+                list[start[l] + slot as usize] as usize
             }
         });
         Some(LanePairSums { rho, rho_rate, nearest_squared: nearest, nearest_index })

@@ -983,7 +983,12 @@ impl<const D: usize> ClosedLoop<D> {
             (Gains::gather(|l| self.params.agent(i0 + l).0), PlantParams::gather(|l| self.params.agent(i0 + l).1))
         });
         let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &position);
-        let Some(pairs) = self.lane_pair_sums(ws, i0, &position, &position_rate) else {
+        let pairs = if pass.observe {
+            self.lane_pair_sums::<W, true>(ws, i0, &position, &position_rate)
+        } else {
+            self.lane_pair_sums::<W, false>(ws, i0, &position, &position_rate)
+        };
+        let Some(pairs) = pairs else {
             return false;
         };
         let disturbance = if pass.cached {
@@ -1052,9 +1057,10 @@ impl<const D: usize> ClosedLoop<D> {
     /// [`ClosedLoop::pair_sums`] of the W agents from i0 in lanes: slot m of every lane's row at once
     /// (lanes whose row is shorter sit out), in each row's order, so each lane's sums are the scalar
     /// ones bit for bit. None when a pair has collided (the scalar path then names it). The pair
-    /// energy is not summed: a fused pass does not report it.
+    /// energy is not summed: a fused pass does not report it; nor is the nearest neighbour without
+    /// `NEAREST` (only the observed pass reports it).
     #[inline(always)]
-    fn lane_pair_sums<const W: usize>(
+    fn lane_pair_sums<const W: usize, const NEAREST: bool>(
         &self,
         ws: &Workspace<D>,
         i0: usize,
@@ -1073,6 +1079,7 @@ impl<const D: usize> ClosedLoop<D> {
         let mut nearest = Lanes::splat(f64::INFINITY);
         // The slot of each lane's nearest neighbour (-1: none yet); its j is looked up at the end.
         let mut nearest_slot = Lanes::splat(-1.0);
+        let mut collided = Lanes::splat(0.0);
         for m in 0..longest {
             // A lane past its row's end looks at itself (offset 0) and is masked out.
             let mut other = SVector::<Lanes<W>, D>::zeros();
@@ -1094,19 +1101,22 @@ impl<const D: usize> ClosedLoop<D> {
             let offset = position - other;
             let relative_rate = position_rate - other_rate;
             let q = lanes::dot(&offset, &offset);
-            let closer = listed * q.lt(nearest);
-            nearest = closer.select_nonzero(q, nearest);
-            nearest_slot = closer.select_nonzero(Lanes::splat(m as f64), nearest_slot);
-            let interacting = listed * q.lt(range2);
-            if (interacting * q.le(min2)).any_nonzero() {
-                return None;
+            if NEAREST {
+                let closer = listed * q.lt(nearest);
+                nearest = closer.select_nonzero(q, nearest);
+                nearest_slot = closer.select_nonzero(Lanes::splat(m as f64), nearest_slot);
             }
+            let interacting = listed * q.lt(range2);
+            collided += interacting * q.le(min2);
             if !interacting.any_nonzero() {
                 continue;
             }
             let (force, jacobian_rate, _) = law::pair_contribution(&self.collision, q, &offset, &relative_rate);
             rho = (rho + force).zip_map(&rho, |new, old| interacting.select_nonzero(new, old));
             rho_rate = (rho_rate + jacobian_rate).zip_map(&rho_rate, |new, old| interacting.select_nonzero(new, old));
+        }
+        if collided.any_nonzero() {
+            return None;
         }
         let nearest_index = std::array::from_fn(|l| {
             let slot = nearest_slot.lane(l);

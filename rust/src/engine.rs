@@ -961,10 +961,10 @@ impl<const D: usize> ClosedLoop<D> {
         d
     }
 
-    /// The block of agents `chunk.first + k ..` (k a multiple of BLOCK) of a fused pass, the law and
-    /// the RK4 update in BLOCK lanes (the region terms and pair sums, which branch per agent, one by
-    /// one). False when anything in the block fails: nothing is then written but the disturbance
-    /// cache, and the caller redoes the block.
+    /// The block of agents `chunk.first + k ..` (k a multiple of BLOCK) of a fused pass in BLOCK lanes:
+    /// region terms, pair sums, the law, the RK4 update, the next stage's T, T' and the list's drift.
+    /// False when anything in the block fails: nothing is then written but the disturbance cache, and
+    /// the caller redoes the block one agent at a time.
     #[inline(always)]
     fn lane_block(
         &self,

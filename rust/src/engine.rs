@@ -1,9 +1,12 @@
 //! The closed-loop engine: a swarm's region, potentials and per-agent parameters, and the parallel
 //! evaluation of the control law ([`law`](crate::law)) for every agent. This is the only module that
-//! knows about chunks and threads. Theory: docs/theory.md, sections 5-7.
+//! knows about chunks, threads and lanes: its fused RK4 passes run blocks of [`BLOCK`] agents through
+//! the law in SIMD lanes, compiled per CPU path ([`lanes`](crate::lanes)). Theory: docs/theory.md,
+//! sections 5-7 and 17 (lanes).
 //!
-//! Determinism: every agent gathers over its own neighbours in the list's fixed order, and agents are
-//! split into fixed chunks, so results are bitwise the same for any number of threads.
+//! Determinism: every agent gathers over its own neighbours in the list's fixed order, agents are split
+//! into fixed chunks, and a lane does exactly the scalar law's operations, so results are bitwise the
+//! same for any number of threads and any CPU path.
 
 use crate::error::{check_finite, check_non_negative, check_positive, Error, Result};
 use crate::lanes::{self, CpuPath, Lanes, Real};

@@ -1,7 +1,7 @@
 //! The closed-loop engine: a swarm's region, potentials and per-agent parameters, and the parallel
-//! evaluation of the control law ([`law`](crate::law)) for every agent. This is the only module that
+//! evaluation of the control law ([`law`]) for every agent. This is the only module that
 //! knows about chunks, threads and lanes: its fused RK4 passes run blocks of [`BLOCK`] agents through
-//! the law in SIMD lanes, compiled per CPU path ([`lanes`](crate::lanes)). Theory: docs/theory.md,
+//! the law in SIMD lanes, compiled per CPU path ([`lanes`]). Theory: docs/theory.md,
 //! sections 5-7 and 17 (lanes).
 //!
 //! Determinism: every agent gathers over its own neighbours in the list's fixed order, agents are split

@@ -1,4 +1,4 @@
-//! The control law of [`law`](crate::law) as a real controller runs it: at a fixed rate, on measured
+//! The control law of [`law`] as a real controller runs it: at a fixed rate, on measured
 //! states, holding its estimates in discrete time; and the sampled-data loop that simulates one.
 //!
 //! - [`SwarmController`]: a base station's controller of every robot. It finds the neighbours itself

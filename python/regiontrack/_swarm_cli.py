@@ -53,17 +53,6 @@ PANELS = 6
 STATISTICS_BUDGET = 2 * 2**30
 
 
-def _nonnegative_int(text: str) -> int:
-    """An argparse type: a whole number >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return value
-
-
 def _evenly(count: int, most: int) -> np.ndarray:
     """At most `most` indices of range(count), evenly spaced, the first and the last included."""
     if most <= 0:
@@ -598,7 +587,7 @@ def _cli_swarm(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers) -> None:
     """Adds `regiontrack swarm --n N --dim 2|3 [--t-end T] --out DIR [...]` to the CLI's subparsers."""
-    from .cli import add_progress_flags, positive_float, positive_int
+    from .cli import add_progress_flags, nonnegative_int, positive_float, positive_int
 
     p = subparsers.add_parser(
         "swarm", help="a large swarm's mission (rt.scenarios.swarm): progress, summary and density pictures",
@@ -618,10 +607,10 @@ def register_cli(subparsers) -> None:
                    help="run length (s) (default: the whole mission, rt.scenarios.mission_time(N, dim))")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--dt", type=positive_float, default=0.01, help="RK4 step (s)")
-    p.add_argument("--seed", type=_nonnegative_int, default=0, help="seed of the lattice's jitter")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the lattice's jitter")
     p.add_argument("--record-every", type=positive_int, default=None, metavar="K",
                    help=f"record every K-th step (default: about {MAX_RECORDS} records over the run)")
-    p.add_argument("--sample", type=_nonnegative_int, default=20000, metavar="M",
+    p.add_argument("--sample", type=nonnegative_int, default=20000, metavar="M",
                    help="robots (evenly spaced by index) whose positions at every record go into swarm.npz")
     p.add_argument("--dpi", type=positive_int, default=110, help="PNG resolution")
     add_progress_flags(p)

@@ -994,11 +994,7 @@ impl<const D: usize> ClosedLoop<D> {
         let Some(pairs) = pairs else {
             return false;
         };
-        let disturbance = if pass.cached {
-            Lanes::from_fn(|l| chunk.dist[k + l])
-        } else {
-            Lanes::from_fn(|l| self.stage_disturbance(pass, chunk, k + l))
-        };
+        let disturbance = Lanes::from_fn(|l| self.stage_disturbance(pass, chunk, k + l));
         let y = Block::<D>::gather(|l| pass.y[i0 + l]);
         let agent = if pass.first() { y } else { chunk.stage[b] };
         let inputs = LawInputs {

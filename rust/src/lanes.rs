@@ -281,15 +281,6 @@ pub fn gather<const W: usize, const D: usize>(column: impl Fn(usize) -> SVector<
     SVector::from_fn(|r, _| Lanes::from_fn(|l| columns[l][r]))
 }
 
-/// The matrix whose lane l is `matrix(l)`.
-#[inline(always)]
-pub fn gather_matrix<const W: usize, const D: usize>(
-    matrix: impl Fn(usize) -> SMatrix<f64, D, D>,
-) -> SMatrix<Lanes<W>, D, D> {
-    let matrices: [SMatrix<f64, D, D>; W] = std::array::from_fn(matrix);
-    SMatrix::from_fn(|r, c| Lanes::from_fn(|l| matrices[l][(r, c)]))
-}
-
 /// Lane l of a vector.
 #[inline(always)]
 pub fn lane_of<const W: usize, const D: usize>(v: &SVector<Lanes<W>, D>, l: usize) -> SVector<f64, D> {
@@ -341,14 +332,12 @@ impl CpuPath {
         *Self::ALL.iter().rev().find(|p| p.available()).expect("the scalar path is always available")
     }
 
-    /// The path called `name`, if this CPU can run it.
+    /// The path called `name` (whether this CPU can run it is [`set_cpu_path`]'s to check).
     pub fn from_name(name: &str) -> crate::Result<Self> {
-        let known: Vec<&str> = Self::ALL.iter().map(|p| p.name()).collect();
-        match Self::ALL.iter().find(|p| p.name() == name) {
-            Some(p) if p.available() => Ok(*p),
-            Some(_) => Err(crate::Error::invalid("cpu_path", "a path this CPU has", format!("{name:?}"))),
-            None => Err(crate::Error::invalid("cpu_path", format!("one of {known:?}"), format!("{name:?}"))),
-        }
+        Self::ALL.iter().copied().find(|p| p.name() == name).ok_or_else(|| {
+            let known: Vec<&str> = Self::ALL.iter().map(|p| p.name()).collect();
+            crate::Error::invalid("cpu_path", format!("one of {known:?}"), format!("{name:?}"))
+        })
     }
 }
 
@@ -367,7 +356,7 @@ pub fn cpu_path() -> CpuPath {
 /// on it). Refuses a path this CPU cannot run.
 pub fn set_cpu_path(path: CpuPath) -> crate::Result<()> {
     if !path.available() {
-        return Err(crate::Error::invalid("cpu_path", "a path this CPU has", path.name()));
+        return Err(crate::Error::invalid("cpu_path", "a path this CPU has", format!("{:?}", path.name())));
     }
     let k = CpuPath::ALL.iter().position(|p| *p == path).expect("a listed path");
     CHOSEN.store(k as u8 + 1, Ordering::Relaxed);

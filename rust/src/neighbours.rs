@@ -85,34 +85,8 @@ impl<const D: usize> NeighbourList<D> {
         a_inv: &SMatrix<f64, D, D>,
         range: f64,
     ) -> Result<bool> {
-        let cutoff = range + self.skin;
-        if self.still_valid(transformed, a, a_inv, range, cutoff) {
-            return Ok(false);
-        }
-        self.update_rebuilding(transformed, a, a_inv, cutoff)
-    }
-
-    /// Rebuilds the list for `transformed` and makes it the reference.
-    fn update_rebuilding(
-        &mut self,
-        transformed: &[SVector<f64, D>],
-        a: &SMatrix<f64, D, D>,
-        a_inv: &SMatrix<f64, D, D>,
-        cutoff: f64,
-    ) -> Result<bool> {
-        if let Err(e) = self.rebuild(transformed, cutoff) {
-            self.reference.clear();
-            self.neighbours.clear();
-            self.offsets.clear();
-            self.offsets.push(0);
-            return Err(e);
-        }
-        self.reference.clear();
-        reserve("the neighbour list's reference positions", &mut self.reference, transformed.len())?;
-        self.reference.extend_from_slice(transformed);
-        self.reference_a = *a;
-        self.reference_a_inv = *a_inv;
-        Ok(true)
+        let drift = self.drift_of(transformed, a);
+        self.update_with_drift(transformed, a, a_inv, range, &drift)
     }
 
     /// M = A A_ref^-1 for the transformation `a` (what [`Drift::grow`] needs), and the reference
@@ -135,23 +109,30 @@ impl<const D: usize> NeighbourList<D> {
         if self.reference.len() == transformed.len() && self.cutoff == cutoff && self.holds(a_inv, range, drift) {
             return Ok(false);
         }
-        self.update_rebuilding(transformed, a, a_inv, cutoff)
+        if let Err(e) = self.rebuild(transformed, cutoff) {
+            self.reference.clear();
+            self.neighbours.clear();
+            self.offsets.clear();
+            self.offsets.push(0);
+            return Err(e);
+        }
+        self.reference.clear();
+        reserve("the neighbour list's reference positions", &mut self.reference, transformed.len())?;
+        self.reference.extend_from_slice(transformed);
+        self.reference_a = *a;
+        self.reference_a_inv = *a_inv;
+        Ok(true)
     }
 
-    fn still_valid(
-        &self,
-        transformed: &[SVector<f64, D>],
-        a: &SMatrix<f64, D, D>,
-        a_inv: &SMatrix<f64, D, D>,
-        range: f64,
-        cutoff: f64,
-    ) -> bool {
-        if self.reference.len() != transformed.len() || self.cutoff != cutoff {
-            return false;
-        }
+    /// The [`Drift`] of `transformed` since the last build, in a pass of its own (none without a
+    /// reference of the same agents: the list is then rebuilt anyway). (A NaN T is caught as a
+    /// non-finite state before any pair is looked at.)
+    fn drift_of(&self, transformed: &[SVector<f64, D>], a: &SMatrix<f64, D, D>) -> Drift<D> {
         let (frame_change, reference) = self.drift_reference(a);
-        // (A NaN T is caught as a non-finite state before any pair is looked at.)
-        let drift = (transformed.par_chunks(CHECK_CHUNK), reference.par_chunks(CHECK_CHUNK))
+        if reference.len() != transformed.len() {
+            return Drift::none();
+        }
+        (transformed.par_chunks(CHECK_CHUNK), reference.par_chunks(CHECK_CHUNK))
             .into_par_iter()
             .map(|(t, t_ref)| {
                 let mut drift = Drift::none();
@@ -160,8 +141,7 @@ impl<const D: usize> NeighbourList<D> {
                 }
                 drift
             })
-            .reduce(Drift::none, |a, b| a.merged(&b));
-        self.holds(a_inv, range, &drift)
+            .reduce(Drift::none, |a, b| a.merged(&b))
     }
 
     /// Whether the bound of the module doc keeps every left-out pair beyond `range`.

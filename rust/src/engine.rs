@@ -983,7 +983,8 @@ impl<const D: usize> ClosedLoop<D> {
         let position = lanes::gather::<W, D>(|l| ws.transformed[i0 + l]);
         let position_rate = lanes::gather::<W, D>(|l| ws.transformed_rate[i0 + l]);
         let (gains, plant) = lanes.uniform.unwrap_or_else(|| {
-            (Gains::gather(|l| self.params.agent(i0 + l).0), PlantParams::gather(|l| self.params.agent(i0 + l).1))
+            let rows: [(Gains, PlantParams); W] = std::array::from_fn(|l| self.params.agent(i0 + l));
+            (Gains::gather(|l| rows[l].0), PlantParams::gather(|l| rows[l].1))
         });
         let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &position);
         let pairs = if pass.observe {

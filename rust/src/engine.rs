@@ -640,7 +640,7 @@ impl<const D: usize> ClosedLoop<D> {
         let d = if ws.disturbance_time == t && ws.disturbance.len() == state.len() {
             ws.disturbance[i]
         } else {
-            plant::disturbance(&self.params.agent(i).1, i, t)
+            plant::disturbance(&self.params.agent(i).1, plant::number(i), t)
         };
         self.agent_terms_at(ws, frame, t, &state[i], i, d)
     }
@@ -876,8 +876,10 @@ impl<const D: usize> ClosedLoop<D> {
         let mut k = 0;
         if LANES {
             let lanes = LaneConstants::<D, BLOCK>::new(self, pass);
+            // The blocks' drift, lane by lane: folded into the outcome's once, at the chunk's end.
+            let mut lane_drift = Drift::<D, Lanes<BLOCK>>::none();
             while k + BLOCK <= n {
-                if !self.lane_block(pass, &lanes, chunk, k, &mut outcome) {
+                if !self.lane_block(pass, &lanes, chunk, k, &mut outcome, &mut lane_drift) {
                     for l in 0..BLOCK {
                         if !self.scalar_agent(pass, chunk, k + l, &mut outcome) {
                             return outcome;
@@ -886,6 +888,7 @@ impl<const D: usize> ClosedLoop<D> {
                 }
                 k += BLOCK;
             }
+            outcome.drift = outcome.drift.merged(&lane_drift.folded());
         }
         while k < n {
             if !self.scalar_agent(pass, chunk, k, &mut outcome) {
@@ -959,7 +962,7 @@ impl<const D: usize> ClosedLoop<D> {
             return chunk.dist[k];
         }
         let i = chunk.first + k;
-        let d = plant::disturbance(&self.params.agent(i).1, i, pass.t);
+        let d = plant::disturbance(&self.params.agent(i).1, plant::number(i), pass.t);
         chunk.dist[k] = d;
         d
     }
@@ -976,6 +979,7 @@ impl<const D: usize> ClosedLoop<D> {
         chunk: &mut Chunk<'_, D>,
         k: usize,
         outcome: &mut ChunkOutcome<D>,
+        lane_drift: &mut Drift<D, Lanes<BLOCK>>,
     ) -> bool {
         const W: usize = BLOCK;
         let (i0, b) = (chunk.first + k, k / BLOCK);
@@ -995,7 +999,13 @@ impl<const D: usize> ClosedLoop<D> {
         let Some(pairs) = pairs else {
             return false;
         };
-        let disturbance = Lanes::from_fn(|l| self.stage_disturbance(pass, chunk, k + l));
+        let disturbance = if pass.cached {
+            Lanes::from_fn(|l| chunk.dist[k + l])
+        } else {
+            let d = plant::disturbance(&plant, Lanes::from_fn(|l| plant::number(i0 + l)), pass.t);
+            chunk.dist[k..k + W].copy_from_slice(&d.0);
+            d
+        };
         let y = Block::<D>::gather(|l| pass.y[i0 + l]);
         let agent = if pass.first() { y } else { chunk.stage[b] };
         let inputs = LawInputs {
@@ -1008,7 +1018,7 @@ impl<const D: usize> ClosedLoop<D> {
             position_rate,
             disturbance,
             theta_hat0: if self.theta_anchor.is_empty() {
-                Vector2::zeros()
+                lanes::zeros()
             } else {
                 lanes::gather(|l| self.theta_anchor[i0 + l])
             },
@@ -1041,7 +1051,7 @@ impl<const D: usize> ClosedLoop<D> {
                 chunk.next_t_rate[k + l] = lanes::lane_of(&t_rate, l);
             }
             if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
-                outcome.drift.grow_lanes(&t, &lanes::gather(|l| reference[i0 + l]), frame_change);
+                lane_drift.grow(&t, &lanes::gather(|l| reference[i0 + l]), frame_change);
             }
         }
         if pass.observe {
@@ -1074,16 +1084,16 @@ impl<const D: usize> ClosedLoop<D> {
         let (t, t_rate) = (&ws.transformed, &ws.transformed_rate);
         let range2 = Lanes::splat(self.collision.range_squared());
         let min2 = Lanes::splat(self.collision.min_distance_squared());
-        let mut rho = SVector::<Lanes<W>, D>::zeros();
-        let mut rho_rate = SVector::<Lanes<W>, D>::zeros();
+        let mut rho: SVector<Lanes<W>, D> = lanes::zeros();
+        let mut rho_rate: SVector<Lanes<W>, D> = lanes::zeros();
         let mut nearest = Lanes::splat(f64::INFINITY);
         // The slot of each lane's nearest neighbour (-1: none yet); its j is looked up at the end.
         let mut nearest_slot = Lanes::splat(-1.0);
         let mut collided = Lanes::splat(0.0);
         for m in 0..longest {
             // A lane past its row's end looks at itself (offset 0) and is masked out.
-            let mut other = SVector::<Lanes<W>, D>::zeros();
-            let mut other_rate = SVector::<Lanes<W>, D>::zeros();
+            let mut other: SVector<Lanes<W>, D> = lanes::zeros();
+            let mut other_rate: SVector<Lanes<W>, D> = lanes::zeros();
             let mut listed = Lanes::splat(0.0);
             for l in 0..W {
                 let j = if m < len[l] {

@@ -5,8 +5,9 @@
 //! once; the engine runs it on `Lanes<W>` for W agents at a time and on `f64` for the rest. A lane
 //! operation is the same IEEE-754 operation on each lane (a plain loop over `[f64; W]` that the compiler
 //! turns into SSE2, AVX2 or AVX-512 instructions), Rust never contracts a * b + c into a fused
-//! multiply-add, and transcendental functions stay scalar: so every agent's result is bitwise the same
-//! on every path, for every W, and as `f64` code. The tests compare the paths bit for bit.
+//! multiply-add, tanh and ln cosh are libm's lane by lane, and sine is [`crate::sine`]'s plain lane
+//! arithmetic: so every agent's result is bitwise the same on every path, for every W, and as `f64`
+//! code. The tests compare the paths bit for bit.
 //!
 //! Theory: docs/theory.md, section 17 (lanes).
 
@@ -39,6 +40,8 @@ pub trait Real:
     fn any_not_at_most_zero(self) -> bool;
     /// f64::max, lane by lane (a NaN loses to a number).
     fn max(self, other: Self) -> Self;
+    /// f64::min, lane by lane (a NaN loses to a number).
+    fn min(self, other: Self) -> Self;
     /// `f` of every lane, one lane at a time (for the transcendental functions, which stay scalar).
     fn map_lanes(self, f: impl Fn(f64) -> f64) -> Self;
 }
@@ -75,6 +78,10 @@ impl Real for f64 {
     #[inline(always)]
     fn max(self, other: Self) -> Self {
         f64::max(self, other)
+    }
+    #[inline(always)]
+    fn min(self, other: Self) -> Self {
+        f64::min(self, other)
     }
     #[inline(always)]
     fn map_lanes(self, f: impl Fn(f64) -> f64) -> Self {
@@ -200,6 +207,13 @@ impl<const W: usize> Real for Lanes<W> {
         self
     }
     #[inline(always)]
+    fn min(mut self, other: Self) -> Self {
+        for l in 0..W {
+            self.0[l] = self.0[l].min(other.0[l]);
+        }
+        self
+    }
+    #[inline(always)]
     fn map_lanes(mut self, f: impl Fn(f64) -> f64) -> Self {
         for l in 0..W {
             self.0[l] = f(self.0[l]);
@@ -266,6 +280,14 @@ pub fn dot<R: Real, const D: usize>(u: &SVector<R, D>, v: &SVector<R, D>) -> R {
         sum += u[k] * v[k];
     }
     sum
+}
+
+/// The zero matrix, built as an array: nalgebra's `zeros()` fills it through an iterator over a
+/// repeated element, which for a lane type stores and reloads that element at an unaligned address
+/// (a store-forwarding stall per construction, once 15 % of a pass).
+#[inline(always)]
+pub fn zeros<R: Real, const ROWS: usize, const COLS: usize>() -> SMatrix<R, ROWS, COLS> {
+    SMatrix::from_array_storage(nalgebra::ArrayStorage([[R::zero(); ROWS]; COLS]))
 }
 
 /// u v^T.

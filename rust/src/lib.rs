@@ -30,6 +30,7 @@ pub mod recording;
 pub mod region;
 pub mod shapes;
 pub mod simulation;
+pub mod sine;
 pub mod state;
 
 #[cfg(feature = "python")]

@@ -711,7 +711,8 @@ fn plant_step<const D: usize>(
 ) -> (SVector<f64, D>, SVector<f64, D>) {
     let dt = t_next - t;
     let t_mid = t + 0.5 * dt;
-    let acceleration = |t: f64, v: &SVector<f64, D>| plant::acceleration(p, tau, v, plant::disturbance(p, i, t));
+    let acceleration =
+        |t: f64, v: &SVector<f64, D>| plant::acceleration(p, tau, v, plant::disturbance(p, plant::number(i), t));
     let k1 = (*v, acceleration(t, v));
     let v2 = v + k1.1 * (0.5 * dt);
     let k2 = (v2, acceleration(t_mid, &v2));

@@ -20,7 +20,7 @@
 //! Theory: docs/theory.md, section 6 (verlet).
 
 use crate::error::{reserve, Error, Result};
-use crate::lanes::Lanes;
+use crate::lanes::{Lanes, Real};
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
@@ -205,68 +205,74 @@ impl<const D: usize> NeighbourList<D> {
 /// The boxes of the module doc around e_i = T_i - T_ref,i (agents riding along with the region) and
 /// e_i = T_i - M T_ref,i with M = A A_ref^-1 (agents staying put), grown agent by agent where T is
 /// computed (the engine's passes), so that checking the list needs no pass of its own. Min and max
-/// are exact, so boxes grown in any order and merged are the same.
+/// are exact, so boxes grown in any order and merged are the same. With `R` = [`Lanes<W>`] lane l
+/// holds the boxes of the agents seen in lane l, grown W agents at a time ([`Drift::folded`] merges
+/// the lanes).
 #[derive(Debug, Clone, Copy)]
-pub struct Drift<const D: usize> {
-    riding: Bounds<D>,
-    staying: Bounds<D>,
+pub struct Drift<const D: usize, R = f64> {
+    riding: Bounds<D, R>,
+    staying: Bounds<D, R>,
 }
 
-impl<const D: usize> Drift<D> {
+impl<const D: usize, R: Real> Drift<D, R> {
     /// No agent yet.
+    #[inline(always)]
     pub fn none() -> Self {
         Self { riding: Bounds::empty(), staying: Bounds::empty() }
     }
 
     /// Adds an agent at T with reference position T_ref; `frame_change` = M.
     #[inline(always)]
-    pub fn grow(&mut self, t: &SVector<f64, D>, t_ref: &SVector<f64, D>, frame_change: &SMatrix<f64, D, D>) {
+    pub fn grow(&mut self, t: &SVector<R, D>, t_ref: &SVector<R, D>, frame_change: &SMatrix<R, D, D>) {
         self.riding.grow(&(t - t_ref));
         self.staying.grow(&(t - crate::lanes::mat_vec(frame_change, t_ref)));
     }
 
-    /// [`Drift::grow`] for the W agents in the lanes of T and T_ref (M in every lane).
-    #[inline(always)]
-    pub fn grow_lanes<const W: usize>(
-        &mut self,
-        t: &SVector<Lanes<W>, D>,
-        t_ref: &SVector<Lanes<W>, D>,
-        frame_change: &SMatrix<Lanes<W>, D, D>,
-    ) {
-        let riding = t - t_ref;
-        let staying = t - crate::lanes::mat_vec(frame_change, t_ref);
-        for l in 0..W {
-            self.riding.grow(&crate::lanes::lane_of(&riding, l));
-            self.staying.grow(&crate::lanes::lane_of(&staying, l));
-        }
-    }
-
     /// Both sets of agents.
+    #[inline(always)]
     pub fn merged(self, other: &Self) -> Self {
         Self { riding: self.riding.merged(&other.riding), staying: self.staying.merged(&other.staying) }
     }
 }
 
-/// An axis-aligned box, grown point by point.
-#[derive(Debug, Clone, Copy)]
-struct Bounds<const D: usize> {
-    min: SVector<f64, D>,
-    max: SVector<f64, D>,
+impl<const D: usize, const W: usize> Drift<D, Lanes<W>> {
+    /// The boxes of the agents of every lane.
+    pub fn folded(&self) -> Drift<D> {
+        let lane = |b: &Bounds<D, Lanes<W>>, l: usize| Bounds {
+            min: crate::lanes::lane_of(&b.min, l),
+            max: crate::lanes::lane_of(&b.max, l),
+        };
+        (0..W).fold(Drift::none(), |drift, l| {
+            drift.merged(&Drift { riding: lane(&self.riding, l), staying: lane(&self.staying, l) })
+        })
+    }
 }
 
-impl<const D: usize> Bounds<D> {
+/// An axis-aligned box, grown point by point (`R` = [`Lanes<W>`]: W boxes).
+#[derive(Debug, Clone, Copy)]
+struct Bounds<const D: usize, R = f64> {
+    min: SVector<R, D>,
+    max: SVector<R, D>,
+}
+
+impl<const D: usize, R: Real> Bounds<D, R> {
+    #[inline(always)]
     fn empty() -> Self {
-        Self { min: SVector::repeat(f64::INFINITY), max: SVector::repeat(f64::NEG_INFINITY) }
+        Self {
+            min: SVector::from_fn(|_, _| R::splat(f64::INFINITY)),
+            max: SVector::from_fn(|_, _| R::splat(f64::NEG_INFINITY)),
+        }
     }
 
-    #[inline]
-    fn grow(&mut self, p: &SVector<f64, D>) {
+    #[inline(always)]
+    fn grow(&mut self, p: &SVector<R, D>) {
         for k in 0..D {
             self.min[k] = self.min[k].min(p[k]);
             self.max[k] = self.max[k].max(p[k]);
         }
     }
 
+    #[inline(always)]
     fn merged(mut self, other: &Self) -> Self {
         for k in 0..D {
             self.min[k] = self.min[k].min(other.min[k]);
@@ -274,7 +280,9 @@ impl<const D: usize> Bounds<D> {
         }
         self
     }
+}
 
+impl<const D: usize> Bounds<D> {
     /// Length of the diagonal: an upper bound on the distance between any two points inside.
     fn diagonal(&self) -> f64 {
         let mut d2 = 0.0;

@@ -5,6 +5,7 @@
 //! Theory: docs/theory.md, sections 1 and 7.
 
 use crate::lanes::{Lanes, Real};
+use crate::sine;
 use nalgebra::{SVector, Vector2};
 
 /// The true plant parameters of one agent and its disturbance (`R` = [`Lanes`]: W agents').
@@ -53,10 +54,17 @@ impl PlantParams {
         PlantParams { mass: 1.0, damping: 0.5, disturbance_amplitude: 0.1, disturbance_frequency: 1.0 };
 }
 
-/// d in tau_d,i = d 1_n = a sin(w i t) 1_n, with the agent's 1-based number i.
-#[inline]
-pub fn disturbance(p: &PlantParams, index: usize, t: f64) -> f64 {
-    p.disturbance_amplitude * (p.disturbance_frequency * (index as f64 + 1.0) * t).sin()
+/// d in tau_d,i = d 1_n = a sin(w i t) 1_n, with the agent's 1-based `number` i (one agent, or W
+/// agents in lanes: [`sine::sin`] gives the same bits either way).
+#[inline(always)]
+pub fn disturbance<R: Real>(p: &PlantParams<R>, number: R, t: f64) -> R {
+    p.disturbance_amplitude * sine::sin(p.disturbance_frequency * number * R::splat(t))
+}
+
+/// The 1-based number i of the agent at `index`, as the disturbance uses it.
+#[inline(always)]
+pub fn number(index: usize) -> f64 {
+    index as f64 + 1.0
 }
 
 /// Y_i theta with Y_i = [xr'', xr'] and theta = [M, eta].

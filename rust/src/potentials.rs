@@ -4,7 +4,7 @@
 //! Theory: docs/theory.md, sections 4-5.
 
 use crate::error::{check_positive, Error, Result};
-use crate::lanes::{outer, Real};
+use crate::lanes::{outer, zeros, Real};
 use crate::shapes::ConstraintValue;
 use nalgebra::{SMatrix, SVector};
 
@@ -33,7 +33,7 @@ impl<const D: usize, R: Real> RegionTerms<D, R> {
     /// No constraint violated: all zero.
     #[inline(always)]
     pub fn zero() -> Self {
-        Self { energy: R::zero(), force: SVector::zeros(), hessian: SMatrix::zeros() }
+        Self { energy: R::zero(), force: zeros(), hessian: zeros() }
     }
 }
 

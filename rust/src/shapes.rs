@@ -4,7 +4,7 @@
 //! Theory: docs/theory.md, section 3 (shapes).
 
 use crate::error::{check_finite, check_positive, Error, Result};
-use crate::lanes::{dot, Real};
+use crate::lanes::{dot, zeros, Real};
 use nalgebra::{SMatrix, SVector};
 
 /// One constraint evaluated at a point: f, its gradient and its Hessian with respect to T (`R` =
@@ -168,11 +168,7 @@ impl<const D: usize> Shape<D> {
             }
             Kind::Halfspace { normal, offset } => {
                 let normal = splat(normal);
-                visit(ConstraintValue {
-                    f: dot(&normal, t) - R::splat(*offset),
-                    gradient: normal,
-                    hessian: SMatrix::zeros(),
-                });
+                visit(ConstraintValue { f: dot(&normal, t) - R::splat(*offset), gradient: normal, hessian: zeros() });
             }
         }
     }

@@ -72,7 +72,8 @@ impl<const D: usize, const W: usize> AgentState<D, Lanes<W>> {
             probe += self.x[r] * zero + self.v[r] * zero;
         }
         probe += self.theta_hat[0] * zero + self.theta_hat[1] * zero;
-        probe.0.iter().all(|z| *z == 0.0)
+        // Every lane +-0 (no NaN): the OR of their bits without the sign bit is 0 (no branch per lane).
+        probe.0.iter().fold(0u64, |bits, z| bits | z.to_bits()) << 1 == 0
     }
 
     /// The state in lane l.

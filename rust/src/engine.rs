@@ -1093,23 +1093,21 @@ impl<const D: usize> ClosedLoop<D> {
         for m in 0..longest {
             // A lane past its row's end looks at itself (offset 0) and is masked out.
             let mut other: SVector<Lanes<W>, D> = lanes::zeros();
-            let mut other_rate: SVector<Lanes<W>, D> = lanes::zeros();
             let mut listed = Lanes::splat(0.0);
+            let mut j = [0usize; W];
             for l in 0..W {
-                let j = if m < len[l] {
+                j[l] = if m < len[l] {
                     listed.0[l] = 1.0;
                     list[start[l] + m] as usize
                 } else {
                     i0 + l
                 };
-                let (p, p_rate) = (&t[j], &t_rate[j]);
+                let p = &t[j[l]];
                 for r in 0..D {
                     other[r].0[l] = p[r];
-                    other_rate[r].0[l] = p_rate[r];
                 }
             }
             let offset = position - other;
-            let relative_rate = position_rate - other_rate;
             let q = lanes::dot(&offset, &offset);
             if NEAREST {
                 let closer = listed * q.lt(nearest);
@@ -1121,6 +1119,15 @@ impl<const D: usize> ClosedLoop<D> {
             if !interacting.any_nonzero() {
                 continue;
             }
+            // T' only for a slot with a pair in range (rows nearest first make later slots skip).
+            let mut other_rate: SVector<Lanes<W>, D> = lanes::zeros();
+            for l in 0..W {
+                let p_rate = &t_rate[j[l]];
+                for r in 0..D {
+                    other_rate[r].0[l] = p_rate[r];
+                }
+            }
+            let relative_rate = position_rate - other_rate;
             let (force, jacobian_rate, _) = law::pair_contribution(&self.collision, q, &offset, &relative_rate);
             rho = (rho + force).zip_map(&rho, |new, old| interacting.select_nonzero(new, old));
             rho_rate = (rho_rate + jacobian_rate).zip_map(&rho_rate, |new, old| interacting.select_nonzero(new, old));

@@ -28,7 +28,8 @@ use rayon::prelude::*;
 const CHECK_CHUNK: usize = 4096;
 
 /// A Verlet neighbour list in compressed-row form: agent i's candidates are
-/// `neighbours[offsets[i]..offsets[i+1]]`, sorted ascending, and the relation is symmetric.
+/// `neighbours[offsets[i]..offsets[i+1]]`, nearest first at the build (ties by number), and the
+/// relation is symmetric.
 #[derive(Debug, Clone)]
 pub struct NeighbourList<const D: usize> {
     skin: f64,
@@ -58,7 +59,7 @@ impl<const D: usize> NeighbourList<D> {
         }
     }
 
-    /// Candidates of agent i, ascending.
+    /// Candidates of agent i, nearest first at the last build (ties by number).
     #[inline]
     pub fn of(&self, i: usize) -> &[u32] {
         &self.neighbours[self.offsets[i] as usize..self.offsets[i + 1] as usize]
@@ -162,7 +163,9 @@ impl<const D: usize> NeighbourList<D> {
         let mut pairs = Vec::new();
         candidate_pairs(points, cutoff, &mut pairs)?;
 
-        // Compressed rows, each sorted so that gathering over neighbours has one fixed order.
+        // Compressed rows, each in one fixed order: nearest first at the build (ties by number), so
+        // that the pairs still in range tend to come first and the engine's lanes, which walk eight
+        // rows slot by slot, find later slots out of range in every lane more often.
         let n = points.len();
         self.offsets.clear();
         reserve("the neighbour list's row offsets", &mut self.offsets, n + 1)?;
@@ -196,7 +199,11 @@ impl<const D: usize> NeighbourList<D> {
             rows.push(row);
             rest = tail;
         }
-        rows.par_iter_mut().with_min_len(1024).for_each(|row| row.sort_unstable());
+        rows.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, row)| {
+            let at = points[i];
+            // q >= 0, so its bits order as its value does.
+            row.sort_unstable_by_key(|&j| ((points[j as usize] - at).norm_squared().to_bits(), j));
+        });
         self.builds += 1;
         Ok(())
     }
@@ -403,6 +410,7 @@ mod tests {
                 }
             }
         }
+        listed.sort_unstable();
         listed
     }
 

@@ -15,7 +15,7 @@ order that does not depend on how they are numbered or listed.
 
 The disturbance acts on the plant and is not the controller's: `command` returns tau only. Commands
 run without the GIL and, once warmed up, allocate nothing but the returned array (pass `out=` to
-reuse one); the swarm controller's neighbour list is rebuilt (parry's tree allocated anew) only when
+reuse one); the swarm controller's neighbour list is rebuilt (its cell list allocated anew) only when
 robots have moved farther than its skin, 0.3 sensing ranges, since the last build.
 """
 from __future__ import annotations

@@ -2,7 +2,7 @@
 //! states, holding its estimates in discrete time; and the sampled-data loop that simulates one.
 //!
 //! - [`SwarmController`]: a base station's controller of every robot. It finds the neighbours itself
-//!   (the simulator's parry broadphase, kept as a Verlet list) and returns every robot's input.
+//!   (the simulator's cell-list broadphase, kept as a Verlet list) and returns every robot's input.
 //! - [`RobotController`]: one robot's on-board controller, given the neighbours it can see.
 //! - [`SampledData`]: the simulator's stepper for a sampled-data loop: the input computed at each tick
 //!   from a (noisy) measurement, held (zero-order hold) while RK4 integrates the plant, delivered
@@ -353,7 +353,7 @@ impl<const D: usize> Measured<'_, D> {
 /// `command` returns every robot's tau from measured positions and velocities using the estimates
 /// held (it changes no estimate); `update` advances the estimates over one control period from the
 /// rates of the last command. Buffers are kept between calls: once warmed up, a command allocates
-/// only when the neighbour list is rebuilt (parry's tree, when robots have moved by more than the
+/// only when the neighbour list is rebuilt (when robots have moved by more than the
 /// skin) or a robot has more neighbours in range than ever before.
 #[derive(Debug, Clone)]
 pub struct SwarmController<const D: usize> {

@@ -1,5 +1,5 @@
-//! Neighbour search in T-space: parry's BVH broadphase over the agents' boxes, its self-overlap
-//! traversal, then an exact distance test, kept as a Verlet list with a skin.
+//! Neighbour search in T-space: the cell-list broadphase of [`cells`] (every pair closer than the
+//! cutoff, by an exact distance test), kept as a Verlet list with a skin.
 //!
 //! The list holds every pair closer than the cutoff c = R + skin when it was built, at T_ref under
 //! the transformation A_ref. It stays valid while no pair left out can have come within R. For any
@@ -19,7 +19,8 @@
 //!
 //! Theory: docs/theory.md, section 6 (verlet).
 
-use crate::error::{reserve, Error, Result};
+use crate::cells;
+use crate::error::{reserve, Result};
 use crate::lanes::{Lanes, Real};
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
@@ -155,13 +156,9 @@ impl<const D: usize> NeighbourList<D> {
     fn rebuild(&mut self, points: &[SVector<f64, D>], cutoff: f64) -> Result<()> {
         self.cutoff = cutoff;
         // The pair list lives only while the rows are built: at a million agents it is the largest
-        // buffer here.
-        // parry's BVH allocates its nodes and its refit buffers itself and cannot fail softly: check
-        // that they fit before building it. 512 bytes per point covers what it was measured to take
-        // (its largest single buffer: 96 B per point in 2-D) with room for the pair list.
-        crate::memory::check_budget(&[("the neighbour search (BVH and pair list)", points.len() * 512)])?;
+        // buffer here. Every buffer of the search is reserved fallibly.
         let mut pairs = Vec::new();
-        candidate_pairs(points, cutoff, &mut pairs)?;
+        cells::candidate_pairs(points, cutoff, &mut pairs)?;
 
         // Compressed rows, each in one fixed order: nearest first at the build (ties by number), so
         // that the pairs still in range tend to come first and the engine's lanes, which walk eight
@@ -301,69 +298,6 @@ impl<const D: usize> Bounds<D> {
     }
 }
 
-/// Pushes every pair (i < j) with |p_i - p_j| < cutoff: boxes of half-width cutoff/2 around the
-/// points go into parry's BVH, its self-overlap traversal yields the overlapping boxes, and the exact
-/// distance test keeps the pairs.
-///
-/// Every buffer here is reserved fallibly (the list grows by doubling through `try_reserve`); parry's
-/// BVH allocates its own nodes, about 2 per point.
-pub fn candidate_pairs<const D: usize>(
-    points: &[SVector<f64, D>],
-    cutoff: f64,
-    out: &mut Vec<(u32, u32)>,
-) -> Result<()> {
-    let cutoff2 = cutoff * cutoff;
-    let mut failed = false;
-    let mut keep = |a: u32, b: u32| {
-        if failed || (points[a as usize] - points[b as usize]).norm_squared() >= cutoff2 {
-            return;
-        }
-        if out.len() == out.capacity() && out.try_reserve(out.len().max(4096)).is_err() {
-            failed = true;
-            return;
-        }
-        out.push((a.min(b), a.max(b)));
-    };
-    let half = 0.5 * cutoff;
-    // parry has one crate per dimension; D is 2 or 3, checked where a scenario is built.
-    match D {
-        2 => {
-            use parry2d_f64::bounding_volume::Aabb;
-            use parry2d_f64::math::Point;
-            use parry2d_f64::partitioning::{Bvh, BvhBuildStrategy, BvhWorkspace};
-            let mut boxes: Vec<Aabb> = Vec::new();
-            reserve("the broadphase boxes", &mut boxes, points.len())?;
-            boxes.extend(
-                points
-                    .iter()
-                    .map(|p| Aabb::new(Point::new(p[0] - half, p[1] - half), Point::new(p[0] + half, p[1] + half))),
-            );
-            let bvh = Bvh::from_leaves(BvhBuildStrategy::Binned, &boxes);
-            bvh.traverse_bvtt_single_tree::<false>(&mut BvhWorkspace::default(), &mut keep);
-        }
-        3 => {
-            use parry3d_f64::bounding_volume::Aabb;
-            use parry3d_f64::math::Point;
-            use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy, BvhWorkspace};
-            let mut boxes: Vec<Aabb> = Vec::new();
-            reserve("the broadphase boxes", &mut boxes, points.len())?;
-            boxes.extend(points.iter().map(|p| {
-                Aabb::new(
-                    Point::new(p[0] - half, p[1] - half, p[2] - half),
-                    Point::new(p[0] + half, p[1] + half, p[2] + half),
-                )
-            }));
-            let bvh = Bvh::from_leaves(BvhBuildStrategy::Binned, &boxes);
-            bvh.traverse_bvtt_single_tree::<false>(&mut BvhWorkspace::default(), &mut keep);
-        }
-        _ => unreachable!("agents are 2-D or 3-D"),
-    }
-    if failed {
-        return Err(Error::OutOfMemory { what: "the broadphase's pair list".into(), bytes: 2 * out.len() * 8 });
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -389,16 +323,6 @@ mod tests {
             }
         }
         out
-    }
-
-    #[test]
-    fn broadphase_finds_exactly_the_brute_force_pairs() {
-        let points = cloud(600, 7);
-        let mut found = vec![];
-        candidate_pairs(&points, 1.0, &mut found).unwrap();
-        found.sort_unstable();
-        assert_eq!(found, brute(&points, 1.0));
-        assert!(!found.is_empty());
     }
 
     fn listed_in_range(list: &NeighbourList<3>, t: &[Vector3<f64>], range: f64) -> Vec<(u32, u32)> {

@@ -489,6 +489,13 @@ impl<const D: usize> Simulation<D> {
     /// Takes up to `max_steps` steps of the plan (grid steps of dt for dopri5), recording as it goes.
     /// On error the state stays at the last good step and everything recorded so far is kept.
     pub fn advance(&mut self, max_steps: usize) -> Result<usize> {
+        // The steps run on a worker of the thread pool, so that each parallel pass is split among
+        // the workers from there rather than sent to the pool from outside and waited for (a
+        // wake-up and a sleep of the calling thread per pass, several per step).
+        rayon::scope(|_| self.advance_here(max_steps))
+    }
+
+    fn advance_here(&mut self, max_steps: usize) -> Result<usize> {
         let plan = self.plan.ok_or_else(|| Error::invalid("plan", "start() before advance()", "no plan"))?;
         let mut taken = 0;
         while taken < max_steps && self.step < plan.total_steps {

@@ -199,7 +199,22 @@ impl<const D: usize> NeighbourList<D> {
         rows.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, row)| {
             let at = points[i];
             // q >= 0, so its bits order as its value does.
-            row.sort_unstable_by_key(|&j| ((points[j as usize] - at).norm_squared().to_bits(), j));
+            let key = |j: u32| ((points[j as usize] - at).norm_squared().to_bits(), j);
+            // A short row is sorted with its keys computed once, on the stack.
+            const SHORT: usize = 32;
+            if row.len() <= SHORT {
+                let mut keyed = [(0u64, 0u32); SHORT];
+                let keyed = &mut keyed[..row.len()];
+                for (slot, &j) in keyed.iter_mut().zip(row.iter()) {
+                    *slot = key(j);
+                }
+                keyed.sort_unstable();
+                for (j, &(_, k)) in row.iter_mut().zip(keyed.iter()) {
+                    *j = k;
+                }
+            } else {
+                row.sort_unstable_by_key(|&j| key(j));
+            }
         });
         self.builds += 1;
         Ok(())

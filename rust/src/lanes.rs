@@ -251,7 +251,7 @@ impl<const W: usize> Lanes<W> {
 /// nalgebra's generic product calls an out-of-line kernel for a non-primitive scalar.
 #[inline(always)]
 pub fn mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
-    SVector::from_fn(|r, _| {
+    from_fn(|r, _| {
         let mut sum = m[(r, 0)] * v[0];
         for c in 1..D {
             sum += m[(r, c)] * v[c];
@@ -263,7 +263,7 @@ pub fn mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>)
 /// M^T v, in the order of [`mat_vec`].
 #[inline(always)]
 pub fn mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
-    SVector::from_fn(|r, _| {
+    from_fn(|r, _| {
         let mut sum = m[(0, r)] * v[0];
         for c in 1..D {
             sum += m[(c, r)] * v[c];
@@ -282,6 +282,22 @@ pub fn dot<R: Real, const D: usize>(u: &SVector<R, D>, v: &SVector<R, D>) -> R {
     sum
 }
 
+/// The matrix whose entry (r, c) is `f(r, c)`, built as an array and always inlined: nalgebra's
+/// `from_fn` was left out of line for 3 x 3 lanes, and a call out of an AVX-512 pass into it runs its
+/// body in baseline instructions with every matrix passed through memory.
+#[inline(always)]
+pub fn from_fn<R: Real, const ROWS: usize, const COLS: usize>(
+    mut f: impl FnMut(usize, usize) -> R,
+) -> SMatrix<R, ROWS, COLS> {
+    let mut m = [[R::zero(); ROWS]; COLS];
+    for (c, column) in m.iter_mut().enumerate() {
+        for (r, entry) in column.iter_mut().enumerate() {
+            *entry = f(r, c);
+        }
+    }
+    SMatrix::from_array_storage(nalgebra::ArrayStorage(m))
+}
+
 /// The zero matrix, built as an array: nalgebra's `zeros()` fills it through an iterator over a
 /// repeated element, which for a lane type stores and reloads that element at an unaligned address
 /// (a store-forwarding stall per construction, once 15 % of a pass).
@@ -293,20 +309,20 @@ pub fn zeros<R: Real, const ROWS: usize, const COLS: usize>() -> SMatrix<R, ROWS
 /// u v^T.
 #[inline(always)]
 pub fn outer<R: Real, const D: usize>(u: &SVector<R, D>, v: &SVector<R, D>) -> SMatrix<R, D, D> {
-    SMatrix::from_fn(|r, c| u[r] * v[c])
+    from_fn(|r, c| u[r] * v[c])
 }
 
 /// The vector whose lane l is `column(l)`.
 #[inline(always)]
 pub fn gather<const W: usize, const D: usize>(column: impl Fn(usize) -> SVector<f64, D>) -> SVector<Lanes<W>, D> {
     let columns: [SVector<f64, D>; W] = std::array::from_fn(column);
-    SVector::from_fn(|r, _| Lanes::from_fn(|l| columns[l][r]))
+    from_fn(|r, _| Lanes::from_fn(|l| columns[l][r]))
 }
 
 /// Lane l of a vector.
 #[inline(always)]
 pub fn lane_of<const W: usize, const D: usize>(v: &SVector<Lanes<W>, D>, l: usize) -> SVector<f64, D> {
-    SVector::from_fn(|r, _| v[r].0[l])
+    from_fn(|r, _| v[r].0[l])
 }
 
 /// A set of CPU instructions the engine's lanes can run on.

@@ -153,12 +153,12 @@ fn forward_rows<const D: usize>() -> Vec<Row<D>> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use nalgebra::{Vector2, Vector3};
 
     /// Points from a small LCG in a box of the given sides (no rand dependency).
-    fn cloud<const D: usize>(n: usize, seed: u64, sides: [f64; D]) -> Vec<SVector<f64, D>> {
+    pub(crate) fn cloud<const D: usize>(n: usize, seed: u64, sides: [f64; D]) -> Vec<SVector<f64, D>> {
         let mut s = seed;
         let mut next = move || {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -167,7 +167,8 @@ mod tests {
         (0..n).map(|_| SVector::from_fn(|k, _| sides[k] * next())).collect()
     }
 
-    fn brute<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Vec<(u32, u32)> {
+    /// Every pair closer than `cutoff`, by testing them all.
+    pub(crate) fn brute<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Vec<(u32, u32)> {
         let mut out = vec![];
         for i in 0..points.len() {
             for j in i + 1..points.len() {

@@ -316,29 +316,8 @@ impl<const D: usize> Bounds<D> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cells::tests::{brute, cloud};
     use nalgebra::{Matrix3, Vector3};
-
-    fn cloud(n: usize, seed: u64) -> Vec<Vector3<f64>> {
-        // A small LCG keeps the test free of a rand dependency.
-        let mut s = seed;
-        let mut next = move || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
-        (0..n).map(|_| Vector3::new(8.0 * next(), 8.0 * next(), 8.0 * next())).collect()
-    }
-
-    fn brute(points: &[Vector3<f64>], cutoff: f64) -> Vec<(u32, u32)> {
-        let mut out = vec![];
-        for i in 0..points.len() {
-            for j in i + 1..points.len() {
-                if (points[i] - points[j]).norm() < cutoff {
-                    out.push((i as u32, j as u32));
-                }
-            }
-        }
-        out
-    }
 
     fn listed_in_range(list: &NeighbourList<3>, t: &[Vector3<f64>], range: f64) -> Vec<(u32, u32)> {
         let mut listed = vec![];
@@ -355,7 +334,7 @@ mod tests {
 
     #[test]
     fn verlet_list_gives_the_fresh_pairs_while_agents_move_and_the_region_stretches() {
-        let mut points = cloud(400, 3);
+        let mut points = cloud(400, 3, [8.0; 3]);
         let mut list = NeighbourList::new(0.4);
         for step in 0..60 {
             // Every third agent drifts relative to the others, so pairs form and break, while A
@@ -375,7 +354,7 @@ mod tests {
 
     #[test]
     fn a_pure_stretch_of_a_still_swarm_rebuilds_rarely() {
-        let points = cloud(300, 5);
+        let points = cloud(300, 5, [8.0; 3]);
         let mut list = NeighbourList::new(0.3);
         for step in 0..100 {
             let a = Matrix3::from_diagonal(&Vector3::new(1.0 / (1.0 + step as f64 * 1e-3), 1.0, 1.0));

@@ -237,6 +237,14 @@ fn run_tiny<const D: usize>(p: &Tiny) {
     let outcome = sim.run(plan).map(|_| ());
     match outcome {
         Ok(()) => assert!(sim.finished()),
+        // A tiny dt asks for a recording of every one of its steps, more than memory holds: refused
+        // before the first step, and nothing changed.
+        Err(Error::OutOfMemory { .. }) => {
+            assert_eq!(sim.step_index(), 0);
+            assert_eq!(sim.state(), &state[..]);
+            assert!(sim.recording().t.is_empty());
+            return;
+        }
         Err(Error::NonFinite { time, .. }) | Err(Error::Collision { time, .. }) => {
             assert!(time.is_finite());
             // Stopped: the state is finite and a second attempt fails the same way, cleanly.

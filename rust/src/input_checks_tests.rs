@@ -1,8 +1,8 @@
 //! Property tests of the input checks of the public Rust API: every constructor, fed wild floats
 //! (NaN, +-inf, +-0, subnormals, 1e308), wrong lengths and odd counts, returns `Ok` exactly when the
 //! input is valid and an `InvalidArgument` naming the argument otherwise, and never panics. A tiny
-//! closed loop built from such inputs either runs or stops with a collision / non-finite error,
-//! keeping a finite state and a finite recording.
+//! closed loop built from such inputs either runs, stops with a collision / non-finite error keeping
+//! a finite state and a finite recording, or is refused for its memory before its first step.
 
 use crate::*;
 use nalgebra::{SVector, Vector2};
@@ -54,8 +54,14 @@ fn vector<const D: usize>(v: &[f64]) -> SVector<f64, D> {
     SVector::from_fn(|k, _| v[k])
 }
 
+/// `cases` cases drawn from a fixed seed: the same inputs on every run, so that CI never fails by
+/// chance (a new seed is a deliberate change; failures found are kept in proptest-regressions/).
+fn fixed(cases: u32) -> ProptestConfig {
+    ProptestConfig { cases, rng_seed: proptest::test_runner::RngSeed::Fixed(0x5eed_2026), ..ProptestConfig::default() }
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    #![proptest_config(fixed(400))]
 
     #[test]
     fn keyframes_accept_exactly_valid_input(
@@ -260,7 +266,7 @@ fn run_tiny<const D: usize>(p: &Tiny) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 150, ..ProptestConfig::default() })]
+    #![proptest_config(fixed(150))]
 
     #[test]
     fn tiny_runs_in_2d_end_in_a_result_or_a_clean_error(p in (1usize..6).prop_flat_map(|n| tiny(n, 2))) {

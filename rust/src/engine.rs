@@ -1120,14 +1120,7 @@ impl<const D: usize> ClosedLoop<D> {
                 continue;
             }
             // T' only for a slot with a pair in range (rows nearest first make later slots skip).
-            let mut other_rate: SVector<Lanes<W>, D> = lanes::zeros();
-            for l in 0..W {
-                let p_rate = &t_rate[j[l]];
-                for r in 0..D {
-                    other_rate[r].0[l] = p_rate[r];
-                }
-            }
-            let relative_rate = position_rate - other_rate;
+            let relative_rate = position_rate - lanes::gather::<W, D>(|l| t_rate[j[l]]);
             let (force, jacobian_rate, _) = law::pair_contribution(&self.collision, q, &offset, &relative_rate);
             rho = (rho + force).zip_map(&rho, |new, old| interacting.select_nonzero(new, old));
             rho_rate = (rho_rate + jacobian_rate).zip_map(&rho_rate, |new, old| interacting.select_nonzero(new, old));

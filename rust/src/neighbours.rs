@@ -278,8 +278,8 @@ impl<const D: usize, R: Real> Bounds<D, R> {
     #[inline(always)]
     fn empty() -> Self {
         Self {
-            min: SVector::from_fn(|_, _| R::splat(f64::INFINITY)),
-            max: SVector::from_fn(|_, _| R::splat(f64::NEG_INFINITY)),
+            min: crate::lanes::from_fn(|_, _| R::splat(f64::INFINITY)),
+            max: crate::lanes::from_fn(|_, _| R::splat(f64::NEG_INFINITY)),
         }
     }
 

@@ -1,10 +1,18 @@
 //! Runs RK4 steps of a large swarm for profiling:
-//! `cargo run --release --example profile_step -- N STEPS DIM [scalar|baseline|avx2|avx512]`.
+//! `cargo run --release --example profile_step -- N STEPS DIM [scalar|baseline|avx2|avx512] [shuffled]
+//! [fixed-slots]`. `shuffled` gives the preset's robots in a random order (no locality in the
+//! input); `fixed-slots` turns the engine's renumbering at neighbour rebuilds off.
 use regiontrack::presets::swarm;
-use regiontrack::{Fields, Plan};
+use regiontrack::{Fields, Plan, Simulation};
 
 fn main() {
     let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let mut flag = |name: &str| {
+        let found = args.iter().any(|a| a == name);
+        args.retain(|a| a != name);
+        found
+    };
+    let (shuffled, fixed_slots) = (flag("shuffled"), flag("fixed-slots"));
     if let Some(path) = args.get(3) {
         regiontrack::lanes::set_cpu_path(regiontrack::lanes::CpuPath::from_name(path).expect("a CPU path")).unwrap();
         args.truncate(3);
@@ -19,13 +27,30 @@ fn main() {
     macro_rules! go {
         ($d:literal) => {{
             let mut sim = swarm::<$d>(n, 0).expect("a valid preset");
+            if shuffled {
+                // A fixed Fisher-Yates shuffle (splitmix64) of the robots; the preset's parameters
+                // are the same for every robot.
+                let mut state = sim.state().to_vec();
+                let mut s = 0x9e37_79b9_7f4a_7c15u64;
+                for k in (1..state.len()).rev() {
+                    s = s.wrapping_add(0x9e37_79b9_7f4a_7c15);
+                    let mut z = s;
+                    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+                    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+                    state.swap(k, ((z ^ (z >> 31)) % (k as u64 + 1)) as usize);
+                }
+                sim = Simulation::new(sim.closed_loop().clone(), state).expect("the shuffled preset");
+            }
+            sim.set_renumbering(!fixed_slots);
             let built = started.elapsed();
             sim.run(Plan::new(steps as f64 * 0.01, 0.01, usize::MAX, Fields::NONE).unwrap()).unwrap();
             let ran = started.elapsed() - built;
             println!(
-                "N={n} dim={} steps={steps} path={}: build {:.3} s, run {:.3} s, {:.3e} agent-steps/s, {} neighbour builds",
+                "N={n} dim={} steps={steps} path={}{}{}: build {:.3} s, run {:.3} s, {:.3e} agent-steps/s, {} neighbour builds",
                 $d,
                 regiontrack::lanes::cpu_path().name(),
+                if shuffled { " shuffled" } else { "" },
+                if fixed_slots { " fixed-slots" } else { "" },
                 built.as_secs_f64(),
                 ran.as_secs_f64(),
                 (n * steps) as f64 / ran.as_secs_f64(),

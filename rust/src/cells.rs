@@ -32,20 +32,7 @@ pub fn candidate_pairs<const D: usize>(
     if points.len() < 2 {
         return Ok(());
     }
-    let side = cutoff * (1.0 + MARGIN);
-    let mut lo = SVector::<f64, D>::repeat(f64::INFINITY);
-    for p in points {
-        lo = lo.zip_map(p, f64::min);
-    }
-    // A NaN coordinate (or all of them) lands in cell 0 and fails every distance test.
-    let cell_of = |p: &SVector<f64, D>| -> [u32; D] {
-        std::array::from_fn(|k| ((p[k] - lo[k]) / side).floor().clamp(0.0, LAST_CELL) as u32)
-    };
-    let mut binned: Vec<([u32; D], u32)> = Vec::new();
-    reserve("the broadphase's cells", &mut binned, points.len())?;
-    binned.extend(points.iter().enumerate().map(|(i, p)| (cell_of(p), i as u32)));
-    binned.par_sort_unstable();
-
+    let binned = binned(points, cutoff)?;
     let rows = forward_rows::<D>();
     let mut cursors = vec![0usize; rows.len()];
     let cutoff2 = cutoff * cutoff;
@@ -81,6 +68,34 @@ pub fn candidate_pairs<const D: usize>(
         return Err(Error::OutOfMemory { what: "the broadphase's pair list".into(), bytes });
     }
     Ok(())
+}
+
+/// The points' indices in (cell, index) order for cells of side c (1 + 2^-20): points near in space
+/// are near in this order (the engine renumbers its agents by it, for locality).
+pub fn cell_order<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Result<Vec<u32>> {
+    let binned = binned(points, cutoff)?;
+    let mut order = Vec::new();
+    reserve("the agents' cell order", &mut order, points.len())?;
+    order.extend(binned.iter().map(|&(_, i)| i));
+    Ok(order)
+}
+
+/// (cell, index) of every point, sorted.
+fn binned<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Result<Vec<([u32; D], u32)>> {
+    let side = cutoff * (1.0 + MARGIN);
+    let mut lo = SVector::<f64, D>::repeat(f64::INFINITY);
+    for p in points {
+        lo = lo.zip_map(p, f64::min);
+    }
+    // A NaN coordinate (or all of them) lands in cell 0 and fails every distance test.
+    let cell_of = |p: &SVector<f64, D>| -> [u32; D] {
+        std::array::from_fn(|k| ((p[k] - lo[k]) / side).floor().clamp(0.0, LAST_CELL) as u32)
+    };
+    let mut binned: Vec<([u32; D], u32)> = Vec::new();
+    reserve("the broadphase's cells", &mut binned, points.len())?;
+    binned.extend(points.iter().enumerate().map(|(i, p)| (cell_of(p), i as u32)));
+    binned.par_sort_unstable();
+    Ok(binned)
 }
 
 /// The pair list being filled: the exact distance test, then a fallible push.
@@ -241,5 +256,16 @@ pub(crate) mod tests {
         candidate_pairs(&points, 1.0, &mut a).unwrap();
         candidate_pairs(&points, 1.0, &mut b).unwrap();
         assert_eq!(a, b);
+        let order = cell_order(&points, 1.0).unwrap();
+        // The cell order is a permutation that walks the cells in (cell, index) order.
+        let mut sorted = order.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..2000).collect::<Vec<u32>>());
+        let lo = points.iter().fold(Vector2::repeat(f64::INFINITY), |lo, p| lo.zip_map(p, f64::min));
+        let cell = |i: u32| ((points[i as usize] - lo) / (1.0 + MARGIN)).map(|c| c.floor() as i64);
+        assert!(order.windows(2).all(|w| {
+            let (a, b) = (cell(w[0]), cell(w[1]));
+            (a[0], a[1], w[0]) < (b[0], b[1], w[1])
+        }));
     }
 }

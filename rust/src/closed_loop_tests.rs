@@ -283,3 +283,116 @@ fn every_cpu_path_reports_the_same_collision() {
         (format!("{err:?}"), bits(sim.state()), sim.step_index())
     });
 }
+
+/// `closed_loop`'s agents and `state` in a scrambled order (a fixed shuffle), so that the input order
+/// has no locality and the engine's renumbering has work to do.
+fn scrambled<const D: usize>(
+    closed_loop: &ClosedLoop<D>,
+    state: &[AgentState<D>],
+) -> (ClosedLoop<D>, Vec<AgentState<D>>) {
+    let n = state.len();
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut s = 12345u64;
+    for k in (1..n).rev() {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        order.swap(k, (s >> 33) as usize % (k + 1));
+    }
+    let rows: Vec<_> = order.iter().map(|&i| closed_loop.params().agent(i)).collect();
+    let (gains, plant): (Vec<_>, Vec<_>) = rows.into_iter().unzip();
+    let scrambled = ClosedLoop::from_rows(
+        closed_loop.region().clone(),
+        closed_loop.potential(),
+        *closed_loop.collision(),
+        &gains,
+        &plant,
+    )
+    .unwrap();
+    (scrambled, order.iter().map(|&i| state[i]).collect())
+}
+
+#[test]
+fn renumbering_the_slots_changes_no_bit_of_a_run() {
+    // A scrambled swarm whose list is rebuilt during the run: with renumbering the slots follow the
+    // cell order, without it the input order; the state, every record and the extremes agree bit
+    // for bit, on every CPU path.
+    fn case<const D: usize>(side: usize, renumbering: bool) -> (Vec<u64>, Recording<D>, RunExtremes) {
+        let (closed_loop, state) = swarm_with::<D>(RegionPotential::LogCosh, side, 1.1, |gains, plant, shapes, _| {
+            *shapes = vec![Shape::ball(2.5, SVector::zeros()).unwrap()];
+            plant.iter_mut().for_each(|p| p.mass = 1.0);
+            for (k, g) in gains.iter_mut().enumerate() {
+                g.k_g = 0.01 + 0.001 * k as f64;
+                if k % 3 == 0 {
+                    (g.sigma_theta, g.sigma_beta, g.delta_min) = (0.01, 0.1, 1e-3);
+                }
+            }
+        });
+        // An exact lattice (spacing 0.875): rows full of exactly equal distances, whose order is
+        // then decided by the agents' numbers alone.
+        // Velocities without a pattern, so that the order of a row's tied terms shows in their sum.
+        let mut state = state;
+        let mut s = 99u64;
+        for (k, agent) in state.iter_mut().enumerate() {
+            let mut rest = k;
+            for c in 0..D {
+                agent.x[c] = 0.875 * (rest % side) as f64 - if c == 0 { 8.0 } else { 0.0 };
+                rest /= side;
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                agent.v[c] = 0.4 * ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+            }
+        }
+        let (closed_loop, state) = scrambled(&closed_loop, &state);
+        let mut sim = Simulation::new(closed_loop, state).unwrap();
+        sim.set_renumbering(renumbering);
+        if renumbering {
+            sim.always_renumber();
+        }
+        if renumbering {
+            // A first run leaves the slots in a cell order, so the second run's list is built at
+            // the tied start with slots unlike the input order.
+            sim.run(Plan::new(1.0, 0.01, 10, Fields::ALL).unwrap()).unwrap();
+            sim.reset();
+        }
+        sim.run(Plan::new(1.0, 0.01, 10, Fields::ALL).unwrap()).unwrap();
+        let moved = sim.slot_order().iter().enumerate().filter(|&(k, &i)| k != i as usize).count();
+        assert_eq!(moved > 0, renumbering, "renumbered slots: {moved}");
+        assert!(sim.neighbour_builds() >= 2, "the list is rebuilt during the run");
+        (bits(sim.state()), sim.recording().clone(), sim.extremes())
+    }
+    fn same<const D: usize>(side: usize) -> (Vec<u64>, Recording<D>, RunExtremes) {
+        let (on, off) = (case::<D>(side, true), case::<D>(side, false));
+        // Compared part by part: a failure prints the part, not the whole run.
+        assert!(on.0 == off.0, "the final states differ");
+        assert!(on.1 == off.1, "the recordings differ");
+        assert_eq!(on.2, off.2);
+        on
+    }
+    on_every_cpu_path(|| same::<2>(9));
+    on_every_cpu_path(|| same::<3>(5));
+}
+
+#[test]
+fn renumbering_the_slots_changes_no_reported_collision() {
+    // Without repulsion two pairs head through each other; the agents the error names (the lowest
+    // failing agent's pair) do not depend on the slots' order.
+    let run = |renumbering: bool| {
+        let (closed_loop, mut state) = swarm_with::<2>(RegionPotential::LogCosh, 6, 0.83, |_, _, _, k_p| *k_p = 0.0);
+        for (a, b) in [(20, 21), (3, 4)] {
+            state[a].v = Vector2::new(3.0, 0.0);
+            state[b].v = Vector2::new(-3.0, 0.0);
+        }
+        let (closed_loop, state) = scrambled(&closed_loop, &state);
+        let mut sim = Simulation::new(closed_loop, state).unwrap();
+        sim.set_renumbering(renumbering);
+        if renumbering {
+            sim.always_renumber();
+        }
+        let err = sim.run(Plan::new(2.0, 0.01, 1, Fields::ALL).unwrap()).unwrap_err();
+        assert!(matches!(err, Error::Collision { .. }), "{err:?}");
+        (format!("{err:?}"), bits(sim.state()), sim.step_index())
+    };
+    on_every_cpu_path(|| {
+        let on = run(true);
+        assert_eq!(on, run(false));
+        on
+    });
+}

@@ -8,11 +8,12 @@
 //! into fixed chunks, and a lane does exactly the scalar law's operations, so results are bitwise the
 //! same for any number of threads and any CPU path.
 
+use crate::cells;
 use crate::error::{check_finite, check_non_negative, check_positive, Error, Result};
 use crate::lanes::{self, CpuPath, Lanes, Real};
 use crate::law::{self, AgentInputs, AgentTerms, Gains, LawInputs, PairSums};
 use crate::motion::Frame;
-use crate::neighbours::{Drift, NeighbourList};
+use crate::neighbours::{Drift, NeighbourList, Numbering};
 use crate::plant::{self, PlantParams};
 use crate::potentials::{CollisionPotential, RegionPotential};
 use crate::region::Region;
@@ -22,6 +23,10 @@ use rayon::prelude::*;
 
 /// Agents per parallel task.
 pub(crate) const AGENT_CHUNK: usize = 512;
+
+/// Slots further apart than this hold T, T' about 256 KiB apart or more (beyond a core's L2 cache):
+/// a list with many such pairs is renumbered (see [`Workspace`]).
+const FAR_SLOTS: usize = 1 << 14;
 
 /// One per-agent parameter: a single value shared by every agent (8 bytes at any N), or one each.
 #[derive(Debug, Clone, PartialEq)]
@@ -234,13 +239,16 @@ impl Extremes {
     /// Observes agent i's |tau_i|, its nearest listed neighbour (q, j) and max_l f_l(T_i).
     #[inline(always)]
     fn observe_norm(&mut self, i: usize, tau: f64, (nearest_squared, j): (f64, usize), violation: f64) {
-        if tau > self.peak_tau.0 {
+        // Ties go to the lower number, so the agents may be observed in any order.
+        let pair = (i.min(j), i.max(j));
+        if tau > self.peak_tau.0 || (tau == self.peak_tau.0 && i < self.peak_tau.1) {
             self.peak_tau = (tau, i);
         }
-        if nearest_squared < self.closest_squared.0 {
-            self.closest_squared = (nearest_squared, (i.min(j), i.max(j)));
+        let closest = &self.closest_squared;
+        if nearest_squared < closest.0 || (nearest_squared == closest.0 && pair < closest.1) {
+            self.closest_squared = (nearest_squared, pair);
         }
-        if violation > self.worst_violation.0 {
+        if violation > self.worst_violation.0 || (violation == self.worst_violation.0 && i < self.worst_violation.1) {
             self.worst_violation = (violation, i);
         }
     }
@@ -283,6 +291,14 @@ impl<const D: usize> ChunkOutcome<D> {
             (a, b) => a.or(b),
         };
         Self { extremes: self.extremes.merged(other.extremes), failure, drift: self.drift.merged(&other.drift) }
+    }
+
+    /// Records agent i's failure, keeping the lowest-numbered one (a chunk's agents are not in
+    /// number order once the slots are renumbered).
+    fn fail(&mut self, i: usize, e: Error) {
+        if self.failure.as_ref().is_none_or(|(first, _)| i < *first) {
+            self.failure = Some((i, e));
+        }
     }
 
     fn result(self) -> Result<(Extremes, Drift<D>)> {
@@ -336,7 +352,7 @@ enum StageUpdate {
 /// What every chunk of a fused RK4 pass reads.
 struct Pass<'a, const D: usize> {
     ws: &'a Workspace<D>,
-    /// the step's start state
+    /// the step's start state (in the agents' order, not the slots')
     y: &'a [AgentState<D>],
     /// the stage's time and frame
     t: f64,
@@ -362,7 +378,7 @@ impl<const D: usize> Pass<'_, D> {
     }
 }
 
-/// One chunk's part of the buffers a fused pass writes; agent `first + k` is at index k (lane k % BLOCK
+/// One chunk's part of the buffers a fused pass writes; slot `first + k` is at index k (lane k % BLOCK
 /// of block k / BLOCK).
 struct Chunk<'a, const D: usize> {
     first: usize,
@@ -416,8 +432,24 @@ pub struct ClosedLoop<const D: usize> {
 }
 
 /// Reusable buffers of one evaluation: T, T' per agent and the neighbour list.
+///
+/// Everything here and in [`Rk4Buffers`] is stored by slot, not by agent number: when the neighbour
+/// list is rebuilt at the start of an evaluation or step, the agents are renumbered into the cell
+/// order of the build (agents near in space get slots near in memory, so the pair sums' gathers
+/// stay in cache), and agent `order[k]` is in slot k. The state, the results and every agent
+/// number reported stay in the caller's order; the rows' order is by agent number, so the
+/// renumbering changes no bit of any result.
 #[derive(Debug, Clone)]
 pub struct Workspace<const D: usize> {
+    /// the agent in each slot (empty: agent k in slot k, until the first renumbering)
+    order: Vec<u32>,
+    /// each agent's slot (the inverse of `order`; empty with it)
+    slot_of: Vec<u32>,
+    /// whether rebuilds renumber the slots
+    renumbering: bool,
+    /// renumber at every rebuild, scattered or not (tests)
+    #[cfg(test)]
+    always_renumber: bool,
     /// T_i = A (x_i - x_o)
     transformed: Vec<SVector<f64, D>>,
     /// T_i' = A' dx_i + A dx_i'
@@ -436,6 +468,11 @@ impl<const D: usize> Workspace<D> {
     /// `skin`: the Verlet skin of the neighbour list, in T-space.
     pub fn new(skin: f64) -> Self {
         Self {
+            order: vec![],
+            slot_of: vec![],
+            renumbering: true,
+            #[cfg(test)]
+            always_renumber: false,
             transformed: vec![],
             transformed_rate: vec![],
             neighbours: NeighbourList::new(skin),
@@ -446,10 +483,83 @@ impl<const D: usize> Workspace<D> {
         }
     }
 
-    /// Reserves T and T' for `n` agents, so that a run that cannot fit fails before it starts.
+    /// Reserves T and T' and the numbering for `n` agents, so that a run that cannot fit fails
+    /// before it starts; numbers the slots 0..n unless they already hold n agents.
     pub fn reserve(&mut self, n: usize) -> Result<()> {
         crate::error::reserve_len("T(t)", &mut self.transformed, n)?;
-        crate::error::reserve_len("T'(t)", &mut self.transformed_rate, n)
+        crate::error::reserve_len("T'(t)", &mut self.transformed_rate, n)?;
+        if !self.order.is_empty() && self.order.len() != n {
+            self.identity_slots();
+        }
+        Ok(())
+    }
+
+    /// Agent k in slot k (no buffer needed).
+    fn identity_slots(&mut self) {
+        self.order = Vec::new();
+        self.slot_of = Vec::new();
+        self.neighbours.forget();
+        self.disturbance_time = f64::NAN;
+    }
+
+    /// The agent in `slot`.
+    #[inline(always)]
+    fn agent(&self, slot: usize) -> usize {
+        if self.order.is_empty() {
+            slot
+        } else {
+            self.order[slot] as usize
+        }
+    }
+
+    /// The slot of agent `i`.
+    #[inline(always)]
+    fn slot(&self, i: usize) -> usize {
+        if self.slot_of.is_empty() {
+            i
+        } else {
+            self.slot_of[i] as usize
+        }
+    }
+
+    /// Whether the listed pairs are far apart in memory: more than a quarter of them more than
+    /// [`FAR_SLOTS`] slots apart (their T, T' then miss the caches). Agents given in an order with
+    /// locality (the presets' lattices) are left in it, at no cost in memory or indirection.
+    fn scattered(&self) -> bool {
+        let (offsets, list) = self.neighbours.rows();
+        let n = offsets.len() - 1;
+        let far: usize = (0..n)
+            .into_par_iter()
+            .with_min_len(4096)
+            .map(|i| {
+                list[offsets[i] as usize..offsets[i + 1] as usize]
+                    .iter()
+                    .filter(|&&j| (j as usize).abs_diff(i) > FAR_SLOTS)
+                    .count()
+            })
+            .sum();
+        4 * far > list.len()
+    }
+
+    /// Whether neighbour rebuilds renumber the slots (on by default). Results are bitwise the same
+    /// either way: this is for benchmarks of the locality it buys, and for the tests that show it.
+    /// Turning it off puts every agent back in its own slot.
+    pub fn set_renumbering(&mut self, on: bool) {
+        self.renumbering = on;
+        if !on && !self.order.is_empty() {
+            self.identity_slots();
+        }
+    }
+
+    /// The agent in each slot (see the type's doc); empty while agent k is in slot k.
+    pub fn order(&self) -> &[u32] {
+        &self.order
+    }
+
+    /// Renumbers for a test: as if every list were scattered.
+    #[cfg(test)]
+    pub(crate) fn always_renumber(&mut self) {
+        self.always_renumber = true;
     }
 
     /// Reserves everything an RK4 step needs besides the state buffers.
@@ -462,7 +572,7 @@ impl<const D: usize> Workspace<D> {
 
     /// Bytes this workspace holds per agent when reserved for steps (for the memory budget).
     pub fn bytes_per_agent() -> usize {
-        4 * std::mem::size_of::<SVector<f64, D>>() + 8
+        4 * std::mem::size_of::<SVector<f64, D>>() + 8 + 2 * 4
     }
 
     /// How many times the neighbour list was built from scratch.
@@ -543,34 +653,79 @@ impl<const D: usize> ClosedLoop<D> {
         Ok(())
     }
 
-    /// Computes T and T' of every agent and brings the neighbour list up to date.
+    /// Computes T and T' of every agent and brings the neighbour list up to date; a rebuild renumbers
+    /// the slots into its cell order (see [`Workspace`]).
     fn prepare(&self, ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>]) -> Result<()> {
         ws.reserve(state.len())?;
         ws.transformed.resize(state.len(), SVector::zeros());
         ws.transformed_rate.resize(state.len(), SVector::zeros());
         // The list's check grows its drift here, where T is computed, instead of in a pass of its own.
+        let drift = Self::transform_slots(ws, frame, state, true);
+        let range = self.collision.sensing_range();
+        let numbering = Numbering { numbers: &ws.order };
+        let rebuilt =
+            ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, &drift, numbering)?;
+        #[cfg(test)]
+        let scattered = ws.always_renumber || ws.scattered();
+        #[cfg(not(test))]
+        let scattered = ws.scattered();
+        if rebuilt && ws.renumbering && scattered {
+            let cell_order = cells::cell_order(&ws.transformed, ws.neighbours.cutoff_for(range))?;
+            if cell_order.iter().enumerate().any(|(k, &old)| k as u32 != old) {
+                // Built again in the new slots (this happens only for a list found scattered).
+                Self::renumber(ws, frame, state, cell_order)?;
+                let numbering = Numbering { numbers: &ws.order };
+                ws.neighbours.forget();
+                ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, &drift, numbering)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// T_k, T_k' of the agent in every slot k under `frame`; with `track`, their drift since the
+    /// neighbour list's build.
+    fn transform_slots(ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>], track: bool) -> Drift<D> {
         let (frame_change, reference) = ws.neighbours.drift_reference(&frame.a);
-        let tracked = reference.len() == state.len();
-        let drift = (
-            ws.transformed.par_chunks_mut(AGENT_CHUNK),
-            ws.transformed_rate.par_chunks_mut(AGENT_CHUNK),
-            state.par_chunks(AGENT_CHUNK),
-        )
+        let tracked = track && reference.len() == state.len();
+        let ws_order = &ws.order;
+        let agent_of = |slot: usize| if ws_order.is_empty() { slot } else { ws_order[slot] as usize };
+        (ws.transformed.par_chunks_mut(AGENT_CHUNK), ws.transformed_rate.par_chunks_mut(AGENT_CHUNK))
             .into_par_iter()
             .enumerate()
-            .map(|(c, (t, t_rate, agents))| {
+            .map(|(c, (t, t_rate))| {
                 let mut drift = Drift::none();
-                for (k, ((t, t_rate), agent)) in t.iter_mut().zip(t_rate.iter_mut()).zip(agents).enumerate() {
+                for (k, (t, t_rate)) in t.iter_mut().zip(t_rate.iter_mut()).enumerate() {
+                    let slot = c * AGENT_CHUNK + k;
+                    let agent = &state[agent_of(slot)];
                     (*t, *t_rate) = frame.transform(&agent.x, &agent.v);
                     if tracked {
-                        drift.grow(t, &reference[c * AGENT_CHUNK + k], &frame_change);
+                        drift.grow(t, &reference[slot], &frame_change);
                     }
                 }
                 drift
             })
-            .reduce(Drift::none, |a, b| a.merged(&b));
-        let range = self.collision.sensing_range();
-        ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, &drift)?;
+            .reduce(Drift::none, |a, b| a.merged(&b))
+    }
+
+    /// Moves the agent of old slot `cell_order[k]` to slot k and recomputes T, T' in the new order
+    /// (the same transform of the same states: the same bits, moved).
+    fn renumber(
+        ws: &mut Workspace<D>,
+        frame: &Frame<D>,
+        state: &[AgentState<D>],
+        mut cell_order: Vec<u32>,
+    ) -> Result<()> {
+        let mut slot_of = crate::error::filled("the agents' slots", cell_order.len(), 0u32)?;
+        for old in cell_order.iter_mut() {
+            *old = ws.agent(*old as usize) as u32;
+        }
+        for (slot, &agent) in cell_order.iter().enumerate() {
+            slot_of[agent as usize] = slot as u32;
+        }
+        (ws.order, ws.slot_of) = (cell_order, slot_of);
+        Self::transform_slots(ws, frame, state, false);
+        // The cache is by slot.
+        ws.disturbance_time = f64::NAN;
         Ok(())
     }
 
@@ -637,24 +792,28 @@ impl<const D: usize> ClosedLoop<D> {
         state: &[AgentState<D>],
         i: usize,
     ) -> Result<AgentTerms<D>> {
+        let slot = ws.slot(i);
         let d = if ws.disturbance_time == t && ws.disturbance.len() == state.len() {
-            ws.disturbance[i]
+            ws.disturbance[slot]
         } else {
             plant::disturbance(&self.params.agent(i).1, plant::number(i), t)
         };
-        self.agent_terms_at(ws, frame, t, &state[i], i, d)
+        self.agent_terms_at(ws, frame, t, &state[i], (i, slot), d)
     }
 
-    /// Agent i's sums over its listed neighbours at T, T' of `ws`, or the collision.
+    /// The sums of the agent in `slot` over its listed neighbours at T, T' of `ws`, or the collision
+    /// (agents named by number).
     #[inline(always)]
-    fn pair_sums(&self, ws: &Workspace<D>, t: f64, i: usize) -> Result<PairSums<D>> {
-        let (position, position_rate) = (ws.transformed[i], ws.transformed_rate[i]);
+    fn pair_sums(&self, ws: &Workspace<D>, t: f64, slot: usize) -> Result<PairSums<D>> {
+        let (position, position_rate) = (ws.transformed[slot], ws.transformed_rate[slot]);
         let mut pairs = PairSums::empty();
-        for &j in ws.neighbours.of(i) {
-            let j = j as usize;
-            let offset = position - ws.transformed[j];
-            let relative_rate = position_rate - ws.transformed_rate[j];
+        for &other in ws.neighbours.of(slot) {
+            let other = other as usize;
+            let offset = position - ws.transformed[other];
+            let relative_rate = position_rate - ws.transformed_rate[other];
+            let j = ws.agent(other);
             if let Err(q) = pairs.add_indexed(&self.collision, j, &offset, &relative_rate) {
+                let i = ws.agent(slot);
                 return Err(Error::Collision {
                     first: i.min(j),
                     second: i.max(j),
@@ -673,7 +832,8 @@ impl<const D: usize> ClosedLoop<D> {
         self.theta_anchor.get(i).copied().unwrap_or_else(Vector2::zeros)
     }
 
-    /// The law for agent i in `agent` (whose T, T' are `ws`'s), with the disturbance d = d_i(t).
+    /// The law for agent i in `agent` (whose T, T' are `ws`'s in `slot`), with the disturbance
+    /// d = d_i(t).
     #[inline(always)]
     fn agent_terms_at(
         &self,
@@ -681,15 +841,15 @@ impl<const D: usize> ClosedLoop<D> {
         frame: &Frame<D>,
         t: f64,
         agent: &AgentState<D>,
-        i: usize,
+        (i, slot): (usize, usize),
         disturbance: f64,
     ) -> Result<AgentTerms<D>> {
         let (gains, plant_params) = self.params.agent(i);
         // The state itself is not checked here: the integrators check every step's result, the
         // bindings every state they are given, and a non-finite stage state gives non-finite rates.
-        let position_rate = ws.transformed_rate[i];
-        let region = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &ws.transformed[i]);
-        let pairs = self.pair_sums(ws, t, i)?;
+        let position_rate = ws.transformed_rate[slot];
+        let region = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &ws.transformed[slot]);
+        let pairs = self.pair_sums(ws, t, slot)?;
         let anchor = self.anchor(i);
         let inputs = AgentInputs {
             gains: &gains,
@@ -762,11 +922,11 @@ impl<const D: usize> ClosedLoop<D> {
         let (_, drift) = self.fused_pass(ws, buffers, state, (t_mid, &mid), &end, StageUpdate::Mid { h: dt }, false)?;
         self.next_stage(ws, &end, &drift)?;
         self.fused_pass(ws, buffers, state, (t_next, &end), &end, StageUpdate::Last { w: dt / 6.0 }, false)?;
-        let stage = &buffers.stage;
+        let (stage, ws) = (&buffers.stage, &*ws);
         state.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, agents)| {
             for (k, agent) in agents.iter_mut().enumerate() {
-                let i = c * AGENT_CHUNK + k;
-                *agent = stage[i / BLOCK].lane(i % BLOCK);
+                let slot = ws.slot(c * AGENT_CHUNK + k);
+                *agent = stage[slot / BLOCK].lane(slot % BLOCK);
             }
         });
         // The T, T' computed in the last pass are those of the new state at t_next: the next step's
@@ -780,7 +940,9 @@ impl<const D: usize> ClosedLoop<D> {
         std::mem::swap(&mut ws.transformed, &mut ws.next_transformed);
         std::mem::swap(&mut ws.transformed_rate, &mut ws.next_transformed_rate);
         let range = self.collision.sensing_range();
-        ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, drift)?;
+        // Not renumbered mid-step: the RK4 buffers hold the step's stages by slot.
+        let numbering = Numbering { numbers: &ws.order };
+        ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, drift, numbering)?;
         Ok(())
     }
 
@@ -867,8 +1029,9 @@ impl<const D: usize> ClosedLoop<D> {
 
     /// One chunk of a fused pass, a whole block of BLOCK agents at a time in lanes (`LANES`) and the
     /// rest one by one (all one by one without `LANES`). A block that fails in any way is redone one
-    /// by one, which finds the same failure the scalar path reports (the lowest agent's, a law error
-    /// before a state error).
+    /// by one, which finds the same failure the scalar path reports (a law error before a state
+    /// error); after a failure the chunk's remaining agents go one by one too, so that the failure
+    /// kept is the lowest-numbered agent's whatever the slots' order.
     #[inline(always)]
     fn pass_chunk<const LANES: bool>(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome<D> {
         let mut outcome = ChunkOutcome::new();
@@ -879,11 +1042,10 @@ impl<const D: usize> ClosedLoop<D> {
             // The blocks' drift, lane by lane: folded into the outcome's once, at the chunk's end.
             let mut lane_drift = Drift::<D, Lanes<BLOCK>>::none();
             while k + BLOCK <= n {
-                if !self.lane_block(pass, &lanes, chunk, k, &mut outcome, &mut lane_drift) {
+                if outcome.failure.is_some() || !self.lane_block(pass, &lanes, chunk, k, &mut outcome, &mut lane_drift)
+                {
                     for l in 0..BLOCK {
-                        if !self.scalar_agent(pass, chunk, k + l, &mut outcome) {
-                            return outcome;
-                        }
+                        self.scalar_agent(pass, chunk, k + l, &mut outcome);
                     }
                 }
                 k += BLOCK;
@@ -891,34 +1053,24 @@ impl<const D: usize> ClosedLoop<D> {
             outcome.drift = outcome.drift.merged(&lane_drift.folded());
         }
         while k < n {
-            if !self.scalar_agent(pass, chunk, k, &mut outcome) {
-                return outcome;
-            }
+            self.scalar_agent(pass, chunk, k, &mut outcome);
             k += 1;
         }
         outcome
     }
 
-    /// Agent `chunk.first + k` of a fused pass through the `f64` law; false (with the failure in
-    /// `outcome`) when it fails.
+    /// The agent in slot `chunk.first + k` of a fused pass through the `f64` law; a failure goes to
+    /// `outcome`.
     #[inline(always)]
-    fn scalar_agent(
-        &self,
-        pass: &Pass<'_, D>,
-        chunk: &mut Chunk<'_, D>,
-        k: usize,
-        outcome: &mut ChunkOutcome<D>,
-    ) -> bool {
-        let i = chunk.first + k;
+    fn scalar_agent(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>, k: usize, outcome: &mut ChunkOutcome<D>) {
+        let slot = chunk.first + k;
+        let i = pass.ws.agent(slot);
         let (b, l) = (k / BLOCK, k % BLOCK);
         let agent = if pass.first() { pass.y[i] } else { chunk.stage[b].lane(l) };
         let d = self.stage_disturbance(pass, chunk, k);
-        let terms = match self.agent_terms_at(pass.ws, pass.frame, pass.t, &agent, i, d) {
+        let terms = match self.agent_terms_at(pass.ws, pass.frame, pass.t, &agent, (i, slot), d) {
             Ok(terms) => terms,
-            Err(e) => {
-                outcome.failure = Some((i, e));
-                return false;
-            }
+            Err(e) => return outcome.fail(i, e),
         };
         if pass.observe {
             outcome.extremes.observe(i, &terms);
@@ -936,8 +1088,7 @@ impl<const D: usize> ClosedLoop<D> {
             StageUpdate::Last { w } => {
                 let next = y.advanced(w, &chunk.sum[b].lane(l).advanced(1.0, rate));
                 if !next.is_finite() {
-                    outcome.failure = Some((i, Error::NonFinite { what: "state", agent: i, time: pass.t }));
-                    return false;
+                    return outcome.fail(i, Error::NonFinite { what: "state", agent: i, time: pass.t });
                 }
                 next
             }
@@ -949,10 +1100,9 @@ impl<const D: usize> ClosedLoop<D> {
             chunk.next_t[k] = t;
             chunk.next_t_rate[k] = t_rate;
             if let Some((frame_change, reference)) = &pass.drift {
-                outcome.drift.grow(&t, &reference[i], frame_change);
+                outcome.drift.grow(&t, &reference[slot], frame_change);
             }
         }
-        true
     }
 
     /// d_i at the pass's time: from the cache, or computed and cached.
@@ -961,13 +1111,13 @@ impl<const D: usize> ClosedLoop<D> {
         if pass.cached {
             return chunk.dist[k];
         }
-        let i = chunk.first + k;
+        let i = pass.ws.agent(chunk.first + k);
         let d = plant::disturbance(&self.params.agent(i).1, plant::number(i), pass.t);
         chunk.dist[k] = d;
         d
     }
 
-    /// The block of agents `chunk.first + k ..` (k a multiple of BLOCK) of a fused pass in BLOCK lanes:
+    /// The block of slots `chunk.first + k ..` (k a multiple of BLOCK) of a fused pass in BLOCK lanes:
     /// region terms, pair sums, the law, the RK4 update, the next stage's T, T' and the list's drift.
     /// False when anything in the block fails: nothing is then written but the disturbance cache, and
     /// the caller redoes the block one agent at a time.
@@ -982,19 +1132,21 @@ impl<const D: usize> ClosedLoop<D> {
         lane_drift: &mut Drift<D, Lanes<BLOCK>>,
     ) -> bool {
         const W: usize = BLOCK;
-        let (i0, b) = (chunk.first + k, k / BLOCK);
+        let (s0, b) = (chunk.first + k, k / BLOCK);
         let ws = pass.ws;
-        let position = lanes::gather::<W, D>(|l| ws.transformed[i0 + l]);
-        let position_rate = lanes::gather::<W, D>(|l| ws.transformed_rate[i0 + l]);
+        let identity = ws.order.is_empty();
+        let agent_of: [usize; W] = std::array::from_fn(|l| ws.agent(s0 + l));
+        let position = lanes::gather::<W, D>(|l| ws.transformed[s0 + l]);
+        let position_rate = lanes::gather::<W, D>(|l| ws.transformed_rate[s0 + l]);
         let (gains, plant) = lanes.uniform.unwrap_or_else(|| {
-            let rows: [(Gains, PlantParams); W] = std::array::from_fn(|l| self.params.agent(i0 + l));
+            let rows: [(Gains, PlantParams); W] = std::array::from_fn(|l| self.params.agent(agent_of[l]));
             (Gains::gather(|l| rows[l].0), PlantParams::gather(|l| rows[l].1))
         });
         let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &position);
         let pairs = if pass.observe {
-            self.lane_pair_sums::<W, true>(ws, i0, &position, &position_rate)
+            self.lane_pair_sums::<W, true>(ws, s0, &position, &position_rate)
         } else {
-            self.lane_pair_sums::<W, false>(ws, i0, &position, &position_rate)
+            self.lane_pair_sums::<W, false>(ws, s0, &position, &position_rate)
         };
         let Some(pairs) = pairs else {
             return false;
@@ -1002,11 +1154,13 @@ impl<const D: usize> ClosedLoop<D> {
         let disturbance = if pass.cached {
             Lanes::from_fn(|l| chunk.dist[k + l])
         } else {
-            let d = plant::disturbance(&plant, Lanes::from_fn(|l| plant::number(i0 + l)), pass.t);
+            let d = plant::disturbance(&plant, Lanes::from_fn(|l| plant::number(agent_of[l])), pass.t);
             chunk.dist[k..k + W].copy_from_slice(&d.0);
             d
         };
-        let y = Block::<D>::gather(|l| pass.y[i0 + l]);
+        // Agents in their own slots load as one contiguous run.
+        let y =
+            if identity { Block::<D>::gather(|l| pass.y[s0 + l]) } else { Block::<D>::gather(|l| pass.y[agent_of[l]]) };
         let agent = if pass.first() { y } else { chunk.stage[b] };
         let inputs = LawInputs {
             gains,
@@ -1020,7 +1174,7 @@ impl<const D: usize> ClosedLoop<D> {
             theta_hat0: if self.theta_anchor.is_empty() {
                 lanes::zeros()
             } else {
-                lanes::gather(|l| self.theta_anchor[i0 + l])
+                lanes::gather(|l| self.theta_anchor[agent_of[l]])
             },
         };
         let out = law::closed_loop(&lanes.frame, &agent, &inputs);
@@ -1051,20 +1205,20 @@ impl<const D: usize> ClosedLoop<D> {
                 chunk.next_t_rate[k + l] = lanes::lane_of(&t_rate, l);
             }
             if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
-                lane_drift.grow(&t, &lanes::gather(|l| reference[i0 + l]), frame_change);
+                lane_drift.grow(&t, &lanes::gather(|l| reference[s0 + l]), frame_change);
             }
         }
         if pass.observe {
             let tau_norm = lanes::dot(&out.tau, &out.tau).sqrt();
-            for l in 0..W {
+            for (l, &i) in agent_of.iter().enumerate() {
                 let nearest = (pairs.nearest_squared.lane(l), pairs.nearest_index[l]);
-                outcome.extremes.observe_norm(i0 + l, tau_norm.lane(l), nearest, violation.lane(l));
+                outcome.extremes.observe_norm(i, tau_norm.lane(l), nearest, violation.lane(l));
             }
         }
         true
     }
 
-    /// [`ClosedLoop::pair_sums`] of the W agents from i0 in lanes: slot m of every lane's row at once
+    /// [`ClosedLoop::pair_sums`] of the W agents in the slots from s0 in lanes: entry m of every lane's row at once
     /// (lanes whose row is shorter sit out), in each row's order, so each lane's sums are the scalar
     /// ones bit for bit. None when a pair has collided (the scalar path then names it). The pair
     /// energy is not summed: a fused pass does not report it; nor is the nearest neighbour without
@@ -1073,13 +1227,13 @@ impl<const D: usize> ClosedLoop<D> {
     fn lane_pair_sums<const W: usize, const NEAREST: bool>(
         &self,
         ws: &Workspace<D>,
-        i0: usize,
+        s0: usize,
         position: &SVector<Lanes<W>, D>,
         position_rate: &SVector<Lanes<W>, D>,
     ) -> Option<LanePairSums<D, W>> {
         let (offsets, list) = ws.neighbours.rows();
-        let start: [usize; W] = std::array::from_fn(|l| offsets[i0 + l] as usize);
-        let len: [usize; W] = std::array::from_fn(|l| offsets[i0 + l + 1] as usize - start[l]);
+        let start: [usize; W] = std::array::from_fn(|l| offsets[s0 + l] as usize);
+        let len: [usize; W] = std::array::from_fn(|l| offsets[s0 + l + 1] as usize - start[l]);
         let longest = len.iter().copied().max().unwrap_or(0);
         let (t, t_rate) = (&ws.transformed, &ws.transformed_rate);
         let range2 = Lanes::splat(self.collision.range_squared());
@@ -1087,8 +1241,8 @@ impl<const D: usize> ClosedLoop<D> {
         let mut rho: SVector<Lanes<W>, D> = lanes::zeros();
         let mut rho_rate: SVector<Lanes<W>, D> = lanes::zeros();
         let mut nearest = Lanes::splat(f64::INFINITY);
-        // The slot of each lane's nearest neighbour (-1: none yet); its j is looked up at the end.
-        let mut nearest_slot = Lanes::splat(-1.0);
+        // The row entry of each lane's nearest neighbour (-1: none yet); its j is looked up at the end.
+        let mut nearest_entry = Lanes::splat(-1.0);
         let mut collided = Lanes::splat(0.0);
         for m in 0..longest {
             // A lane past its row's end looks at itself (offset 0) and is masked out.
@@ -1100,7 +1254,7 @@ impl<const D: usize> ClosedLoop<D> {
                     listed.0[l] = 1.0;
                     list[start[l] + m] as usize
                 } else {
-                    i0 + l
+                    s0 + l
                 };
                 let p = &t[j[l]];
                 for r in 0..D {
@@ -1112,7 +1266,7 @@ impl<const D: usize> ClosedLoop<D> {
             if NEAREST {
                 let closer = listed * q.lt(nearest);
                 nearest = closer.select_nonzero(q, nearest);
-                nearest_slot = closer.select_nonzero(Lanes::splat(m as f64), nearest_slot);
+                nearest_entry = closer.select_nonzero(Lanes::splat(m as f64), nearest_entry);
             }
             let interacting = listed * q.lt(range2);
             collided += interacting * q.le(min2);
@@ -1129,11 +1283,11 @@ impl<const D: usize> ClosedLoop<D> {
             return None;
         }
         let nearest_index = std::array::from_fn(|l| {
-            let slot = nearest_slot.lane(l);
-            if slot < 0.0 {
+            let entry = nearest_entry.lane(l);
+            if entry < 0.0 {
                 usize::MAX
             } else {
-                list[start[l] + slot as usize] as usize
+                ws.agent(list[start[l] + entry as usize] as usize)
             }
         });
         Some(LanePairSums { rho, rho_rate, nearest_squared: nearest, nearest_index })

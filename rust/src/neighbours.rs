@@ -29,8 +29,8 @@ use rayon::prelude::*;
 const CHECK_CHUNK: usize = 4096;
 
 /// A Verlet neighbour list in compressed-row form: agent i's candidates are
-/// `neighbours[offsets[i]..offsets[i+1]]`, nearest first at the build (ties by number), and the
-/// relation is symmetric.
+/// `neighbours[offsets[i]..offsets[i+1]]`, nearest first at the build (ties by the agents' numbers,
+/// [`Numbering`]), and the relation is symmetric.
 #[derive(Debug, Clone)]
 pub struct NeighbourList<const D: usize> {
     skin: f64,
@@ -80,6 +80,7 @@ impl<const D: usize> NeighbourList<D> {
     /// Makes the list valid for agents at `transformed` = A (x - x_o) for interaction `range`,
     /// rebuilding only when the bound in the module doc fails. Returns whether it rebuilt; an
     /// allocation failure is an error and leaves the list empty (to be rebuilt on the next call).
+    /// Agent i is numbered i (rows' ties go by index).
     pub fn update(
         &mut self,
         transformed: &[SVector<f64, D>],
@@ -88,7 +89,7 @@ impl<const D: usize> NeighbourList<D> {
         range: f64,
     ) -> Result<bool> {
         let drift = self.drift_of(transformed, a);
-        self.update_with_drift(transformed, a, a_inv, range, &drift)
+        self.update_with_drift(transformed, a, a_inv, range, &drift, Numbering::default())
     }
 
     /// M = A A_ref^-1 for the transformation `a` (what [`Drift::grow`] needs), and the reference
@@ -99,6 +100,7 @@ impl<const D: usize> NeighbourList<D> {
 
     /// [`NeighbourList::update`] with the agents' [`Drift`] since the last build already grown (under
     /// [`NeighbourList::drift_reference`] of this `a`): no pass over the agents unless it rebuilds.
+    /// `numbering` says which agent each entry of `transformed` is.
     pub fn update_with_drift(
         &mut self,
         transformed: &[SVector<f64, D>],
@@ -106,16 +108,14 @@ impl<const D: usize> NeighbourList<D> {
         a_inv: &SMatrix<f64, D, D>,
         range: f64,
         drift: &Drift<D>,
+        numbering: Numbering<'_>,
     ) -> Result<bool> {
-        let cutoff = range + self.skin;
-        if self.reference.len() == transformed.len() && self.cutoff == cutoff && self.holds(a_inv, range, drift) {
+        if !self.needs_rebuild(transformed.len(), a_inv, range, drift) {
             return Ok(false);
         }
-        if let Err(e) = self.rebuild(transformed, cutoff) {
-            self.reference.clear();
-            self.neighbours.clear();
-            self.offsets.clear();
-            self.offsets.push(0);
+        let cutoff = self.cutoff_for(range);
+        if let Err(e) = self.rebuild(transformed, cutoff, numbering) {
+            self.forget();
             return Err(e);
         }
         self.reference.clear();
@@ -153,16 +153,35 @@ impl<const D: usize> NeighbourList<D> {
         self.cutoff - drift.riding.diagonal() >= range || shrink * self.cutoff - drift.staying.diagonal() >= range
     }
 
-    fn rebuild(&mut self, points: &[SVector<f64, D>], cutoff: f64) -> Result<()> {
+    /// Whether [`NeighbourList::update_with_drift`] would rebuild for these arguments.
+    pub fn needs_rebuild(&self, len: usize, a_inv: &SMatrix<f64, D, D>, range: f64, drift: &Drift<D>) -> bool {
+        !(self.reference.len() == len && self.cutoff == range + self.skin && self.holds(a_inv, range, drift))
+    }
+
+    /// The cutoff c = range + skin a build for interaction `range` uses.
+    pub fn cutoff_for(&self, range: f64) -> f64 {
+        range + self.skin
+    }
+
+    /// Empties the list: the next update rebuilds it.
+    pub fn forget(&mut self) {
+        self.reference.clear();
+        self.neighbours.clear();
+        self.offsets.clear();
+        self.offsets.push(0);
+    }
+
+    fn rebuild(&mut self, points: &[SVector<f64, D>], cutoff: f64, numbering: Numbering<'_>) -> Result<()> {
         self.cutoff = cutoff;
         // The pair list lives only while the rows are built: at a million agents it is the largest
         // buffer here. Every buffer of the search is reserved fallibly.
         let mut pairs = Vec::new();
         cells::candidate_pairs(points, cutoff, &mut pairs)?;
 
-        // Compressed rows, each in one fixed order: nearest first at the build (ties by number), so
-        // that the pairs still in range tend to come first and the engine's lanes, which walk eight
-        // rows slot by slot, find later slots out of range in every lane more often.
+        // Compressed rows, each in one fixed order: nearest first at the build (ties by the agents'
+        // numbers, so the order does not depend on where the agents are stored), so that the pairs
+        // still in range tend to come first and the engine's lanes, which walk eight rows slot by
+        // slot, find later slots out of range in every lane more often.
         let n = points.len();
         self.offsets.clear();
         reserve("the neighbour list's row offsets", &mut self.offsets, n + 1)?;
@@ -196,20 +215,23 @@ impl<const D: usize> NeighbourList<D> {
             rows.push(row);
             rest = tail;
         }
+        let numbers = numbering.numbers;
+        let number = |j: u32| if numbers.is_empty() { j } else { numbers[j as usize] };
         rows.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, row)| {
             let at = points[i];
             // q >= 0, so its bits order as its value does.
-            let key = |j: u32| ((points[j as usize] - at).norm_squared().to_bits(), j);
+            // (q, number, entry): the number decides ties, the entry is what the row holds.
+            let key = |j: u32| ((points[j as usize] - at).norm_squared().to_bits(), number(j), j);
             // A short row is sorted with its keys computed once, on the stack.
             const SHORT: usize = 32;
             if row.len() <= SHORT {
-                let mut keyed = [(0u64, 0u32); SHORT];
+                let mut keyed = [(0u64, 0u32, 0u32); SHORT];
                 let keyed = &mut keyed[..row.len()];
                 for (slot, &j) in keyed.iter_mut().zip(row.iter()) {
                     *slot = key(j);
                 }
                 keyed.sort_unstable();
-                for (j, &(_, k)) in row.iter_mut().zip(keyed.iter()) {
+                for (j, &(_, _, k)) in row.iter_mut().zip(keyed.iter()) {
                     *j = k;
                 }
             } else {
@@ -219,6 +241,14 @@ impl<const D: usize> NeighbourList<D> {
         self.builds += 1;
         Ok(())
     }
+}
+
+/// Which agent each entry of the list's points is: entry k is agent `numbers[k]` (empty: agent k).
+/// Rows' ties go by these numbers, so the rows' order does not depend on where agents are stored.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Numbering<'a> {
+    /// the agent of each entry
+    pub numbers: &'a [u32],
 }
 
 /// The boxes of the module doc around e_i = T_i - T_ref,i (agents riding along with the region) and

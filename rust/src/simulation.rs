@@ -341,6 +341,23 @@ impl<const D: usize> Simulation<D> {
         self.ws.neighbour_builds()
     }
 
+    /// Whether neighbour rebuilds renumber the engine's slots for locality (on by default; results
+    /// are bitwise the same either way, see [`Workspace`]).
+    pub fn set_renumbering(&mut self, on: bool) {
+        self.ws.set_renumbering(on);
+    }
+
+    /// The agent in each of the engine's slots (empty while agent k is in slot k).
+    pub fn slot_order(&self) -> &[u32] {
+        self.ws.order()
+    }
+
+    /// Renumbers at every rebuild, however local the list (tests: small swarms are never scattered).
+    #[cfg(test)]
+    pub(crate) fn always_renumber(&mut self) {
+        self.ws.always_renumber();
+    }
+
     /// Back to the initial state with an empty recording.
     pub fn reset(&mut self) {
         self.state.copy_from_slice(&self.initial);

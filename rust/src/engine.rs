@@ -316,12 +316,15 @@ pub const BLOCK: usize = 8;
 /// BLOCK agents' states, one per lane.
 pub type Block<const D: usize> = AgentState<D, Lanes<BLOCK>>;
 
-/// The two per-agent buffers of an RK4 step, in blocks of [`BLOCK`] agents: the running sum
-/// k1 + 2 k2 + 2 k3, and the stage state (the finished step after the last pass).
+/// The per-agent buffers of an RK4 step, in blocks of [`BLOCK`] slots: the running sum
+/// k1 + 2 k2 + 2 k3, the stage state (the finished step after the last pass), and, while the slots
+/// are renumbered and memory allows, the step's start state y by slot (so that the passes after the
+/// first load it as whole blocks instead of gathering it from the caller's order).
 #[derive(Debug, Clone, Default)]
 pub struct Rk4Buffers<const D: usize> {
     sum: Vec<Block<D>>,
     stage: Vec<Block<D>>,
+    start: Vec<Block<D>>,
 }
 
 impl<const D: usize> Rk4Buffers<D> {
@@ -366,6 +369,8 @@ struct Pass<'a, const D: usize> {
     cached: bool,
     /// M and T_ref of the neighbour list's drift under `next_frame`, when it has a reference
     drift: Option<(SMatrix<f64, D, D>, &'a [SVector<f64, D>])>,
+    /// whether y is kept by slot in the chunks' `start` (written by the first pass)
+    start_kept: bool,
 }
 
 impl<const D: usize> Pass<'_, D> {
@@ -384,6 +389,8 @@ struct Chunk<'a, const D: usize> {
     first: usize,
     sum: &'a mut [Block<D>],
     stage: &'a mut [Block<D>],
+    /// y by slot (empty unless the pass keeps it)
+    start: &'a mut [Block<D>],
     next_t: &'a mut [SVector<f64, D>],
     next_t_rate: &'a mut [SVector<f64, D>],
     dist: &'a mut [f64],
@@ -913,6 +920,15 @@ impl<const D: usize> ClosedLoop<D> {
             (self.region.motion().frame(t), self.region.motion().frame(t_mid), self.region.motion().frame(t_next));
 
         self.prepare(ws, &start, state)?;
+        // y by slot only for renumbered slots (in the caller's order it is read as it is) and only
+        // if it fits: without it the passes gather y from the caller's order, with the same bits.
+        let blocks = n.div_ceil(BLOCK);
+        if !ws.order.is_empty() && crate::error::reserve_len("the RK4 start state", &mut buffers.start, blocks).is_ok()
+        {
+            buffers.start.resize(blocks, zero);
+        } else {
+            buffers.start = Vec::new();
+        }
         let (extremes, drift) =
             self.fused_pass(ws, buffers, state, (t, &start), &mid, StageUpdate::First { h: 0.5 * dt }, true)?;
         self.next_stage(ws, &mid, &drift)?;
@@ -970,19 +986,27 @@ impl<const D: usize> ClosedLoop<D> {
         let (frame_change, reference) = ws.neighbours.drift_reference(&next_frame.a);
         let drift = (reference.len() == y.len() && !matches!(update, StageUpdate::Last { .. }))
             .then_some((frame_change, reference));
-        let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached, drift };
+        let start_kept = !buffers.start.is_empty();
+        let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached, drift, start_kept };
         let path = lanes::cpu_path();
+        let chunks = y.len().div_ceil(AGENT_CHUNK);
+        let start: Vec<&mut [Block<D>]> = if start_kept {
+            buffers.start.chunks_mut(AGENT_CHUNK / BLOCK).collect()
+        } else {
+            (0..chunks).map(|_| <&mut [Block<D>]>::default()).collect()
+        };
         let outcome = (
             buffers.sum.par_chunks_mut(AGENT_CHUNK / BLOCK),
             buffers.stage.par_chunks_mut(AGENT_CHUNK / BLOCK),
+            start,
             next_t.par_chunks_mut(AGENT_CHUNK),
             next_t_rate.par_chunks_mut(AGENT_CHUNK),
             disturbance.par_chunks_mut(AGENT_CHUNK),
         )
             .into_par_iter()
             .enumerate()
-            .map(|(c, (sum, stage, next_t, next_t_rate, dist))| {
-                let mut chunk = Chunk { first: c * AGENT_CHUNK, sum, stage, next_t, next_t_rate, dist };
+            .map(|(c, (sum, stage, start, next_t, next_t_rate, dist))| {
+                let mut chunk = Chunk { first: c * AGENT_CHUNK, sum, stage, start, next_t, next_t_rate, dist };
                 self.pass_chunk_on(path, &pass, &mut chunk)
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged);
@@ -1158,9 +1182,21 @@ impl<const D: usize> ClosedLoop<D> {
             chunk.dist[k..k + W].copy_from_slice(&d.0);
             d
         };
-        // Agents in their own slots load as one contiguous run.
-        let y =
-            if identity { Block::<D>::gather(|l| pass.y[s0 + l]) } else { Block::<D>::gather(|l| pass.y[agent_of[l]]) };
+        // Agents in their own slots load as one contiguous run; renumbered ones from the copy by slot
+        // that the first pass makes.
+        let y = if pass.start_kept && !pass.first() {
+            chunk.start[b]
+        } else {
+            let y = if identity {
+                Block::<D>::gather(|l| pass.y[s0 + l])
+            } else {
+                Block::<D>::gather(|l| pass.y[agent_of[l]])
+            };
+            if pass.start_kept {
+                chunk.start[b] = y;
+            }
+            y
+        };
         let agent = if pass.first() { y } else { chunk.stage[b] };
         let inputs = LawInputs {
             gains,

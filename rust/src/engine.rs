@@ -673,10 +673,11 @@ impl<const D: usize> ClosedLoop<D> {
         let rebuilt =
             ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, &drift, numbering)?;
         #[cfg(test)]
-        let scattered = ws.always_renumber || ws.scattered();
+        let scattered = |ws: &Workspace<D>| ws.always_renumber || ws.scattered();
         #[cfg(not(test))]
-        let scattered = ws.scattered();
-        if rebuilt && ws.renumbering && scattered {
+        let scattered = |ws: &Workspace<D>| ws.scattered();
+        // The scatter is measured only after a rebuild (a pass over the list).
+        if rebuilt && ws.renumbering && scattered(ws) {
             let cell_order = cells::cell_order(&ws.transformed, ws.neighbours.cutoff_for(range))?;
             if cell_order.iter().enumerate().any(|(k, &old)| k as u32 != old) {
                 // Built again in the new slots (this happens only for a list found scattered).

@@ -298,6 +298,17 @@ pub fn from_fn<R: Real, const ROWS: usize, const COLS: usize>(
     SMatrix::from_array_storage(nalgebra::ArrayStorage(m))
 }
 
+/// y + a h entry by entry (the same operations as nalgebra's `y + a * h`), always inlined: a pass
+/// that left nalgebra's `+` and `*` out of line ran them in baseline instructions.
+#[inline(always)]
+pub fn add_scaled<R: Real, const ROWS: usize, const COLS: usize>(
+    y: &SMatrix<R, ROWS, COLS>,
+    a: &SMatrix<R, ROWS, COLS>,
+    h: R,
+) -> SMatrix<R, ROWS, COLS> {
+    from_fn(|r, c| y[(r, c)] + a[(r, c)] * h)
+}
+
 /// The zero matrix, built as an array: nalgebra's `zeros()` fills it through an iterator over a
 /// repeated element, which for a lane type stores and reloads that element at an unaligned address
 /// (a store-forwarding stall per construction, once 15 % of a pass).

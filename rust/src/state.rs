@@ -27,9 +27,9 @@ impl<const D: usize, R: Real> AgentState<D, R> {
     #[inline(always)]
     pub fn advanced(&self, h: R, rate: &Self) -> Self {
         Self {
-            x: self.x + rate.x * h,
-            v: self.v + rate.v * h,
-            theta_hat: self.theta_hat + rate.theta_hat * h,
+            x: crate::lanes::add_scaled(&self.x, &rate.x, h),
+            v: crate::lanes::add_scaled(&self.v, &rate.v, h),
+            theta_hat: crate::lanes::add_scaled(&self.theta_hat, &rate.theta_hat, h),
             beta_hat: self.beta_hat + rate.beta_hat * h,
             delta: self.delta + rate.delta * h,
         }

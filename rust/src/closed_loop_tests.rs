@@ -396,3 +396,36 @@ fn renumbering_the_slots_changes_no_reported_collision() {
         on
     });
 }
+
+#[test]
+fn carrying_t_over_to_the_next_step_changes_no_bit() {
+    // Each step starts from the T, T' its predecessor's last pass computed, unless anything has used
+    // the workspace since: a run whose steps are each preceded by an evaluation (which recomputes
+    // them) is the same run, bit for bit, on every CPU path.
+    fn case<const D: usize>(side: usize, interrupted: bool) -> (Vec<u64>, RunExtremes, usize) {
+        let (closed_loop, state) = swarm_with::<D>(RegionPotential::LogCosh, side, 1.1, |gains, plant, shapes, _| {
+            *shapes = vec![Shape::ball(2.5, SVector::zeros()).unwrap()];
+            plant.iter_mut().for_each(|p| p.mass = 1.0);
+            gains.iter_mut().enumerate().for_each(|(k, g)| g.k_g = 0.01 + 0.001 * k as f64);
+        });
+        let mut sim = Simulation::new(closed_loop, state).unwrap();
+        sim.start(Plan::new(1.0, 0.01, usize::MAX, Fields::NONE).unwrap()).unwrap();
+        while !sim.finished() {
+            if interrupted {
+                let state = sim.state().to_vec();
+                sim.evaluate(sim.time(), &state).unwrap();
+            }
+            sim.advance(1).unwrap();
+        }
+        (bits(sim.state()), sim.extremes(), sim.neighbour_builds())
+    }
+    fn same<const D: usize>(side: usize) -> (Vec<u64>, RunExtremes, usize) {
+        let (carried, recomputed) = (case::<D>(side, false), case::<D>(side, true));
+        assert!(carried.2 >= 2, "the list is rebuilt during the run");
+        assert!(carried.0 == recomputed.0, "the final states differ");
+        assert_eq!(carried.1, recomputed.1);
+        carried
+    }
+    on_every_cpu_path(|| same::<2>(9));
+    on_every_cpu_path(|| same::<3>(5));
+}

@@ -377,10 +377,6 @@ impl<const D: usize> Pass<'_, D> {
     fn first(&self) -> bool {
         matches!(self.update, StageUpdate::First { .. })
     }
-
-    fn last(&self) -> bool {
-        matches!(self.update, StageUpdate::Last { .. })
-    }
 }
 
 /// One chunk's part of the buffers a fused pass writes; slot `first + k` is at index k (lane k % BLOCK
@@ -469,6 +465,9 @@ pub struct Workspace<const D: usize> {
     /// end is the next step's start, so each sin is computed once
     disturbance: Vec<f64>,
     disturbance_time: f64,
+    /// (t, drift): `next_transformed` and `next_transformed_rate` hold T, T' at t of the state the
+    /// last RK4 step left, with their drift since the list's build
+    carried: Option<(f64, Drift<D>)>,
 }
 
 impl<const D: usize> Workspace<D> {
@@ -487,6 +486,7 @@ impl<const D: usize> Workspace<D> {
             next_transformed_rate: vec![],
             disturbance: vec![],
             disturbance_time: f64::NAN,
+            carried: None,
         }
     }
 
@@ -507,6 +507,13 @@ impl<const D: usize> Workspace<D> {
         self.slot_of = Vec::new();
         self.neighbours.forget();
         self.disturbance_time = f64::NAN;
+        self.carried = None;
+    }
+
+    /// Forgets the T, T' the last RK4 step left for the next one: to be called whenever the state
+    /// the steps advance is changed other than by [`ClosedLoop::rk4_step`].
+    pub fn forget_carried(&mut self) {
+        self.carried = None;
     }
 
     /// The agent in `slot`.
@@ -663,11 +670,34 @@ impl<const D: usize> ClosedLoop<D> {
     /// Computes T and T' of every agent and brings the neighbour list up to date; a rebuild renumbers
     /// the slots into its cell order (see [`Workspace`]).
     fn prepare(&self, ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>]) -> Result<()> {
+        ws.carried = None;
+        self.prepare_from(ws, frame, state, None)
+    }
+
+    /// [`ClosedLoop::prepare`], with T, T' and their drift `carried` over from the last RK4 step's last
+    /// pass (in `next_transformed`) when they are those of `state` under `frame`.
+    fn prepare_from(
+        &self,
+        ws: &mut Workspace<D>,
+        frame: &Frame<D>,
+        state: &[AgentState<D>],
+        carried: Option<Drift<D>>,
+    ) -> Result<()> {
         ws.reserve(state.len())?;
-        ws.transformed.resize(state.len(), SVector::zeros());
-        ws.transformed_rate.resize(state.len(), SVector::zeros());
-        // The list's check grows its drift here, where T is computed, instead of in a pass of its own.
-        let drift = Self::transform_slots(ws, frame, state, true);
+        let drift = match carried {
+            Some(drift) => {
+                std::mem::swap(&mut ws.transformed, &mut ws.next_transformed);
+                std::mem::swap(&mut ws.transformed_rate, &mut ws.next_transformed_rate);
+                drift
+            }
+            None => {
+                ws.transformed.resize(state.len(), SVector::zeros());
+                ws.transformed_rate.resize(state.len(), SVector::zeros());
+                // The list's check grows its drift here, where T is computed, instead of in a pass
+                // of its own.
+                Self::transform_slots(ws, frame, state, true)
+            }
+        };
         let range = self.collision.sensing_range();
         let numbering = Numbering { numbers: &ws.order };
         let rebuilt =
@@ -920,7 +950,11 @@ impl<const D: usize> ClosedLoop<D> {
         let (start, mid, end) =
             (self.region.motion().frame(t), self.region.motion().frame(t_mid), self.region.motion().frame(t_next));
 
-        self.prepare(ws, &start, state)?;
+        // The last step's last pass computed T, T' of this state under this frame, unless the state
+        // or the workspace has been used otherwise since (which forgets them).
+        let carried =
+            ws.carried.take().and_then(|(at, drift)| (at == t && ws.next_transformed.len() == n).then_some(drift));
+        self.prepare_from(ws, &start, state, carried)?;
         // y by slot only for renumbered slots (in the caller's order it is read as it is) and only
         // if it fits: without it the passes gather y from the caller's order, with the same bits.
         let blocks = n.div_ceil(BLOCK);
@@ -938,16 +972,18 @@ impl<const D: usize> ClosedLoop<D> {
         self.next_stage(ws, &mid, &drift)?;
         let (_, drift) = self.fused_pass(ws, buffers, state, (t_mid, &mid), &end, StageUpdate::Mid { h: dt }, false)?;
         self.next_stage(ws, &end, &drift)?;
-        self.fused_pass(ws, buffers, state, (t_next, &end), &end, StageUpdate::Last { w: dt / 6.0 }, false)?;
-        let (stage, ws) = (&buffers.stage, &*ws);
+        let (_, drift) =
+            self.fused_pass(ws, buffers, state, (t_next, &end), &end, StageUpdate::Last { w: dt / 6.0 }, false)?;
+        let (stage, slots) = (&buffers.stage, &*ws);
         state.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, agents)| {
             for (k, agent) in agents.iter_mut().enumerate() {
-                let slot = ws.slot(c * AGENT_CHUNK + k);
+                let slot = slots.slot(c * AGENT_CHUNK + k);
                 *agent = stage[slot / BLOCK].lane(slot % BLOCK);
             }
         });
-        // The T, T' computed in the last pass are those of the new state at t_next: the next step's
-        // first `prepare` recomputes them identically, so they are not carried over.
+        // The T, T' computed in the last pass are those of the new state at t_next: the next step
+        // starts from them instead of computing them again.
+        ws.carried = Some((t_next, drift));
         Ok(extremes)
     }
 
@@ -985,8 +1021,7 @@ impl<const D: usize> ClosedLoop<D> {
         let mut next_t = std::mem::take(&mut ws.next_transformed);
         let mut next_t_rate = std::mem::take(&mut ws.next_transformed_rate);
         let (frame_change, reference) = ws.neighbours.drift_reference(&next_frame.a);
-        let drift = (reference.len() == y.len() && !matches!(update, StageUpdate::Last { .. }))
-            .then_some((frame_change, reference));
+        let drift = (reference.len() == y.len()).then_some((frame_change, reference));
         let start_kept = !buffers.start.is_empty();
         let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached, drift, start_kept };
         let path = lanes::cpu_path();
@@ -1119,14 +1154,12 @@ impl<const D: usize> ClosedLoop<D> {
             }
         };
         chunk.stage[b].set_lane(l, &next);
-        // The last pass's T, T' would be the next step's, which its `prepare` computes anyway.
-        if !pass.last() {
-            let (t, t_rate) = pass.next_frame.transform(&next.x, &next.v);
-            chunk.next_t[k] = t;
-            chunk.next_t_rate[k] = t_rate;
-            if let Some((frame_change, reference)) = &pass.drift {
-                outcome.drift.grow(&t, &reference[slot], frame_change);
-            }
+        // The last pass's T, T' are those the next step starts from (carried over to it).
+        let (t, t_rate) = pass.next_frame.transform(&next.x, &next.v);
+        chunk.next_t[k] = t;
+        chunk.next_t_rate[k] = t_rate;
+        if let Some((frame_change, reference)) = &pass.drift {
+            outcome.drift.grow(&t, &reference[slot], frame_change);
         }
     }
 
@@ -1235,15 +1268,13 @@ impl<const D: usize> ClosedLoop<D> {
             StageUpdate::Last { .. } => {}
         }
         chunk.stage[b] = next;
-        if !pass.last() {
-            let (t, t_rate) = lanes.next_frame.transform(&next.x, &next.v);
-            for l in 0..W {
-                chunk.next_t[k + l] = lanes::lane_of(&t, l);
-                chunk.next_t_rate[k + l] = lanes::lane_of(&t_rate, l);
-            }
-            if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
-                lane_drift.grow(&t, &lanes::gather(|l| reference[s0 + l]), frame_change);
-            }
+        let (t, t_rate) = lanes.next_frame.transform(&next.x, &next.v);
+        for l in 0..W {
+            chunk.next_t[k + l] = lanes::lane_of(&t, l);
+            chunk.next_t_rate[k + l] = lanes::lane_of(&t_rate, l);
+        }
+        if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
+            lane_drift.grow(&t, &lanes::gather(|l| reference[s0 + l]), frame_change);
         }
         if pass.observe {
             let tau_norm = lanes::dot(&out.tau, &out.tau).sqrt();

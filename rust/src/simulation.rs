@@ -361,6 +361,7 @@ impl<const D: usize> Simulation<D> {
     /// Back to the initial state with an empty recording.
     pub fn reset(&mut self) {
         self.state.copy_from_slice(&self.initial);
+        self.ws.forget_carried();
         self.step = 0;
         self.plan = None;
         self.recording = Recording::default();
@@ -384,6 +385,7 @@ impl<const D: usize> Simulation<D> {
         }
         self.reset();
         self.state = state;
+        self.ws.forget_carried();
         self.step = step;
         self.plan = Some(Plan { dt, total_steps: step, record_every: 1, fields: Fields::ALL, method: Method::Rk4 });
         Ok(())
@@ -430,6 +432,7 @@ impl<const D: usize> Simulation<D> {
     /// new plan has the same dt and method; otherwise it must be `reset` first. Checks the whole run's
     /// memory budget and reserves the recording first: a refused call changes nothing.
     pub fn start(&mut self, plan: Plan) -> Result<()> {
+        self.ws.forget_carried();
         let continuing = self.step > 0;
         if let (Some(old), true) = (self.plan, continuing) {
             if old.dt != plan.dt {

@@ -436,11 +436,11 @@ pub struct ClosedLoop<const D: usize> {
 
 /// Reusable buffers of one evaluation: T, T' per agent and the neighbour list.
 ///
-/// Everything here and in [`Rk4Buffers`] is stored by slot, not by agent number: when the neighbour
-/// list is rebuilt at the start of an evaluation or step, the agents are renumbered into the cell
-/// order of the build (agents near in space get slots near in memory, so the pair sums' gathers
-/// stay in cache), and agent `order[k]` is in slot k. The state, the results and every agent
-/// number reported stay in the caller's order; the rows' order is by agent number, so the
+/// Everything here and in [`Rk4Buffers`] is stored by slot, not by agent number: agent `order[k]`
+/// is in slot k. When the neighbour list is rebuilt at the start of an evaluation or step and found
+/// scattered in memory, the agents are renumbered into the cell order of T (agents near in space get
+/// slots near in memory, so the pair sums' gathers stay in cache). The state, the results and every
+/// agent number reported stay in the caller's order; the rows' order is by agent number, so the
 /// renumbering changes no bit of any result.
 #[derive(Debug, Clone)]
 pub struct Workspace<const D: usize> {
@@ -490,8 +490,8 @@ impl<const D: usize> Workspace<D> {
         }
     }
 
-    /// Reserves T and T' and the numbering for `n` agents, so that a run that cannot fit fails
-    /// before it starts; numbers the slots 0..n unless they already hold n agents.
+    /// Reserves T and T' for `n` agents, so that a run that cannot fit fails before it starts; puts
+    /// agent k back in slot k if the slots were numbered for another number of agents.
     pub fn reserve(&mut self, n: usize) -> Result<()> {
         crate::error::reserve_len("T(t)", &mut self.transformed, n)?;
         crate::error::reserve_len("T'(t)", &mut self.transformed_rate, n)?;
@@ -584,7 +584,8 @@ impl<const D: usize> Workspace<D> {
         crate::error::reserve_len("the disturbance cache", &mut self.disturbance, n)
     }
 
-    /// Bytes this workspace holds per agent when reserved for steps (for the memory budget).
+    /// Bytes this workspace holds per agent when reserved for steps (for the memory budget): T, T'
+    /// and those of the next stage, the disturbance, and the two slot tables of a renumbering.
     pub fn bytes_per_agent() -> usize {
         4 * std::mem::size_of::<SVector<f64, D>>() + 8 + 2 * 4
     }
@@ -667,8 +668,8 @@ impl<const D: usize> ClosedLoop<D> {
         Ok(())
     }
 
-    /// Computes T and T' of every agent and brings the neighbour list up to date; a rebuild renumbers
-    /// the slots into its cell order (see [`Workspace`]).
+    /// Computes T and T' of every agent and brings the neighbour list up to date; a rebuild that finds
+    /// the list scattered renumbers the slots into the cell order of T (see [`Workspace`]).
     fn prepare(&self, ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>]) -> Result<()> {
         ws.carried = None;
         self.prepare_from(ws, frame, state, None)
@@ -922,6 +923,11 @@ impl<const D: usize> ClosedLoop<D> {
     /// y <- y + dt/6 (((k1 + 2 k2) + 2 k3) + k4), in four fused parallel passes: each evaluates the law,
     /// does the RK4 bookkeeping of its agents and computes T and T' of their next stage state. Returns
     /// the extremes of the evaluation at (t, y) (the step's start). On error `state` is left as it was.
+    ///
+    /// The last pass's T, T' (of the finished state at t_next) are kept in `ws` for the next step,
+    /// which starts from them if it starts at t_next and nothing else has used `ws` since. A caller
+    /// that changes `state` between two steps must call [`Workspace::forget_carried`] first
+    /// ([`crate::Simulation`] does).
     pub fn rk4_step(
         &self,
         ws: &mut Workspace<D>,

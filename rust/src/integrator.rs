@@ -24,7 +24,8 @@ impl<const D: usize> Rk4<D> {
 
     /// Advances `state` from t to `t_next` = t + dt (`t_next` is passed so that step k ends exactly at
     /// k dt); returns the extremes of the evaluation at the step's start. On error `state` is left as
-    /// it was.
+    /// it was. A caller that changes `state` between two steps calls [`Workspace::forget_carried`]
+    /// first (see [`ClosedLoop::rk4_step`]).
     pub fn step(
         &mut self,
         closed_loop: &ClosedLoop<D>,

@@ -369,7 +369,8 @@ struct Pass<'a, const D: usize> {
     cached: bool,
     /// M and T_ref of the neighbour list's drift under `next_frame`, when it has a reference
     drift: Option<(SMatrix<f64, D, D>, &'a [SVector<f64, D>])>,
-    /// whether y is kept by slot in the chunks' `start` (written by the first pass)
+    /// whether y is kept by slot in the chunks' `start` (written for every slot by the first pass,
+    /// in lanes or one by one)
     start_kept: bool,
 }
 
@@ -1133,6 +1134,11 @@ impl<const D: usize> ClosedLoop<D> {
         let i = pass.ws.agent(slot);
         let (b, l) = (k / BLOCK, k % BLOCK);
         let agent = if pass.first() { pass.y[i] } else { chunk.stage[b].lane(l) };
+        // The copy of y by slot is whole after the first pass whichever path ran each slot (the CPU
+        // path may change between passes), so the lanes of a later pass can read any block of it.
+        if pass.first() && pass.start_kept {
+            chunk.start[b].set_lane(l, &agent);
+        }
         let d = self.stage_disturbance(pass, chunk, k);
         let terms = match self.agent_terms_at(pass.ws, pass.frame, pass.t, &agent, (i, slot), d) {
             Ok(terms) => terms,

@@ -33,11 +33,7 @@ fn main() {
                 let mut state = sim.state().to_vec();
                 let mut s = 0x9e37_79b9_7f4a_7c15u64;
                 for k in (1..state.len()).rev() {
-                    s = s.wrapping_add(0x9e37_79b9_7f4a_7c15);
-                    let mut z = s;
-                    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-                    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-                    state.swap(k, ((z ^ (z >> 31)) % (k as u64 + 1)) as usize);
+                    state.swap(k, (regiontrack::presets::splitmix64(&mut s) % (k as u64 + 1)) as usize);
                 }
                 sim = Simulation::new(sim.closed_loop().clone(), state).expect("the shuffled preset");
             }

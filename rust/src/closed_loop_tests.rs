@@ -294,8 +294,7 @@ fn scrambled<const D: usize>(
     let mut order: Vec<usize> = (0..n).collect();
     let mut s = 12345u64;
     for k in (1..n).rev() {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        order.swap(k, (s >> 33) as usize % (k + 1));
+        order.swap(k, (crate::presets::splitmix64(&mut s) % (k as u64 + 1)) as usize);
     }
     let rows: Vec<_> = order.iter().map(|&i| closed_loop.params().agent(i)).collect();
     let (gains, plant): (Vec<_>, Vec<_>) = rows.into_iter().unzip();
@@ -336,8 +335,8 @@ fn renumbering_the_slots_changes_no_bit_of_a_run() {
             for c in 0..D {
                 agent.x[c] = 0.875 * (rest % side) as f64 - if c == 0 { 8.0 } else { 0.0 };
                 rest /= side;
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                agent.v[c] = 0.4 * ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+                let unit = (crate::presets::splitmix64(&mut s) >> 11) as f64 / (1u64 << 53) as f64;
+                agent.v[c] = 0.4 * (unit - 0.5);
             }
         }
         let (closed_loop, state) = scrambled(&closed_loop, &state);

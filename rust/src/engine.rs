@@ -28,6 +28,16 @@ pub(crate) const AGENT_CHUNK: usize = 512;
 /// a list with many such pairs is renumbered (see [`Workspace`]).
 const FAR_SLOTS: usize = 1 << 14;
 
+/// The agent in `slot` under the slot table `order` (empty: agent k in slot k; see [`Workspace`]).
+#[inline(always)]
+fn agent_in(order: &[u32], slot: usize) -> usize {
+    if order.is_empty() {
+        slot
+    } else {
+        order[slot] as usize
+    }
+}
+
 /// One per-agent parameter: a single value shared by every agent (8 bytes at any N), or one each.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PerAgent {
@@ -520,11 +530,7 @@ impl<const D: usize> Workspace<D> {
     /// The agent in `slot`.
     #[inline(always)]
     fn agent(&self, slot: usize) -> usize {
-        if self.order.is_empty() {
-            slot
-        } else {
-            self.order[slot] as usize
-        }
+        agent_in(&self.order, slot)
     }
 
     /// The slot of agent `i`.
@@ -539,8 +545,13 @@ impl<const D: usize> Workspace<D> {
 
     /// Whether the listed pairs are far apart in memory: more than a quarter of them more than
     /// [`FAR_SLOTS`] slots apart (their T, T' then miss the caches). Agents given in an order with
-    /// locality (the presets' lattices) are left in it, at no cost in memory or indirection.
+    /// locality (the presets' lattices) are left in it, at no cost in memory or indirection. (Tests
+    /// can make every list count as scattered: small swarms never are.)
     fn scattered(&self) -> bool {
+        #[cfg(test)]
+        if self.always_renumber {
+            return true;
+        }
         let (offsets, list) = self.neighbours.rows();
         let n = offsets.len() - 1;
         let far: usize = (0..n)
@@ -567,7 +578,8 @@ impl<const D: usize> Workspace<D> {
     }
 
     /// The agent in each slot (see the type's doc); empty while agent k is in slot k.
-    pub fn order(&self) -> &[u32] {
+    #[cfg(test)]
+    pub(crate) fn order(&self) -> &[u32] {
         &self.order
     }
 
@@ -704,12 +716,8 @@ impl<const D: usize> ClosedLoop<D> {
         let numbering = Numbering { numbers: &ws.order };
         let rebuilt =
             ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, &drift, numbering)?;
-        #[cfg(test)]
-        let scattered = |ws: &Workspace<D>| ws.always_renumber || ws.scattered();
-        #[cfg(not(test))]
-        let scattered = |ws: &Workspace<D>| ws.scattered();
         // The scatter is measured only after a rebuild (a pass over the list).
-        if rebuilt && ws.renumbering && scattered(ws) {
+        if rebuilt && ws.renumbering && ws.scattered() {
             let cell_order = cells::cell_order(&ws.transformed, ws.neighbours.cutoff_for(range))?;
             if cell_order.iter().enumerate().any(|(k, &old)| k as u32 != old) {
                 // Built again in the new slots (this happens only for a list found scattered).
@@ -727,8 +735,7 @@ impl<const D: usize> ClosedLoop<D> {
     fn transform_slots(ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>], track: bool) -> Drift<D> {
         let (frame_change, reference) = ws.neighbours.drift_reference(&frame.a);
         let tracked = track && reference.len() == state.len();
-        let ws_order = &ws.order;
-        let agent_of = |slot: usize| if ws_order.is_empty() { slot } else { ws_order[slot] as usize };
+        let order = &ws.order;
         (ws.transformed.par_chunks_mut(AGENT_CHUNK), ws.transformed_rate.par_chunks_mut(AGENT_CHUNK))
             .into_par_iter()
             .enumerate()
@@ -736,7 +743,7 @@ impl<const D: usize> ClosedLoop<D> {
                 let mut drift = Drift::none();
                 for (k, (t, t_rate)) in t.iter_mut().zip(t_rate.iter_mut()).enumerate() {
                     let slot = c * AGENT_CHUNK + k;
-                    let agent = &state[agent_of(slot)];
+                    let agent = &state[agent_in(order, slot)];
                     (*t, *t_rate) = frame.transform(&agent.x, &agent.v);
                     if tracked {
                         drift.grow(t, &reference[slot], &frame_change);

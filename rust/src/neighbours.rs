@@ -155,7 +155,7 @@ impl<const D: usize> NeighbourList<D> {
 
     /// Whether [`NeighbourList::update_with_drift`] would rebuild for these arguments.
     pub fn needs_rebuild(&self, len: usize, a_inv: &SMatrix<f64, D, D>, range: f64, drift: &Drift<D>) -> bool {
-        !(self.reference.len() == len && self.cutoff == range + self.skin && self.holds(a_inv, range, drift))
+        !(self.reference.len() == len && self.cutoff == self.cutoff_for(range) && self.holds(a_inv, range, drift))
     }
 
     /// The cutoff c = range + skin a build for interaction `range` uses.

@@ -44,7 +44,7 @@ pub fn seed_motion<const D: usize>(time_scale: f64) -> Result<Motion<D>> {
 pub const LATTICE_JITTER: f64 = 0.05;
 
 /// splitmix64: a fixed, portable stream of 64-bit numbers (the jitter must be the same everywhere).
-fn splitmix64(state: &mut u64) -> u64 {
+pub fn splitmix64(state: &mut u64) -> u64 {
     *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
     let mut z = *state;
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);

@@ -348,7 +348,8 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// The agent in each of the engine's slots (empty while agent k is in slot k).
-    pub fn slot_order(&self) -> &[u32] {
+    #[cfg(test)]
+    pub(crate) fn slot_order(&self) -> &[u32] {
         self.ws.order()
     }
 
@@ -385,7 +386,6 @@ impl<const D: usize> Simulation<D> {
         }
         self.reset();
         self.state = state;
-        self.ws.forget_carried();
         self.step = step;
         self.plan = Some(Plan { dt, total_steps: step, record_every: 1, fields: Fields::ALL, method: Method::Rk4 });
         Ok(())
@@ -432,7 +432,6 @@ impl<const D: usize> Simulation<D> {
     /// new plan has the same dt and method; otherwise it must be `reset` first. Checks the whole run's
     /// memory budget and reserves the recording first: a refused call changes nothing.
     pub fn start(&mut self, plan: Plan) -> Result<()> {
-        self.ws.forget_carried();
         let continuing = self.step > 0;
         if let (Some(old), true) = (self.plan, continuing) {
             if old.dt != plan.dt {

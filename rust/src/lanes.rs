@@ -341,11 +341,11 @@ pub fn lane_of<const W: usize, const D: usize>(v: &SVector<Lanes<W>, D>, l: usiz
 pub enum CpuPath {
     /// No lanes: every agent through the `f64` law (the reference the others are tested against)
     Scalar,
-    /// 4 lanes in the baseline x86-64 (SSE2) or target instructions
+    /// The engine's 8 lanes in the baseline x86-64 (SSE2) or target instructions: 4 registers a value
     Baseline,
-    /// 4 lanes in AVX2 registers
+    /// The 8 lanes in AVX2 registers: 2 a value
     Avx2,
-    /// 8 lanes in AVX-512 registers
+    /// The 8 lanes in AVX-512 registers: 1 a value
     Avx512,
 }
 

@@ -1213,12 +1213,24 @@ impl<const D: usize> ClosedLoop<D> {
         let ws = pass.ws;
         let identity = ws.order.is_empty();
         let agent_of: [usize; W] = std::array::from_fn(|l| ws.agent(s0 + l));
-        let position = lanes::gather::<W, D>(|l| ws.transformed[s0 + l]);
-        let position_rate = lanes::gather::<W, D>(|l| ws.transformed_rate[s0 + l]);
-        let (gains, plant) = lanes.uniform.unwrap_or_else(|| {
-            let rows: [(Gains, PlantParams); W] = std::array::from_fn(|l| self.params.agent(agent_of[l]));
-            (Gains::gather(|l| rows[l].0), PlantParams::gather(|l| rows[l].1))
-        });
+        // `black_box` puts the gathered T, T' in memory in lane form, which makes the compiler
+        // compute with them in whole registers. Otherwise it kept them in the records' component
+        // pairs and computed the region terms and the law on them two values or one at a time.
+        let (position, position_rate) = *std::hint::black_box(&(
+            lanes::gather::<W, D>(|l| ws.transformed[s0 + l]),
+            lanes::gather::<W, D>(|l| ws.transformed_rate[s0 + l]),
+        ));
+        // Referenced, not copied: the splatted gains and plant are 13 lane values, which a copy per
+        // block moved through memory.
+        let gathered;
+        let (gains, plant) = match &lanes.uniform {
+            Some((gains, plant)) => (gains, plant),
+            None => {
+                let rows: [(Gains, PlantParams); W] = std::array::from_fn(|l| self.params.agent(agent_of[l]));
+                gathered = (Gains::gather(|l| rows[l].0), PlantParams::gather(|l| rows[l].1));
+                (&gathered.0, &gathered.1)
+            }
+        };
         let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &position);
         let pairs = if pass.observe {
             self.lane_pair_sums::<W, true>(ws, s0, &position, &position_rate)
@@ -1231,7 +1243,7 @@ impl<const D: usize> ClosedLoop<D> {
         let disturbance = if pass.cached {
             Lanes::from_fn(|l| chunk.dist[k + l])
         } else {
-            let d = plant::disturbance(&plant, Lanes::from_fn(|l| plant::number(agent_of[l])), pass.t);
+            let d = plant::disturbance(plant, Lanes::from_fn(|l| plant::number(agent_of[l])), pass.t);
             chunk.dist[k..k + W].copy_from_slice(&d.0);
             d
         };
@@ -1287,13 +1299,19 @@ impl<const D: usize> ClosedLoop<D> {
             StageUpdate::Last { .. } => {}
         }
         chunk.stage[b] = next;
-        let (t, t_rate) = lanes.next_frame.transform(&next.x, &next.v);
+        // Through memory in lane form, so that T, T' are computed in whole registers. Written
+        // straight to the robots' records lane by lane, they were computed one lane at a time.
+        let (t, t_rate) = *std::hint::black_box(&lanes.next_frame.transform(&next.x, &next.v));
+        let (next_t, next_t_rate) = (&mut chunk.next_t[k..k + W], &mut chunk.next_t_rate[k..k + W]);
         for l in 0..W {
-            chunk.next_t[k + l] = lanes::lane_of(&t, l);
-            chunk.next_t_rate[k + l] = lanes::lane_of(&t_rate, l);
+            next_t[l] = lanes::lane_of(&t, l);
+            next_t_rate[l] = lanes::lane_of(&t_rate, l);
         }
         if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
-            lane_drift.grow(&t, &lanes::gather(|l| reference[s0 + l]), frame_change);
+            // In lane form through memory too: gathered straight into the boxes' arithmetic, 3-D
+            // records were shuffled across registers for each box.
+            let reference = &reference[s0..s0 + W];
+            lane_drift.grow(&t, std::hint::black_box(&lanes::gather(|l| reference[l])), frame_change);
         }
         if pass.observe {
             let tau_norm = lanes::dot(&out.tau, &out.tau).sqrt();
@@ -1319,9 +1337,10 @@ impl<const D: usize> ClosedLoop<D> {
         position_rate: &SVector<Lanes<W>, D>,
     ) -> Option<LanePairSums<D, W>> {
         let (offsets, list) = ws.neighbours.rows();
-        let start: [usize; W] = std::array::from_fn(|l| offsets[s0 + l] as usize);
-        let len: [usize; W] = std::array::from_fn(|l| offsets[s0 + l + 1] as usize - start[l]);
-        let longest = len.iter().copied().max().unwrap_or(0);
+        // Each lane's row as a slice, so that reading entry m checks only m against the row's length.
+        let offsets = &offsets[s0..s0 + W + 1];
+        let rows: [&[u32]; W] = std::array::from_fn(|l| &list[offsets[l] as usize..offsets[l + 1] as usize]);
+        let longest = rows.iter().map(|row| row.len()).max().unwrap_or(0);
         let (t, t_rate) = (&ws.transformed, &ws.transformed_rate);
         let range2 = Lanes::splat(self.collision.range_squared());
         let min2 = Lanes::splat(self.collision.min_distance_squared());
@@ -1331,18 +1350,16 @@ impl<const D: usize> ClosedLoop<D> {
         // The row entry of each lane's nearest neighbour (-1: none yet); its j is looked up at the end.
         let mut nearest_entry = Lanes::splat(-1.0);
         let mut collided = Lanes::splat(0.0);
+        // The rows' lengths in lanes: entry m is listed where m < length, one vector comparison (a
+        // mask written lane by lane is stored piecewise and reloaded whole, which stalls).
+        let lengths = Lanes::<W>::from_fn(|l| rows[l].len() as f64);
         for m in 0..longest {
             // A lane past its row's end looks at itself (offset 0) and is masked out.
             let mut other: SVector<Lanes<W>, D> = lanes::zeros();
-            let mut listed = Lanes::splat(0.0);
+            let listed = Lanes::splat(m as f64).lt(lengths);
             let mut j = [0usize; W];
             for l in 0..W {
-                j[l] = if m < len[l] {
-                    listed.0[l] = 1.0;
-                    list[start[l] + m] as usize
-                } else {
-                    s0 + l
-                };
+                j[l] = rows[l].get(m).map_or(s0 + l, |&entry| entry as usize);
                 let p = &t[j[l]];
                 for r in 0..D {
                     other[r].0[l] = p[r];
@@ -1374,7 +1391,7 @@ impl<const D: usize> ClosedLoop<D> {
             if entry < 0.0 {
                 usize::MAX
             } else {
-                ws.agent(list[start[l] + entry as usize] as usize)
+                ws.agent(rows[l][entry as usize] as usize)
             }
         });
         Some(LanePairSums { rho, rho_rate, nearest_squared: nearest, nearest_index })

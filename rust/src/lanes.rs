@@ -44,6 +44,11 @@ pub trait Real:
     fn min(self, other: Self) -> Self;
     /// `f` of every lane, one lane at a time (for the transcendental functions, which stay scalar).
     fn map_lanes(self, f: impl Fn(f64) -> f64) -> Self;
+    /// `x` in the lanes where `x < self`, `self` in the others (a NaN `x` keeps `self`): one min
+    /// instruction, where [`Real::min`]'s NaN rule costs three.
+    fn lowered_to(self, x: Self) -> Self;
+    /// `x` in the lanes where `x > self`, `self` in the others (a NaN `x` keeps `self`).
+    fn raised_to(self, x: Self) -> Self;
 }
 
 impl Real for f64 {
@@ -86,6 +91,22 @@ impl Real for f64 {
     #[inline(always)]
     fn map_lanes(self, f: impl Fn(f64) -> f64) -> Self {
         f(self)
+    }
+    #[inline(always)]
+    fn lowered_to(self, x: Self) -> Self {
+        if x < self {
+            x
+        } else {
+            self
+        }
+    }
+    #[inline(always)]
+    fn raised_to(self, x: Self) -> Self {
+        if x > self {
+            x
+        } else {
+            self
+        }
     }
 }
 
@@ -217,6 +238,20 @@ impl<const W: usize> Real for Lanes<W> {
     fn map_lanes(mut self, f: impl Fn(f64) -> f64) -> Self {
         for l in 0..W {
             self.0[l] = f(self.0[l]);
+        }
+        self
+    }
+    #[inline(always)]
+    fn lowered_to(mut self, x: Self) -> Self {
+        for l in 0..W {
+            self.0[l] = self.0[l].lowered_to(x.0[l]);
+        }
+        self
+    }
+    #[inline(always)]
+    fn raised_to(mut self, x: Self) -> Self {
+        for l in 0..W {
+            self.0[l] = self.0[l].raised_to(x.0[l]);
         }
         self
     }

@@ -262,11 +262,11 @@ pub struct AgentInputs<'a, const D: usize> {
 
 /// What the law needs of one agent (or of W agents, one per lane) besides its state and the frame.
 #[derive(Debug, Clone, Copy)]
-pub struct LawInputs<R, const D: usize> {
+pub struct LawInputs<'a, R, const D: usize> {
     /// the agents' gains
-    pub gains: Gains<R>,
+    pub gains: &'a Gains<R>,
     /// the true plant (used only for the plant's acceleration, never by the controller)
-    pub plant: PlantParams<R>,
+    pub plant: &'a PlantParams<R>,
     /// xi = dP_G/dT at T_i
     pub region_force: SVector<R, D>,
     /// H_G = d xi/dT at T_i
@@ -318,10 +318,10 @@ pub struct LawOutputs<R, const D: usize> {
 pub fn closed_loop<R: Real, const D: usize>(
     frame: &Frame<D, R>,
     agent: &AgentState<D, R>,
-    inputs: &LawInputs<R, D>,
+    inputs: &LawInputs<'_, R, D>,
 ) -> LawOutputs<R, D> {
     use crate::lanes::{dot, mat_t_vec, mat_vec};
-    let gains = &inputs.gains;
+    let gains = inputs.gains;
     let zeta = inputs.region_force * gains.alpha + inputs.rho;
     let zeta_rate = mat_vec(&inputs.region_hessian, &inputs.position_rate) * gains.alpha + inputs.rho_rate;
 
@@ -352,7 +352,7 @@ pub fn closed_loop<R: Real, const D: usize>(
         .select_nonzero(gains.k_beta * (s_norm - gains.sigma_beta * agent.beta_hat), gains.k_beta * s_norm);
     let rate = AgentState {
         x: agent.v,
-        v: plant::acceleration(&inputs.plant, &tau, &agent.v, inputs.disturbance),
+        v: plant::acceleration(inputs.plant, &tau, &agent.v, inputs.disturbance),
         theta_hat: -theta_rate * gains.k_theta,
         beta_hat: beta_rate,
         delta: -gains.k_delta * (agent.delta - gains.delta_min),
@@ -371,8 +371,8 @@ pub fn agent_terms<const D: usize>(
 ) -> AgentTerms<D> {
     let (region, violation) = inputs.region;
     let law_inputs = LawInputs {
-        gains: *inputs.gains,
-        plant: *inputs.plant,
+        gains: inputs.gains,
+        plant: inputs.plant,
         region_force: region.force,
         region_hessian: region.hessian,
         rho: inputs.pairs.rho,

@@ -254,7 +254,8 @@ pub struct Numbering<'a> {
 /// The boxes of the module doc around e_i = T_i - T_ref,i (agents riding along with the region) and
 /// e_i = T_i - M T_ref,i with M = A A_ref^-1 (agents staying put), grown agent by agent where T is
 /// computed (the engine's passes), so that checking the list needs no pass of its own. Min and max
-/// are exact, so boxes grown in any order and merged are the same. With `R` = [`Lanes<W>`] lane l
+/// are exact, so boxes grown in any order and merged are the same (up to the sign of a bound that is
+/// zero, which the diagonal, the only thing read from them, does not see). With `R` = [`Lanes<W>`] lane l
 /// holds the boxes of the agents seen in lane l, grown W agents at a time ([`Drift::folded`] merges
 /// the lanes).
 #[derive(Debug, Clone, Copy)]
@@ -313,11 +314,14 @@ impl<const D: usize, R: Real> Bounds<D, R> {
         }
     }
 
+    /// Grows the box to hold p. A NaN coordinate leaves it unchanged, as `f64::min` and `max` would
+    /// (the box starts at +-infinity, so it never holds a NaN itself); written as one comparison and
+    /// select per bound, which is a single min/max instruction in lanes instead of three.
     #[inline(always)]
     fn grow(&mut self, p: &SVector<R, D>) {
         for k in 0..D {
-            self.min[k] = self.min[k].min(p[k]);
-            self.max[k] = self.max[k].max(p[k]);
+            self.min[k] = self.min[k].lowered_to(p[k]);
+            self.max[k] = self.max[k].raised_to(p[k]);
         }
     }
 

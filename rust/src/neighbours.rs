@@ -387,6 +387,37 @@ mod tests {
     }
 
     #[test]
+    fn drift_boxes_grown_in_lanes_are_those_grown_one_by_one_and_skip_a_nan_as_f64_min_does() {
+        let points = cloud(64, 7, [8.0; 3]);
+        let reference: Vec<Vector3<f64>> = points.iter().map(|p| p * 0.9).collect();
+        let m = Matrix3::from_diagonal(&Vector3::new(1.1, 0.95, 1.0));
+        let mut t = points.clone();
+        t[5].y = f64::NAN;
+        let mut one_by_one = Drift::<3>::none();
+        let (mut low, mut high) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+        for (p, r) in t.iter().zip(&reference) {
+            one_by_one.grow(p, r, &m);
+            let e = p - r;
+            for k in 0..3 {
+                low[k] = low[k].min(e[k]);
+                high[k] = high[k].max(e[k]);
+            }
+        }
+        assert_eq!((one_by_one.riding.min, one_by_one.riding.max), (low, high));
+        assert!(low.iter().chain(high.iter()).all(|v| v.is_finite()));
+        let mut in_lanes = Drift::<3, Lanes<8>>::none();
+        let m_lanes = m.map(Lanes::splat);
+        for b in 0..8 {
+            let at = |v: &[Vector3<f64>]| crate::lanes::gather::<8, 3>(|l| v[8 * b + l]);
+            in_lanes.grow(&at(&t), &at(&reference), &m_lanes);
+        }
+        let folded = in_lanes.folded();
+        for (a, b) in [(folded.riding, one_by_one.riding), (folded.staying, one_by_one.staying)] {
+            assert_eq!((a.min, a.max), (b.min, b.max));
+        }
+    }
+
+    #[test]
     fn a_pure_stretch_of_a_still_swarm_rebuilds_rarely() {
         let points = cloud(300, 5, [8.0; 3]);
         let mut list = NeighbourList::new(0.3);

@@ -124,7 +124,8 @@ def test_recorded_diagnostics_match_their_definitions():
         inside = np.linalg.norm(T, axis=1) <= 4.0
         assert res.inside_fraction[k] == pytest.approx(inside.mean())
         d = np.linalg.norm(T[:, None] - T[None], axis=-1) + np.eye(len(T)) * 1e9
-        # Pairs are seen out to the sensing range plus the Verlet skin (0.3 R); beyond, inf.
-        nearest = d.min() if d.min() < 1.3 * sc.sensing_range else np.inf
+        # Pairs are seen out to the sensing range plus the Verlet skin; beyond, inf.
+        seen = (1.0 + rt._core.SKIN_FRACTION) * sc.sensing_range
+        nearest = d.min() if d.min() < seen else np.inf
         assert res.min_distance[k] == pytest.approx(nearest, rel=1e-12)
     assert np.isfinite(res.min_distance).any()

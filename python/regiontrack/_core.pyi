@@ -27,6 +27,7 @@ __all__ = [
     "SHAPE_LAYOUTS",
     "SCENARIO_DEFAULTS",
     "SEED_KNOTS",
+    "SKIN_FRACTION",
     "seed_keyframes",
     "lattice",
     "mission_scales",
@@ -60,6 +61,9 @@ SHAPE_LAYOUTS: dict[str, list[tuple[str, int]]]
 SCENARIO_DEFAULTS: dict[str, float | str]
 #: T1, T2 of the seed's motion (s): the region stretches on [0, T1] and turns on [T1, T2].
 SEED_KNOTS: list[float]
+#: The Verlet skin of the neighbour lists as a fraction of the sensing range R: pairs are listed, and
+#: the recorded nearest distance is seen, out to (1 + SKIN_FRACTION) R.
+SKIN_FRACTION: float
 
 class SimulationError(RuntimeError):
     """A run failed: a non-finite state or term."""

@@ -35,10 +35,6 @@ use rayon::prelude::*;
 use std::cmp::Ordering;
 use std::sync::atomic::{AtomicBool, Ordering as AtomicOrdering};
 
-/// The Verlet skin of the swarm controller's neighbour list, as a fraction of the sensing range
-/// (the simulator's choice: wide enough to reuse a list over many ticks).
-const SKIN_FRACTION: f64 = 0.3;
-
 /// One robot's estimates, held by its controller: theta_hat = [M_hat, eta_hat], beta_hat, delta.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimates {
@@ -388,7 +384,7 @@ impl<const D: usize> SwarmController<D> {
         reserve("theta_hat(0)", &mut anchors, n)?;
         anchors.extend(initial.iter().map(|a| a.theta_hat));
         let chunks = n.div_ceil(AGENT_CHUNK);
-        let skin = SKIN_FRACTION * closed_loop.collision().sensing_range();
+        let skin = crate::neighbours::SKIN_FRACTION * closed_loop.collision().sensing_range();
         Ok(Self {
             anchors,
             next_estimates: estimates.clone(),

@@ -28,6 +28,11 @@ use rayon::prelude::*;
 /// Agents per parallel task of the validity check.
 const CHECK_CHUNK: usize = 4096;
 
+/// The Verlet skin of the simulator's and the live controller's lists, as a fraction of the sensing
+/// range R: wide enough to reuse a list for many steps or ticks, narrow enough not to list many pairs
+/// out of range.
+pub const SKIN_FRACTION: f64 = 0.3;
+
 /// A Verlet neighbour list in compressed-row form: agent i's candidates are
 /// `neighbours[offsets[i]..offsets[i+1]]`, nearest first at the build (ties by the agents' numbers,
 /// [`Numbering`]), and the relation is symmetric.

@@ -142,10 +142,6 @@ impl Plan {
     }
 }
 
-/// The Verlet skin, as a fraction of the sensing range: wide enough to reuse a list for many steps,
-/// narrow enough not to list many pairs out of range.
-const SKIN_FRACTION: f64 = 0.3;
-
 /// Extremes over every step of a run (every accepted step for dopri5), with when and who; the first
 /// occurrence wins ties.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -244,7 +240,7 @@ impl<const D: usize> Simulation<D> {
         if let Some(i) = initial.iter().position(|a| a.delta < 0.0) {
             return Err(Error::invalid(format!("delta[{i}]"), "a number >= 0", initial[i].delta));
         }
-        let ws = Workspace::new(SKIN_FRACTION * closed_loop.collision().sensing_range());
+        let ws = Workspace::new(crate::neighbours::SKIN_FRACTION * closed_loop.collision().sensing_range());
         closed_loop.anchor_estimates(&initial)?;
         let state = crate::error::filled("the state", initial.len(), AgentState::zero())?;
         let mut sim = Self {

@@ -387,6 +387,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SHAPE_LAYOUTS", layouts)?;
     m.add("SCENARIO_DEFAULTS", scenario_defaults(py)?)?;
     m.add("SEED_KNOTS", crate::presets::SEED_KNOTS.to_vec())?;
+    m.add("SKIN_FRACTION", crate::neighbours::SKIN_FRACTION)?;
     m.add_function(wrap_pyfunction!(seed_keyframes, m)?)?;
     m.add_function(wrap_pyfunction!(check_values, m)?)?;
     m.add_function(wrap_pyfunction!(check_shape, m)?)?;

@@ -347,11 +347,34 @@ def test_core_constructor_wrong_types(override):
         _core.Core(**kwargs)
 
 
-def test_core_accepts_non_contiguous_arrays():
+def test_core_reads_non_contiguous_arrays_as_their_values():
+    # Fortran order, a strided view and broadcast (stride-0) arrays are copied value by value: the
+    # Core built from them evaluates to the bits of one built from contiguous copies.
     kwargs = core_kwargs()
-    kwargs["positions"] = np.asfortranarray(kwargs["positions"])
-    kwargs["velocities"] = np.zeros((3, 4))[:, ::2]
-    _core.Core(**kwargs)
+    n = kwargs["positions"].shape[0]
+    odd = dict(kwargs)
+    odd["positions"] = np.asfortranarray(kwargs["positions"])
+    velocities = np.zeros((n, 4))
+    velocities[:, ::2] = [0.1, -0.2]
+    odd["velocities"] = velocities[:, ::2]
+    odd["beta_hat"] = np.broadcast_to(0.25, (n,))
+    odd["delta"] = np.broadcast_to(np.asarray(kwargs["delta"], float)[:1], (n,))
+    odd["theta_hat"] = np.broadcast_to(np.asarray(kwargs["theta_hat"], float)[:1], (n, 2))
+    plain = {k: np.ascontiguousarray(v) if isinstance(v, np.ndarray) else v for k, v in odd.items()}
+    assert not odd["velocities"].flags["C_CONTIGUOUS"] and odd["beta_hat"].strides == (0,)
+    state = dict(x=POS.copy(), v=np.full((n, 2), 0.05), theta_hat=np.zeros((n, 2)), beta_hat=np.zeros(n),
+                 delta=np.ones(n))
+    got, want = _core.Core(**odd).state(), _core.Core(**plain).state()
+    for key in want:
+        np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+    for t in (0.0, 0.5):
+        got = _core.Core(**odd).evaluate(t, **state)
+        want = _core.Core(**plain).evaluate(t, **state)
+        for key in want:
+            np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+    for name in ("positions", "velocities"):
+        with pytest.raises(ValueError, match=name):
+            _core.Core(**{**odd, name: np.broadcast_to(np.nan, (n, 2))})
 
 
 def test_core_method_checks():

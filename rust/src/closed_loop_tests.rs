@@ -428,3 +428,60 @@ fn carrying_t_over_to_the_next_step_changes_no_bit() {
     on_every_cpu_path(|| same::<2>(9));
     on_every_cpu_path(|| same::<3>(5));
 }
+
+#[test]
+fn every_cpu_path_evaluates_and_integrates_adaptively_bitwise_the_same() {
+    // Evaluations run in lanes too (records, Dormand-Prince's stages, the live controllers): every
+    // term of every agent, at states where the slots are renumbered (so a block's agents sit in
+    // scattered slots) and some pairs are in range, and a Dormand-Prince run, whose every stage is
+    // an evaluation, give the scalar path's bits.
+    fn term_bits<const D: usize>(terms: &[AgentTerms<D>]) -> Vec<u64> {
+        let mut out = vec![];
+        for t in terms {
+            let vectors = [t.zeta, t.reference_velocity, t.reference_acceleration, t.sliding_variable, t.tau];
+            out.extend(vectors.iter().flat_map(|v| v.iter().map(|x| x.to_bits())));
+            out.extend(bits(&[t.rate]));
+            let scalars = [t.region_energy, t.pair_energy, t.nearest_squared, t.violation];
+            out.extend(scalars.iter().map(|x| x.to_bits()));
+            out.push(t.nearest_index as u64);
+        }
+        out
+    }
+    fn case<const D: usize>(side: usize) -> (Vec<u64>, Vec<u64>, Recording<D>) {
+        let (closed_loop, state) = swarm_with::<D>(RegionPotential::LogCosh, side, 1.1, |gains, plant, shapes, _| {
+            *shapes = vec![Shape::ball(2.5, SVector::zeros()).unwrap()];
+            for (k, g) in gains.iter_mut().enumerate() {
+                g.k_g = 0.01 + 0.001 * k as f64;
+                if k % 4 == 0 {
+                    (g.sigma_theta, g.sigma_beta, g.delta_min) = (0.01, 0.1, 1e-3);
+                }
+            }
+            plant.iter_mut().for_each(|p| p.mass = 1.0);
+        });
+        let mut state = state;
+        let mut s = 7u64;
+        for agent in state.iter_mut() {
+            for c in 0..D {
+                agent.v[c] = 0.4 * ((crate::presets::splitmix64(&mut s) >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+            }
+        }
+        let (closed_loop, state) = scrambled(&closed_loop, &state);
+        let mut sim = Simulation::new(closed_loop.clone(), state.clone()).unwrap();
+        sim.always_renumber();
+        // As in `renumbering_the_slots_changes_no_bit_of_a_run`: the first run leaves the slots in a cell order, which
+        // the second run's build at its start renumbers.
+        sim.run(Plan::new(1.0, 0.01, 10, Fields::ALL).unwrap()).unwrap();
+        sim.reset();
+        sim.run(Plan::new(1.0, 0.01, 10, Fields::ALL).unwrap()).unwrap();
+        assert!(sim.slot_order().iter().enumerate().any(|(k, &i)| k != i as usize), "renumbered slots");
+        let now = sim.state().to_vec();
+        let terms = sim.evaluate(1.0, &now).unwrap();
+        assert!(terms.iter().any(|t| t.pair_energy > 0.0), "some pairs in range");
+        let mut adaptive = Simulation::new(closed_loop, state).unwrap();
+        let plan = Plan::new(0.2, 0.01, 5, Fields::ALL).unwrap().with_method(Method::Dopri5 { rtol: 1e-6, atol: 1e-9 });
+        adaptive.run(plan.unwrap()).unwrap();
+        (term_bits(&terms), bits(adaptive.state()), adaptive.recording().clone())
+    }
+    on_every_cpu_path(|| case::<2>(9));
+    on_every_cpu_path(|| case::<3>(5));
+}

@@ -281,6 +281,16 @@ impl Extremes {
     }
 }
 
+/// What every chunk of an [`ClosedLoop::evaluate_into`] shares: T, T' and the list in `ws`, prepared
+/// for (t, state).
+#[derive(Clone, Copy)]
+struct Evaluation<'a, const D: usize> {
+    ws: &'a Workspace<D>,
+    frame: &'a Frame<D>,
+    t: f64,
+    state: &'a [AgentState<D>],
+}
+
 /// The outcome of one chunk of agents in a parallel pass: its extremes, its first failure and the
 /// drift of the T it computed since the neighbour list's last build.
 struct ChunkOutcome<const D: usize> {
@@ -403,10 +413,11 @@ struct Chunk<'a, const D: usize> {
     dist: &'a mut [f64],
 }
 
-/// [`PairSums`] of W agents, one per lane, without the energy.
+/// [`PairSums`] of W agents, one per lane (the energy is 0 unless summed).
 struct LanePairSums<const D: usize, const W: usize> {
     rho: SVector<Lanes<W>, D>,
     rho_rate: SVector<Lanes<W>, D>,
+    energy: Lanes<W>,
     nearest_squared: Lanes<W>,
     nearest_index: [usize; W],
 }
@@ -531,6 +542,12 @@ impl<const D: usize> Workspace<D> {
     #[inline(always)]
     fn agent(&self, slot: usize) -> usize {
         agent_in(&self.order, slot)
+    }
+
+    /// Whether the disturbance cache holds d_i(t) of all `n` agents (an evaluation reads it by slot).
+    #[inline(always)]
+    fn disturbance_cached(&self, t: f64, n: usize) -> bool {
+        self.disturbance_time == t && self.disturbance.len() == n
     }
 
     /// The slot of agent `i`.
@@ -792,30 +809,179 @@ impl<const D: usize> ClosedLoop<D> {
         let frame = self.region.motion().frame(t);
         self.prepare(ws, &frame, state)?;
         let ws = &*ws;
+        let path = lanes::cpu_path();
+        let evaluation = Evaluation { ws, frame: &frame, t, state };
         // Fixed chunks with a plain loop inside: rayon's per-item plumbing costs as much as a
         // short agent's maths.
         out.par_chunks_mut(AGENT_CHUNK)
             .enumerate()
-            .map(|(c, chunk)| {
-                let mut outcome = ChunkOutcome::<D>::new();
-                for (k, slot) in chunk.iter_mut().enumerate() {
-                    let i = c * AGENT_CHUNK + k;
-                    match self.agent_terms(ws, &frame, t, state, i) {
-                        Ok(terms) => {
-                            outcome.extremes.observe(i, &terms);
-                            *slot = keep(i, &terms);
-                        }
-                        Err(e) => {
-                            outcome.failure = Some((i, e));
-                            break;
-                        }
-                    }
-                }
-                outcome
-            })
+            .map(|(c, chunk)| self.evaluate_chunk_on(path, &evaluation, c * AGENT_CHUNK, chunk, &keep))
             .reduce(ChunkOutcome::new, ChunkOutcome::merged)
             .result()
             .map(|(extremes, _)| extremes)
+    }
+
+    /// [`ClosedLoop::evaluate_chunk`] compiled for `path`'s instructions.
+    fn evaluate_chunk_on<T, F: Fn(usize, &AgentTerms<D>) -> T>(
+        &self,
+        path: CpuPath,
+        evaluation: &Evaluation<'_, D>,
+        first: usize,
+        out: &mut [T],
+        keep: &F,
+    ) -> ChunkOutcome<D> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            fn avx2<const D: usize, T, F: Fn(usize, &AgentTerms<D>) -> T>(
+                cl: &ClosedLoop<D>,
+                evaluation: &Evaluation<'_, D>,
+                first: usize,
+                out: &mut [T],
+                keep: &F,
+            ) -> ChunkOutcome<D> {
+                cl.evaluate_chunk::<true, T, F>(evaluation, first, out, keep)
+            }
+            #[target_feature(enable = "avx512f")]
+            fn avx512<const D: usize, T, F: Fn(usize, &AgentTerms<D>) -> T>(
+                cl: &ClosedLoop<D>,
+                evaluation: &Evaluation<'_, D>,
+                first: usize,
+                out: &mut [T],
+                keep: &F,
+            ) -> ChunkOutcome<D> {
+                cl.evaluate_chunk::<true, T, F>(evaluation, first, out, keep)
+            }
+            match path {
+                // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
+                CpuPath::Avx2 => return unsafe { avx2(self, evaluation, first, out, keep) },
+                CpuPath::Avx512 => return unsafe { avx512(self, evaluation, first, out, keep) },
+                _ => {}
+            }
+        }
+        match path {
+            CpuPath::Scalar => self.evaluate_chunk::<false, T, F>(evaluation, first, out, keep),
+            _ => self.evaluate_chunk::<true, T, F>(evaluation, first, out, keep),
+        }
+    }
+
+    /// Agents `first ..` of an evaluation, into `out`: whole blocks of BLOCK agents in lanes
+    /// (`LANES`), the rest one by one. A block that fails in any way is redone one by one, which
+    /// names the failure as the scalar path does; the chunk stops at its first failing agent.
+    #[inline(always)]
+    fn evaluate_chunk<const LANES: bool, T, F: Fn(usize, &AgentTerms<D>) -> T>(
+        &self,
+        evaluation: &Evaluation<'_, D>,
+        first: usize,
+        out: &mut [T],
+        keep: &F,
+    ) -> ChunkOutcome<D> {
+        let Evaluation { ws, frame, t, state } = *evaluation;
+        let mut outcome = ChunkOutcome::<D>::new();
+        let mut k = 0;
+        if LANES {
+            let frame_lanes: Frame<D, Lanes<BLOCK>> = frame.splat();
+            let uniform = self.params.uniform.map(|(g, p)| (g.splat(), p.splat()));
+            while k + BLOCK <= out.len() {
+                let Some(terms) = self.lane_terms(evaluation, &frame_lanes, &uniform, first + k) else {
+                    break;
+                };
+                for (l, terms) in terms.iter().enumerate() {
+                    outcome.extremes.observe(first + k + l, terms);
+                    out[k + l] = keep(first + k + l, terms);
+                }
+                k += BLOCK;
+            }
+        }
+        while k < out.len() {
+            let i = first + k;
+            match self.agent_terms(ws, frame, t, state, i) {
+                Ok(terms) => {
+                    outcome.extremes.observe(i, &terms);
+                    out[k] = keep(i, &terms);
+                }
+                Err(e) => {
+                    outcome.failure = Some((i, e));
+                    break;
+                }
+            }
+            k += 1;
+        }
+        outcome
+    }
+
+    /// [`ClosedLoop::agent_terms`] of agents i0 .. i0 + BLOCK in lanes, bit for bit: the same law on
+    /// the same inputs, each pair sum in its row's order. None when anything fails (a collision, a
+    /// non-finite rate); the caller then goes on one agent at a time, which names the failure.
+    #[inline(always)]
+    fn lane_terms(
+        &self,
+        evaluation: &Evaluation<'_, D>,
+        frame: &Frame<D, Lanes<BLOCK>>,
+        uniform: &Option<(Gains<Lanes<BLOCK>>, PlantParams<Lanes<BLOCK>>)>,
+        i0: usize,
+    ) -> Option<[AgentTerms<D>; BLOCK]> {
+        const W: usize = BLOCK;
+        let Evaluation { ws, t, state, .. } = *evaluation;
+        let slots: [usize; W] = std::array::from_fn(|l| ws.slot(i0 + l));
+        // Through memory in lane form, as in `lane_block`.
+        let own = (
+            lanes::gather::<W, D>(|l| ws.transformed[slots[l]]),
+            lanes::gather::<W, D>(|l| ws.transformed_rate[slots[l]]),
+        );
+        let own = std::hint::black_box(&own);
+        let (position, position_rate) = (&own.0, &own.1);
+        let gathered;
+        let (gains, plant) = match uniform {
+            Some((gains, plant)) => (gains, plant),
+            None => {
+                let rows: [(Gains, PlantParams); W] = std::array::from_fn(|l| self.params.agent(i0 + l));
+                gathered = (Gains::gather(|l| rows[l].0), PlantParams::gather(|l| rows[l].1));
+                (&gathered.0, &gathered.1)
+            }
+        };
+        let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, position);
+        let rows: [&[u32]; W] = std::array::from_fn(|l| ws.neighbours.of(slots[l]));
+        let pairs = self.lane_pair_sums::<W, true, true>(ws, (&slots, rows), position, position_rate)?;
+        let disturbance = if ws.disturbance_cached(t, state.len()) {
+            Lanes::from_fn(|l| ws.disturbance[slots[l]])
+        } else {
+            plant::disturbance(plant, Lanes::from_fn(|l| plant::number(i0 + l)), t)
+        };
+        let agents: &[AgentState<D>; W] = state[i0..i0 + W].try_into().expect("a whole block");
+        let agent = Block::<D>::gather(|l| agents[l]);
+        let inputs = LawInputs {
+            gains,
+            plant,
+            region_force: region.force,
+            region_hessian: region.hessian,
+            rho: pairs.rho,
+            rho_rate: pairs.rho_rate,
+            position_rate: *position_rate,
+            disturbance,
+            theta_hat0: if self.theta_anchor.is_empty() {
+                lanes::zeros()
+            } else {
+                lanes::gather(|l| self.theta_anchor[i0 + l])
+            },
+        };
+        let out = law::closed_loop(frame, &agent, &inputs);
+        if !out.rate.all_finite() {
+            return None;
+        }
+        Some(std::array::from_fn(|l| AgentTerms {
+            zeta: lanes::lane_of(&out.zeta, l),
+            reference_velocity: lanes::lane_of(&out.reference_velocity, l),
+            reference_acceleration: lanes::lane_of(&out.reference_acceleration, l),
+            sliding_variable: lanes::lane_of(&out.sliding_variable, l),
+            tau: lanes::lane_of(&out.tau, l),
+            rate: out.rate.lane(l),
+            region_energy: region.energy.lane(l),
+            pair_energy: pairs.energy.lane(l),
+            nearest_squared: pairs.nearest_squared.lane(l),
+            nearest_index: pairs.nearest_index[l],
+            violation: violation.lane(l),
+        }))
     }
 
     /// The closed-loop time derivative of every agent's state.
@@ -840,7 +1006,7 @@ impl<const D: usize> ClosedLoop<D> {
         i: usize,
     ) -> Result<AgentTerms<D>> {
         let slot = ws.slot(i);
-        let d = if ws.disturbance_time == t && ws.disturbance.len() == state.len() {
+        let d = if ws.disturbance_cached(t, state.len()) {
             ws.disturbance[slot]
         } else {
             plant::disturbance(&self.params.agent(i).1, plant::number(i), t)
@@ -1114,10 +1280,12 @@ impl<const D: usize> ClosedLoop<D> {
         if LANES {
             let lanes = LaneConstants::<D, BLOCK>::new(self, pass);
             // The blocks' drift, lane by lane: folded into the outcome's once, at the chunk's end.
-            let mut lane_drift = Drift::<D, Lanes<BLOCK>>::none();
+            // Reached through `black_box`, so that the boxes stay whole lane values in memory: as a
+            // plain local they were split into pairs of lanes, each loaded, grown and stored apart.
+            let mut lane_drift_boxes = Drift::<D, Lanes<BLOCK>>::none();
+            let lane_drift = std::hint::black_box(&mut lane_drift_boxes);
             while k + BLOCK <= n {
-                if outcome.failure.is_some() || !self.lane_block(pass, &lanes, chunk, k, &mut outcome, &mut lane_drift)
-                {
+                if outcome.failure.is_some() || !self.lane_block(pass, &lanes, chunk, k, &mut outcome, lane_drift) {
                     for l in 0..BLOCK {
                         self.scalar_agent(pass, chunk, k + l, &mut outcome);
                     }
@@ -1216,10 +1384,13 @@ impl<const D: usize> ClosedLoop<D> {
         // `black_box` puts the gathered T, T' in memory in lane form, which makes the compiler
         // compute with them in whole registers. Otherwise it kept them in the records' component
         // pairs and computed the region terms and the law on them two values or one at a time.
-        let (position, position_rate) = *std::hint::black_box(&(
-            lanes::gather::<W, D>(|l| ws.transformed[s0 + l]),
-            lanes::gather::<W, D>(|l| ws.transformed_rate[s0 + l]),
-        ));
+        // They are read from there by reference (a copy out moved 2D lane values through memory
+        // again), and the block's records are taken as one slice (one bounds check, not W).
+        let own_t: &[SVector<f64, D>; W] = ws.transformed[s0..s0 + W].try_into().expect("a whole block");
+        let own_t_rate: &[SVector<f64, D>; W] = ws.transformed_rate[s0..s0 + W].try_into().expect("a whole block");
+        let own = (lanes::gather::<W, D>(|l| own_t[l]), lanes::gather::<W, D>(|l| own_t_rate[l]));
+        let own = std::hint::black_box(&own);
+        let (position, position_rate) = (&own.0, &own.1);
         // Referenced, not copied: the splatted gains and plant are 13 lane values, which a copy per
         // block moved through memory.
         let gathered;
@@ -1231,17 +1402,23 @@ impl<const D: usize> ClosedLoop<D> {
                 (&gathered.0, &gathered.1)
             }
         };
-        let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &position);
+        let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, position);
+        let slots: [usize; W] = std::array::from_fn(|l| s0 + l);
+        // The block's rows from one slice of the offsets: one bounds check, not one per lane.
+        let (offsets, list) = ws.neighbours.rows();
+        let offsets = &offsets[s0..s0 + W + 1];
+        let rows: [&[u32]; W] = std::array::from_fn(|l| &list[offsets[l] as usize..offsets[l + 1] as usize]);
         let pairs = if pass.observe {
-            self.lane_pair_sums::<W, true>(ws, s0, &position, &position_rate)
+            self.lane_pair_sums::<W, true, false>(ws, (&slots, rows), position, position_rate)
         } else {
-            self.lane_pair_sums::<W, false>(ws, s0, &position, &position_rate)
+            self.lane_pair_sums::<W, false, false>(ws, (&slots, rows), position, position_rate)
         };
         let Some(pairs) = pairs else {
             return false;
         };
         let disturbance = if pass.cached {
-            Lanes::from_fn(|l| chunk.dist[k + l])
+            let dist: &[f64; W] = chunk.dist[k..k + W].try_into().expect("a whole block");
+            Lanes(*dist)
         } else {
             let d = plant::disturbance(plant, Lanes::from_fn(|l| plant::number(agent_of[l])), pass.t);
             chunk.dist[k..k + W].copy_from_slice(&d.0);
@@ -1253,7 +1430,8 @@ impl<const D: usize> ClosedLoop<D> {
             chunk.start[b]
         } else {
             let y = if identity {
-                Block::<D>::gather(|l| pass.y[s0 + l])
+                let own_y: &[AgentState<D>; W] = pass.y[s0..s0 + W].try_into().expect("a whole block");
+                Block::<D>::gather(|l| own_y[l])
             } else {
                 Block::<D>::gather(|l| pass.y[agent_of[l]])
             };
@@ -1270,7 +1448,7 @@ impl<const D: usize> ClosedLoop<D> {
             region_hessian: region.hessian,
             rho: pairs.rho,
             rho_rate: pairs.rho_rate,
-            position_rate,
+            position_rate: *position_rate,
             disturbance,
             theta_hat0: if self.theta_anchor.is_empty() {
                 lanes::zeros()
@@ -1301,17 +1479,23 @@ impl<const D: usize> ClosedLoop<D> {
         chunk.stage[b] = next;
         // Through memory in lane form, so that T, T' are computed in whole registers. Written
         // straight to the robots' records lane by lane, they were computed one lane at a time.
-        let (t, t_rate) = *std::hint::black_box(&lanes.next_frame.transform(&next.x, &next.v));
+        let next_transformed = lanes.next_frame.transform(&next.x, &next.v);
+        let next_transformed = std::hint::black_box(&next_transformed);
+        let (t, t_rate) = (&next_transformed.0, &next_transformed.1);
         let (next_t, next_t_rate) = (&mut chunk.next_t[k..k + W], &mut chunk.next_t_rate[k..k + W]);
         for l in 0..W {
-            next_t[l] = lanes::lane_of(&t, l);
-            next_t_rate[l] = lanes::lane_of(&t_rate, l);
+            next_t[l] = lanes::lane_of(t, l);
+            next_t_rate[l] = lanes::lane_of(t_rate, l);
         }
         if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
             // In lane form through memory too: gathered straight into the boxes' arithmetic, 3-D
             // records were shuffled across registers for each box.
             let reference = &reference[s0..s0 + W];
-            lane_drift.grow(&t, std::hint::black_box(&lanes::gather(|l| reference[l])), frame_change);
+            // Grown as a copy read through `black_box` and stored whole: growing the boxes in place
+            // compiled to a comparison and a masked store per bound, not one min or max.
+            let mut grown = *std::hint::black_box(&*lane_drift);
+            grown.grow(t, std::hint::black_box(&lanes::gather(|l| reference[l])), frame_change);
+            *lane_drift = grown;
         }
         if pass.observe {
             let tau_norm = lanes::dot(&out.tau, &out.tau).sqrt();
@@ -1323,25 +1507,26 @@ impl<const D: usize> ClosedLoop<D> {
         true
     }
 
-    /// [`ClosedLoop::pair_sums`] of the W agents in the slots from s0 in lanes: entry m of every lane's row at once
-    /// (lanes whose row is shorter sit out), in each row's order, so each lane's sums are the scalar
-    /// ones bit for bit. None when a pair has collided (the scalar path then names it). The pair
-    /// energy is not summed: a fused pass does not report it; nor is the nearest neighbour without
-    /// `NEAREST` (only the observed pass reports it).
+    /// [`ClosedLoop::pair_sums`] of the W agents in `slots`, whose list rows are `rows`, in lanes:
+    /// entry m of every lane's row at once (lanes whose row is shorter sit out), in each row's order,
+    /// so each lane's sums are the scalar ones bit for bit. None when a pair has collided (the scalar
+    /// path then names it). The pair energy is summed only with `ENERGY` (a fused pass does not report
+    /// it), the nearest neighbour only with `NEAREST` (of the fused passes, only the observed one
+    /// reports it).
     #[inline(always)]
-    fn lane_pair_sums<const W: usize, const NEAREST: bool>(
+    fn lane_pair_sums<const W: usize, const NEAREST: bool, const ENERGY: bool>(
         &self,
         ws: &Workspace<D>,
-        s0: usize,
+        (slots, rows): (&[usize; W], [&[u32]; W]),
         position: &SVector<Lanes<W>, D>,
         position_rate: &SVector<Lanes<W>, D>,
     ) -> Option<LanePairSums<D, W>> {
-        let (offsets, list) = ws.neighbours.rows();
-        // Each lane's row as a slice, so that reading entry m checks only m against the row's length.
-        let offsets = &offsets[s0..s0 + W + 1];
-        let rows: [&[u32]; W] = std::array::from_fn(|l| &list[offsets[l] as usize..offsets[l + 1] as usize]);
         let longest = rows.iter().map(|row| row.len()).max().unwrap_or(0);
         let (t, t_rate) = (&ws.transformed, &ws.transformed_rate);
+        // Every entry is below the list's point count (`NeighbourList::point_count`), and a lane past
+        // its row's end looks at its own slot: every j below is within T and T'.
+        let own_last = slots.iter().copied().max().unwrap_or(0);
+        assert!(ws.neighbours.point_count().max(own_last + 1) <= t.len().min(t_rate.len()));
         let range2 = Lanes::splat(self.collision.range_squared());
         let min2 = Lanes::splat(self.collision.min_distance_squared());
         let mut rho: SVector<Lanes<W>, D> = lanes::zeros();
@@ -1350,6 +1535,7 @@ impl<const D: usize> ClosedLoop<D> {
         // The row entry of each lane's nearest neighbour (-1: none yet); its j is looked up at the end.
         let mut nearest_entry = Lanes::splat(-1.0);
         let mut collided = Lanes::splat(0.0);
+        let mut energy = Lanes::splat(0.0);
         // The rows' lengths in lanes: entry m is listed where m < length, one vector comparison (a
         // mask written lane by lane is stored piecewise and reloaded whole, which stalls).
         let lengths = Lanes::<W>::from_fn(|l| rows[l].len() as f64);
@@ -1359,8 +1545,10 @@ impl<const D: usize> ClosedLoop<D> {
             let listed = Lanes::splat(m as f64).lt(lengths);
             let mut j = [0usize; W];
             for l in 0..W {
-                j[l] = rows[l].get(m).map_or(s0 + l, |&entry| entry as usize);
-                let p = &t[j[l]];
+                j[l] = rows[l].get(m).map_or(slots[l], |&entry| entry as usize);
+                // SAFETY: j[l] < t.len(), asserted above. A checked index costs a compare and a
+                // branch per lane and entry, which was 7 % of the pass's instructions.
+                let p = unsafe { t.get_unchecked(j[l]) };
                 for r in 0..D {
                     other[r].0[l] = p[r];
                 }
@@ -1378,8 +1566,13 @@ impl<const D: usize> ClosedLoop<D> {
                 continue;
             }
             // T' only for a slot with a pair in range (rows nearest first make later slots skip).
-            let relative_rate = position_rate - lanes::gather::<W, D>(|l| t_rate[j[l]]);
-            let (force, jacobian_rate, _) = law::pair_contribution(&self.collision, q, &offset, &relative_rate);
+            // SAFETY: j[l] < t_rate.len(), asserted above.
+            let relative_rate = position_rate - lanes::gather::<W, D>(|l| *unsafe { t_rate.get_unchecked(j[l]) });
+            let (force, jacobian_rate, pair_energy) =
+                law::pair_contribution(&self.collision, q, &offset, &relative_rate);
+            if ENERGY {
+                energy = interacting.select_nonzero(energy + pair_energy, energy);
+            }
             rho = (rho + force).zip_map(&rho, |new, old| interacting.select_nonzero(new, old));
             rho_rate = (rho_rate + jacobian_rate).zip_map(&rho_rate, |new, old| interacting.select_nonzero(new, old));
         }
@@ -1394,7 +1587,7 @@ impl<const D: usize> ClosedLoop<D> {
                 ws.agent(rows[l][entry as usize] as usize)
             }
         });
-        Some(LanePairSums { rho, rho_rate, nearest_squared: nearest, nearest_index })
+        Some(LanePairSums { rho, rho_rate, energy, nearest_squared: nearest, nearest_index })
     }
 
     /// Agent i's part of the Lyapunov function (B5), see [`law::lyapunov_part`].

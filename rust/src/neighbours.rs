@@ -77,6 +77,15 @@ impl<const D: usize> NeighbourList<D> {
         (&self.offsets, &self.neighbours)
     }
 
+    /// The number of points (rows) the list was built for. Every entry of every row is below it: a
+    /// build counts each pair's entries into `offsets[a + 1]`, `offsets[b + 1]`, which are checked
+    /// indices, and an emptied list has no entries. The engine's lanes rely on this to gather
+    /// without a bounds check per lane.
+    #[inline]
+    pub fn point_count(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
     /// How many times the list was built from scratch.
     pub fn builds(&self) -> usize {
         self.builds

@@ -122,7 +122,16 @@ pub(crate) fn values<'a>(
             let view = array.as_array();
             let mut copy = Vec::new();
             crate::error::reserve(name, &mut copy, view.len())?;
-            copy.extend(view.iter().copied());
+            // In a fixed number of dimensions: iterating a dynamic-dimension view costs tens of ns
+            // per value, which made a broadcast (N,) array cost as much as the Core's other set-up.
+            use numpy::ndarray::{Ix1, Ix2};
+            if let Ok(view) = view.view().into_dimensionality::<Ix1>() {
+                copy.extend(view.iter().copied());
+            } else if let Ok(view) = view.view().into_dimensionality::<Ix2>() {
+                copy.extend(view.iter().copied());
+            } else {
+                copy.extend(view.iter().copied());
+            }
             std::borrow::Cow::Owned(copy)
         }
     };

@@ -20,6 +20,7 @@ use crate::region::Region;
 use crate::state::AgentState;
 use nalgebra::{SMatrix, SVector, Vector2};
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// Agents per parallel task.
 pub(crate) const AGENT_CHUNK: usize = 512;
@@ -581,7 +582,7 @@ impl<const D: usize> Workspace<D> {
                     .count()
             })
             .sum();
-        4 * far > list.len()
+        4 * far > offsets[n] as usize
     }
 
     /// Whether neighbour rebuilds renumber the slots (on by default). Results are bitwise the same
@@ -941,8 +942,10 @@ impl<const D: usize> ClosedLoop<D> {
             }
         };
         let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, position);
-        let rows: [&[u32]; W] = std::array::from_fn(|l| ws.neighbours.of(slots[l]));
-        let pairs = self.lane_pair_sums::<W, true, true>(ws, (&slots, rows), position, position_rate)?;
+        let offsets = ws.neighbours.rows().0;
+        let rows: [Range<usize>; W] =
+            std::array::from_fn(|l| offsets[slots[l]] as usize..offsets[slots[l] + 1] as usize);
+        let pairs = self.lane_pair_sums::<W, true, true>(ws, rows, position, position_rate)?;
         let disturbance = if ws.disturbance_cached(t, state.len()) {
             Lanes::from_fn(|l| ws.disturbance[slots[l]])
         } else {
@@ -1403,15 +1406,17 @@ impl<const D: usize> ClosedLoop<D> {
             }
         };
         let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, position);
-        let slots: [usize; W] = std::array::from_fn(|l| s0 + l);
-        // The block's rows from one slice of the offsets: one bounds check, not one per lane.
-        let (offsets, list) = ws.neighbours.rows();
-        let offsets = &offsets[s0..s0 + W + 1];
-        let rows: [&[u32]; W] = std::array::from_fn(|l| &list[offsets[l] as usize..offsets[l + 1] as usize]);
+        // The block's rows from one slice of the offsets: one bounds check, not one per lane. A loop,
+        // not `array::from_fn`, which compiled to an out-of-line call per block.
+        let offsets = &ws.neighbours.rows().0[s0..s0 + W + 1];
+        let mut rows: [Range<usize>; W] = std::array::from_fn(|_| 0..0);
+        for (l, row) in rows.iter_mut().enumerate() {
+            *row = offsets[l] as usize..offsets[l + 1] as usize;
+        }
         let pairs = if pass.observe {
-            self.lane_pair_sums::<W, true, false>(ws, (&slots, rows), position, position_rate)
+            self.lane_pair_sums::<W, true, false>(ws, rows, position, position_rate)
         } else {
-            self.lane_pair_sums::<W, false, false>(ws, (&slots, rows), position, position_rate)
+            self.lane_pair_sums::<W, false, false>(ws, rows, position, position_rate)
         };
         let Some(pairs) = pairs else {
             return false;
@@ -1507,7 +1512,8 @@ impl<const D: usize> ClosedLoop<D> {
         true
     }
 
-    /// [`ClosedLoop::pair_sums`] of the W agents in `slots`, whose list rows are `rows`, in lanes:
+    /// [`ClosedLoop::pair_sums`] of the W agents whose list rows are the entries `rows` of
+    /// [`NeighbourList::rows`], in lanes:
     /// entry m of every lane's row at once (lanes whose row is shorter sit out), in each row's order,
     /// so each lane's sums are the scalar ones bit for bit. None when a pair has collided (the scalar
     /// path then names it). The pair energy is summed only with `ENERGY` (a fused pass does not report
@@ -1517,16 +1523,20 @@ impl<const D: usize> ClosedLoop<D> {
     fn lane_pair_sums<const W: usize, const NEAREST: bool, const ENERGY: bool>(
         &self,
         ws: &Workspace<D>,
-        (slots, rows): (&[usize; W], [&[u32]; W]),
+        rows: [Range<usize>; W],
         position: &SVector<Lanes<W>, D>,
         position_rate: &SVector<Lanes<W>, D>,
     ) -> Option<LanePairSums<D, W>> {
         let longest = rows.iter().map(|row| row.len()).max().unwrap_or(0);
+        let list = ws.neighbours.rows().1;
         let (t, t_rate) = (&ws.transformed, &ws.transformed_rate);
-        // Every entry is below the list's point count (`NeighbourList::point_count`), and a lane past
-        // its row's end looks at its own slot: every j below is within T and T'.
-        let own_last = slots.iter().copied().max().unwrap_or(0);
-        assert!(ws.neighbours.point_count().max(own_last + 1) <= t.len().min(t_rate.len()));
+        // Entry m < longest of each lane's row start is in the list, which goes on past its last
+        // row by the longest row's length (`NeighbourList::rows`): a lane past its row's end reads
+        // the next row's entries or the padding, and is masked out. Every entry, padding included,
+        // is below the list's point count, so every j below is within T and T'.
+        let last_start = rows.iter().map(|row| row.start).max().unwrap_or(0);
+        assert!(last_start + longest <= list.len());
+        assert!(ws.neighbours.point_count() <= t.len().min(t_rate.len()));
         let range2 = Lanes::splat(self.collision.range_squared());
         let min2 = Lanes::splat(self.collision.min_distance_squared());
         let mut rho: SVector<Lanes<W>, D> = lanes::zeros();
@@ -1540,14 +1550,14 @@ impl<const D: usize> ClosedLoop<D> {
         // mask written lane by lane is stored piecewise and reloaded whole, which stalls).
         let lengths = Lanes::<W>::from_fn(|l| rows[l].len() as f64);
         for m in 0..longest {
-            // A lane past its row's end looks at itself (offset 0) and is masked out.
             let mut other: SVector<Lanes<W>, D> = lanes::zeros();
             let listed = Lanes::splat(m as f64).lt(lengths);
             let mut j = [0usize; W];
             for l in 0..W {
-                j[l] = rows[l].get(m).map_or(slots[l], |&entry| entry as usize);
-                // SAFETY: j[l] < t.len(), asserted above. A checked index costs a compare and a
-                // branch per lane and entry, which was 7 % of the pass's instructions.
+                // SAFETY: rows[l].start + m < list.len() and j[l] < t.len(), asserted above.
+                // Checked, the row's bound and the index cost a compare and a branch or a select per
+                // lane and entry: 4 % (2-D) to 6 % (3-D) of the pass's instructions.
+                j[l] = unsafe { *list.get_unchecked(rows[l].start + m) } as usize;
                 let p = unsafe { t.get_unchecked(j[l]) };
                 for r in 0..D {
                     other[r].0[l] = p[r];
@@ -1579,14 +1589,16 @@ impl<const D: usize> ClosedLoop<D> {
         if collided.any_nonzero() {
             return None;
         }
-        let nearest_index = std::array::from_fn(|l| {
-            let entry = nearest_entry.lane(l);
-            if entry < 0.0 {
-                usize::MAX
-            } else {
-                ws.agent(rows[l][entry as usize] as usize)
+        // Looked up only where tracked, in a loop (`array::from_fn` compiled to an out-of-line call).
+        let mut nearest_index = [usize::MAX; W];
+        if NEAREST {
+            for (l, index) in nearest_index.iter_mut().enumerate() {
+                let entry = nearest_entry.lane(l);
+                if entry >= 0.0 {
+                    *index = ws.agent(list[rows[l].start + entry as usize] as usize);
+                }
             }
-        });
+        }
         Some(LanePairSums { rho, rho_rate, energy, nearest_squared: nearest, nearest_index })
     }
 

@@ -35,7 +35,10 @@ pub const SKIN_FRACTION: f64 = 0.3;
 
 /// A Verlet neighbour list in compressed-row form: agent i's candidates are
 /// `neighbours[offsets[i]..offsets[i+1]]`, nearest first at the build (ties by the agents' numbers,
-/// [`Numbering`]), and the relation is symmetric.
+/// [`Numbering`]), and the relation is symmetric. The rows are followed by as many padding entries
+/// (0) as the longest row holds, so that entry m of any row's start, for m below the longest row's
+/// length, is in the list (the engine's lanes read a block's rows that way, without a bound per
+/// lane).
 #[derive(Debug, Clone)]
 pub struct NeighbourList<const D: usize> {
     skin: f64,
@@ -71,7 +74,10 @@ impl<const D: usize> NeighbourList<D> {
         &self.neighbours[self.offsets[i] as usize..self.offsets[i + 1] as usize]
     }
 
-    /// The compressed rows: agent i's candidates are `list[offsets[i]..offsets[i + 1]]`.
+    /// The compressed rows: agent i's candidates are `list[offsets[i]..offsets[i + 1]]`. The list
+    /// goes on past the last row by the longest row's length (padding entries 0), and every entry,
+    /// padding included, is below [`NeighbourList::point_count`] (the padding is there only when
+    /// there are points).
     #[inline]
     pub fn rows(&self) -> (&[u32], &[u32]) {
         (&self.offsets, &self.neighbours)
@@ -207,9 +213,11 @@ impl<const D: usize> NeighbourList<D> {
         for i in 0..n {
             self.offsets[i + 1] += self.offsets[i];
         }
+        let longest = (0..n).map(|i| self.offsets[i + 1] - self.offsets[i]).max().unwrap_or(0);
         self.neighbours.clear();
-        reserve("the neighbour list", &mut self.neighbours, self.offsets[n] as usize)?;
-        self.neighbours.resize(self.offsets[n] as usize, 0);
+        let padded = self.offsets[n] as usize + longest as usize;
+        reserve("the neighbour list", &mut self.neighbours, padded)?;
+        self.neighbours.resize(padded, 0);
         let mut fill: Vec<u32> = Vec::new();
         reserve("the neighbour list's row cursors", &mut fill, n)?;
         fill.extend_from_slice(&self.offsets[..n]);
@@ -396,8 +404,22 @@ mod tests {
             let t: Vec<_> = points.iter().map(|p| a * p).collect();
             list.update(&t, &a, &a_inv, 1.0).unwrap();
             assert_eq!(listed_in_range(&list, &t, 1.0), brute(&t, 1.0), "step {step}");
+            assert_padded(&list);
         }
         assert!(list.builds() > 1 && list.builds() < 40, "{} builds", list.builds());
+        list.forget();
+        assert_padded(&list);
+    }
+
+    /// The rows are followed by the longest row's length of padding, and every entry (padding
+    /// included) names a point: what the engine's lanes read without a bound per lane.
+    fn assert_padded(list: &NeighbourList<3>) {
+        let (offsets, entries) = list.rows();
+        let n = list.point_count();
+        let longest = offsets.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0) as usize;
+        assert_eq!(entries.len(), offsets[n] as usize + longest);
+        assert!(entries.iter().all(|&j| (j as usize) < n), "an entry names no point");
+        assert!(n == 0 || longest > 0, "a cloud this dense has pairs");
     }
 
     #[test]

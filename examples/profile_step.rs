@@ -1,7 +1,8 @@
 //! Runs RK4 steps of a large swarm for profiling:
 //! `cargo run --release --example profile_step -- N STEPS DIM [scalar|baseline|avx2|avx512] [shuffled]
-//! [fixed-slots]`. `shuffled` gives the preset's robots in a random order (no locality in the
-//! input); `fixed-slots` turns the engine's renumbering at neighbour rebuilds off.
+//! [fixed-slots] [evaluate]`. `shuffled` gives the preset's robots in a random order (no locality in
+//! the input); `fixed-slots` turns the engine's renumbering at neighbour rebuilds off; `evaluate` runs
+//! STEPS evaluations of the law at the start state (`Simulation::evaluate`) instead of RK4 steps.
 use regiontrack::presets::swarm;
 use regiontrack::{Fields, Plan, Simulation};
 
@@ -12,7 +13,7 @@ fn main() {
         args.retain(|a| a != name);
         found
     };
-    let (shuffled, fixed_slots) = (flag("shuffled"), flag("fixed-slots"));
+    let (shuffled, fixed_slots, evaluate) = (flag("shuffled"), flag("fixed-slots"), flag("evaluate"));
     if let Some(path) = args.get(3) {
         regiontrack::lanes::set_cpu_path(regiontrack::lanes::CpuPath::from_name(path).expect("a CPU path")).unwrap();
         args.truncate(3);
@@ -39,14 +40,22 @@ fn main() {
             }
             sim.set_renumbering(!fixed_slots);
             let built = started.elapsed();
-            sim.run(Plan::new(steps as f64 * 0.01, 0.01, usize::MAX, Fields::NONE).unwrap()).unwrap();
+            if evaluate {
+                let state = sim.state().to_vec();
+                for _ in 0..steps {
+                    std::hint::black_box(sim.evaluate(0.0, &state).unwrap());
+                }
+            } else {
+                sim.run(Plan::new(steps as f64 * 0.01, 0.01, usize::MAX, Fields::NONE).unwrap()).unwrap();
+            }
             let ran = started.elapsed() - built;
             println!(
-                "N={n} dim={} steps={steps} path={}{}{}: build {:.3} s, run {:.3} s, {:.3e} agent-steps/s, {} neighbour builds",
+                "N={n} dim={} steps={steps} path={}{}{}{}: build {:.3} s, run {:.3} s, {:.3e} agent-steps/s, {} neighbour builds",
                 $d,
                 regiontrack::lanes::cpu_path().name(),
                 if shuffled { " shuffled" } else { "" },
                 if fixed_slots { " fixed-slots" } else { "" },
+                if evaluate { " evaluations" } else { "" },
                 built.as_secs_f64(),
                 ran.as_secs_f64(),
                 (n * steps) as f64 / ran.as_secs_f64(),

@@ -37,10 +37,11 @@ struct Core {
 
 fn flat_vectors<'py, const D: usize>(
     py: Python<'py>,
-    v: &[SVector<f64, D>],
+    v: Vec<SVector<f64, D>>,
     lead: &[usize],
 ) -> PyResult<Bound<'py, PyAny>> {
-    let flat: Vec<f64> = v.iter().flat_map(|x| x.iter().copied()).collect();
+    // Moved into the array, not copied: a copy is fresh pages to fault in at every call.
+    let flat = flat_rows(v, D);
     let mut shape = lead.to_vec();
     shape.push(D);
     Ok(PyArray1::from_vec(py, flat).reshape(shape)?.into_any())
@@ -54,14 +55,14 @@ fn terms_dict<'py, const D: usize>(py: Python<'py>, terms: &[AgentTerms<D>]) -> 
     let n = terms.len();
     let d = PyDict::new(py);
     let pick = |f: fn(&AgentTerms<D>) -> SVector<f64, D>| terms.iter().map(f).collect::<Vec<_>>();
-    d.set_item("zeta", flat_vectors(py, &pick(|t| t.zeta), &[n])?)?;
-    d.set_item("xr_dot", flat_vectors(py, &pick(|t| t.reference_velocity), &[n])?)?;
-    d.set_item("xr_ddot", flat_vectors(py, &pick(|t| t.reference_acceleration), &[n])?)?;
-    d.set_item("s", flat_vectors(py, &pick(|t| t.sliding_variable), &[n])?)?;
-    d.set_item("tau", flat_vectors(py, &pick(|t| t.tau), &[n])?)?;
-    d.set_item("v_dot", flat_vectors(py, &pick(|t| t.rate.v), &[n])?)?;
+    d.set_item("zeta", flat_vectors(py, pick(|t| t.zeta), &[n])?)?;
+    d.set_item("xr_dot", flat_vectors(py, pick(|t| t.reference_velocity), &[n])?)?;
+    d.set_item("xr_ddot", flat_vectors(py, pick(|t| t.reference_acceleration), &[n])?)?;
+    d.set_item("s", flat_vectors(py, pick(|t| t.sliding_variable), &[n])?)?;
+    d.set_item("tau", flat_vectors(py, pick(|t| t.tau), &[n])?)?;
+    d.set_item("v_dot", flat_vectors(py, pick(|t| t.rate.v), &[n])?)?;
     let theta: Vec<Vector2<f64>> = terms.iter().map(|t| t.rate.theta_hat).collect();
-    d.set_item("theta_hat_dot", flat_vectors(py, &theta, &[n])?)?;
+    d.set_item("theta_hat_dot", flat_vectors(py, theta, &[n])?)?;
     d.set_item("beta_hat_dot", flat_scalars(py, terms.iter().map(|t| t.rate.beta_hat).collect(), &[n])?)?;
     d.set_item("delta_dot", flat_scalars(py, terms.iter().map(|t| t.rate.delta).collect(), &[n])?)?;
     d.set_item("region_energy", flat_scalars(py, terms.iter().map(|t| t.region_energy).collect(), &[n])?)?;
@@ -330,9 +331,9 @@ impl Core {
             let s = sim.state();
             let n = s.len();
             let d = PyDict::new(py);
-            d.set_item("x", flat_vectors(py, &s.iter().map(|a| a.x).collect::<Vec<_>>(), &[n])?)?;
-            d.set_item("v", flat_vectors(py, &s.iter().map(|a| a.v).collect::<Vec<_>>(), &[n])?)?;
-            d.set_item("theta_hat", flat_vectors(py, &s.iter().map(|a| a.theta_hat).collect::<Vec<_>>(), &[n])?)?;
+            d.set_item("x", flat_vectors(py, s.iter().map(|a| a.x).collect(), &[n])?)?;
+            d.set_item("v", flat_vectors(py, s.iter().map(|a| a.v).collect(), &[n])?)?;
+            d.set_item("theta_hat", flat_vectors(py, s.iter().map(|a| a.theta_hat).collect(), &[n])?)?;
             d.set_item("beta_hat", flat_scalars(py, s.iter().map(|a| a.beta_hat).collect(), &[n])?)?;
             d.set_item("delta", flat_scalars(py, s.iter().map(|a| a.delta).collect(), &[n])?)?;
             Ok(d)

@@ -1547,8 +1547,10 @@ impl<const D: usize> ClosedLoop<D> {
         let mut collided = Lanes::splat(0.0);
         let mut energy = Lanes::splat(0.0);
         // The rows' lengths in lanes: entry m is listed where m < length, one vector comparison (a
-        // mask written lane by lane is stored piecewise and reloaded whole, which stalls).
-        let lengths = Lanes::<W>::from_fn(|l| rows[l].len() as f64);
+        // mask written lane by lane is stored piecewise and reloaded whole, which stalls). Through
+        // u32 (the list's offsets are u32), which converts to f64 in whole registers; from usize the
+        // conversion went one lane at a time.
+        let lengths = Lanes::<W>::from_fn(|l| (rows[l].end - rows[l].start) as u32 as f64);
         for m in 0..longest {
             let mut other: SVector<Lanes<W>, D> = lanes::zeros();
             let listed = Lanes::splat(m as f64).lt(lengths);
@@ -1578,13 +1580,22 @@ impl<const D: usize> ClosedLoop<D> {
             // T' only for a slot with a pair in range (rows nearest first make later slots skip).
             // SAFETY: j[l] < t_rate.len(), asserted above.
             let relative_rate = position_rate - lanes::gather::<W, D>(|l| *unsafe { t_rate.get_unchecked(j[l]) });
-            let (force, jacobian_rate, pair_energy) =
-                law::pair_contribution(&self.collision, q, &offset, &relative_rate);
+            // The force factors are zeroed outside the interacting lanes (where they may be anything,
+            // q being out of range or the entry not listed), and the sums then add the pair in every
+            // lane: there it adds +-0 (0 times finite values), which leaves a sum's bits as they were
+            // because a sum that starts at +0 is never -0 (x + y is -0 only if both are). That is
+            // the scalar path's skipping bit for bit, with two selects instead of one per component.
+            // A non-finite T or T' read by a lane that sits out makes a NaN instead, which the
+            // block's finiteness check sends to the scalar path.
+            let (g, g_prime) = self.collision.force_factors(q);
+            let zero = Lanes::splat(0.0);
+            let factors = (interacting.select_nonzero(g, zero), interacting.select_nonzero(g_prime, zero));
+            let (force, jacobian_rate) = law::pair_force(factors, &offset, &relative_rate);
             if ENERGY {
-                energy = interacting.select_nonzero(energy + pair_energy, energy);
+                energy = interacting.select_nonzero(energy + self.collision.energy(q), energy);
             }
-            rho = (rho + force).zip_map(&rho, |new, old| interacting.select_nonzero(new, old));
-            rho_rate = (rho_rate + jacobian_rate).zip_map(&rho_rate, |new, old| interacting.select_nonzero(new, old));
+            rho += force;
+            rho_rate += jacobian_rate;
         }
         if collided.any_nonzero() {
             return None;

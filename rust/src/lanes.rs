@@ -271,14 +271,16 @@ impl<const W: usize> Lanes<W> {
         Self::from_fn(|l| if self.0[l] <= other.0[l] { 1.0 } else { 0.0 })
     }
 
-    /// Whether some lane is non-zero.
+    /// Whether some lane is non-zero (`!= 0.0`: a NaN counts, -0 does not). The lanes' bits, shifted
+    /// past the sign and or-ed together: a vector shift, or and test, where the comparisons per lane
+    /// compiled to a chain of packs.
     #[inline(always)]
     pub fn any_nonzero(self) -> bool {
-        let mut any = false;
+        let mut bits = 0u64;
         for l in 0..W {
-            any |= self.0[l] != 0.0;
+            bits |= self.0[l].to_bits() << 1;
         }
-        any
+        bits != 0
     }
 }
 

@@ -165,9 +165,20 @@ pub fn pair_contribution<R: Real, const D: usize>(
     offset: &SVector<R, D>,
     relative_rate: &SVector<R, D>,
 ) -> (SVector<R, D>, SVector<R, D>, R) {
-    let (g, g_prime) = collision.force_factors(q);
+    let (force, jacobian_rate) = pair_force(collision.force_factors(q), offset, relative_rate);
+    (force, jacobian_rate, collision.energy(q))
+}
+
+/// (F_ij = g dT, J_ij dT' = g dT' + 2 g' (dT . dT') dT) from the force factors (g, g')
+/// ([`CollisionPotential::force_factors`]).
+#[inline(always)]
+pub fn pair_force<R: Real, const D: usize>(
+    (g, g_prime): (R, R),
+    offset: &SVector<R, D>,
+    relative_rate: &SVector<R, D>,
+) -> (SVector<R, D>, SVector<R, D>) {
     let jacobian_rate = relative_rate * g + offset * (R::splat(2.0) * g_prime * dot(offset, relative_rate));
-    (offset * g, jacobian_rate, collision.energy(q))
+    (offset * g, jacobian_rate)
 }
 
 /// The region potential of the intersection at T (summed over every constraint of every shape), with

@@ -431,7 +431,7 @@ fn carrying_t_over_to_the_next_step_changes_no_bit() {
 
 #[test]
 fn every_cpu_path_evaluates_and_integrates_adaptively_bitwise_the_same() {
-    // Evaluations run in lanes too (records, Dormand-Prince's stages, the live controllers): every
+    // Evaluations run in lanes too (records, Dormand-Prince's stages, the sampled-data loop): every
     // term of every agent, at states where the slots are renumbered (so a block's agents sit in
     // scattered slots) and some pairs are in range, and a Dormand-Prince run, whose every stage is
     // an evaluation, give the scalar path's bits.

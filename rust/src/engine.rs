@@ -941,7 +941,8 @@ impl<const D: usize> ClosedLoop<D> {
                 (&gathered.0, &gathered.1)
             }
         };
-        let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, position);
+        let (region, violation) =
+            law::region_terms(self.region.shapes(), self.potential, gains.k_g, position, position_rate);
         let offsets = ws.neighbours.rows().0;
         let rows: [Range<usize>; W] =
             std::array::from_fn(|l| offsets[slots[l]] as usize..offsets[slots[l] + 1] as usize);
@@ -957,7 +958,7 @@ impl<const D: usize> ClosedLoop<D> {
             gains,
             plant,
             region_force: region.force,
-            region_hessian: region.hessian,
+            region_force_rate: region.force_rate,
             rho: pairs.rho,
             rho_rate: pairs.rho_rate,
             position_rate: *position_rate,
@@ -1064,7 +1065,8 @@ impl<const D: usize> ClosedLoop<D> {
         // The state itself is not checked here: the integrators check every step's result, the
         // bindings every state they are given, and a non-finite stage state gives non-finite rates.
         let position_rate = ws.transformed_rate[slot];
-        let region = law::region_terms(self.region.shapes(), self.potential, gains.k_g, &ws.transformed[slot]);
+        let region =
+            law::region_terms(self.region.shapes(), self.potential, gains.k_g, &ws.transformed[slot], &position_rate);
         let pairs = self.pair_sums(ws, t, slot)?;
         let anchor = self.anchor(i);
         let inputs = AgentInputs {
@@ -1079,8 +1081,8 @@ impl<const D: usize> ClosedLoop<D> {
         if !terms.rate.is_finite() {
             // Name the first quantity on the way to the rate that overflowed.
             let finite = |v: &SVector<f64, D>| v.iter().all(|x| x.is_finite());
-            let what = if !finite(&region.0.force) || !region.0.hessian.iter().all(|x| x.is_finite()) {
-                "region force xi or its Hessian H_G (the region potential overflowed)"
+            let what = if !finite(&region.0.force) || !finite(&region.0.force_rate) {
+                "region force xi or its rate xi' = H_G T' (the region potential overflowed)"
             } else if !finite(&pairs.rho) || !finite(&pairs.rho_rate) {
                 "pair force rho (the collision potential overflowed)"
             } else if !finite(&terms.reference_acceleration) || !finite(&terms.reference_velocity) {
@@ -1405,7 +1407,8 @@ impl<const D: usize> ClosedLoop<D> {
                 (&gathered.0, &gathered.1)
             }
         };
-        let (region, violation) = law::region_terms(self.region.shapes(), self.potential, gains.k_g, position);
+        let (region, violation) =
+            law::region_terms(self.region.shapes(), self.potential, gains.k_g, position, position_rate);
         // The block's rows from one slice of the offsets: one bounds check, not one per lane. A loop,
         // not `array::from_fn`, which compiled to an out-of-line call per block.
         let offsets = &ws.neighbours.rows().0[s0..s0 + W + 1];
@@ -1450,7 +1453,7 @@ impl<const D: usize> ClosedLoop<D> {
             gains,
             plant,
             region_force: region.force,
-            region_hessian: region.hessian,
+            region_force_rate: region.force_rate,
             rho: pairs.rho,
             rho_rate: pairs.rho_rate,
             position_rate: *position_rate,

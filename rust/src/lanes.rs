@@ -354,12 +354,6 @@ pub fn zeros<R: Real, const ROWS: usize, const COLS: usize>() -> SMatrix<R, ROWS
     SMatrix::from_array_storage(nalgebra::ArrayStorage([[R::zero(); ROWS]; COLS]))
 }
 
-/// u v^T.
-#[inline(always)]
-pub fn outer<R: Real, const D: usize>(u: &SVector<R, D>, v: &SVector<R, D>) -> SMatrix<R, D, D> {
-    from_fn(|r, c| u[r] * v[c])
-}
-
 /// The vector whose lane l is `column(l)`.
 #[inline(always)]
 pub fn gather<const W: usize, const D: usize>(column: impl Fn(usize) -> SVector<f64, D>) -> SVector<Lanes<W>, D> {

@@ -9,7 +9,7 @@ use crate::plant::{self, PlantParams};
 use crate::potentials::{CollisionPotential, RegionPotential, RegionTerms};
 use crate::shapes::Shape;
 use crate::state::AgentState;
-use nalgebra::{SMatrix, SVector, Vector2};
+use nalgebra::{SVector, Vector2};
 
 /// One agent's controller gains, including the optional robustness modifications (0 = the seed's law).
 /// `R` = [`Lanes`]: W agents' gains, one per lane.
@@ -181,8 +181,8 @@ pub fn pair_force<R: Real, const D: usize>(
     (offset * g, jacobian_rate)
 }
 
-/// The region potential of the intersection at T (summed over every constraint of every shape), with
-/// max_l f_l(T), how far outside the agent is (<= 0 inside).
+/// The region potential of the intersection at T moving at T' (summed over every constraint of every
+/// shape), with max_l f_l(T), how far outside the agent is (<= 0 inside).
 /// Lane by lane for `R` = `Lanes<W>`.
 #[inline(always)]
 pub fn region_terms<R: Real, const D: usize>(
@@ -190,13 +190,14 @@ pub fn region_terms<R: Real, const D: usize>(
     potential: RegionPotential,
     k_g: R,
     position: &SVector<R, D>,
+    position_rate: &SVector<R, D>,
 ) -> (RegionTerms<D, R>, R) {
     let mut region = RegionTerms::zero();
     let mut violation = R::splat(f64::NEG_INFINITY);
     for shape in shapes {
         shape.for_each_constraint(position, |c| {
             violation = violation.max(c.f);
-            potential.accumulate(k_g, &c, &mut region);
+            potential.accumulate(k_g, &c, position_rate, &mut region);
         });
     }
     (region, violation)
@@ -261,7 +262,7 @@ pub struct AgentInputs<'a, const D: usize> {
     pub gains: &'a Gains,
     /// the agent's true plant (used only for the plant's acceleration, never by the controller)
     pub plant: &'a PlantParams,
-    /// P_G, xi and H_G at T_i, and max_l f_l(T_i)
+    /// P_G, xi and xi' = H_G T' at T_i, and max_l f_l(T_i)
     pub region: &'a (RegionTerms<D>, f64),
     /// rho_i, rho_i' and the pair energy
     pub pairs: &'a PairSums<D>,
@@ -280,8 +281,8 @@ pub struct LawInputs<'a, R, const D: usize> {
     pub plant: &'a PlantParams<R>,
     /// xi = dP_G/dT at T_i
     pub region_force: SVector<R, D>,
-    /// H_G = d xi/dT at T_i
-    pub region_hessian: SMatrix<R, D, D>,
+    /// xi' = H_G T' at T_i, with H_G = d xi/dT
+    pub region_force_rate: SVector<R, D>,
     /// rho_i
     pub rho: SVector<R, D>,
     /// rho_i'
@@ -315,7 +316,7 @@ pub struct LawOutputs<R, const D: usize> {
 /// in SIMD lanes (`R = Lanes<W>`, bitwise the same per agent):
 ///
 /// ```text
-/// zeta = alpha xi + rho,                 zeta' = alpha H_G T' + rho'
+/// zeta = alpha xi + rho,                 zeta' = alpha xi' + rho',  xi' = H_G T'
 /// w = A' dx + zeta,                      w' = A'' dx + A' dx' + zeta'
 /// xr' = x_o' - A^-1 w,                   xr'' = A^-1 (A' A^-1 w - w')
 /// s = x' - xr',                          v = -beta_hat^2 s / (beta_hat |s| + delta)
@@ -334,7 +335,7 @@ pub fn closed_loop<R: Real, const D: usize>(
     use crate::lanes::{dot, mat_t_vec, mat_vec};
     let gains = inputs.gains;
     let zeta = inputs.region_force * gains.alpha + inputs.rho;
-    let zeta_rate = mat_vec(&inputs.region_hessian, &inputs.position_rate) * gains.alpha + inputs.rho_rate;
+    let zeta_rate = inputs.region_force_rate * gains.alpha + inputs.rho_rate;
 
     let dx = agent.x - frame.center;
     let dx_rate = agent.v - frame.center_rate;
@@ -385,7 +386,7 @@ pub fn agent_terms<const D: usize>(
         gains: inputs.gains,
         plant: inputs.plant,
         region_force: region.force,
-        region_hessian: region.hessian,
+        region_force_rate: region.force_rate,
         rho: inputs.pairs.rho,
         rho_rate: inputs.pairs.rho_rate,
         position_rate: inputs.position_rate,

@@ -248,8 +248,13 @@ fn robot_command<const D: usize>(
     pairs: &mut CanonicalPairs<D>,
 ) -> std::result::Result<(SVector<f64, D>, EstimateRates), Refusal> {
     let sums = pairs.sum(closed_loop.collision()).map_err(|(source, q)| Refusal::Collision { source, q })?;
-    let region =
-        law::region_terms(closed_loop.region().shapes(), closed_loop.potential(), robot.gains.k_g, &robot.position);
+    let region = law::region_terms(
+        closed_loop.region().shapes(),
+        closed_loop.potential(),
+        robot.gains.k_g,
+        &robot.position,
+        &robot.position_rate,
+    );
     let inputs = AgentInputs {
         gains: robot.gains,
         plant: robot.plant,

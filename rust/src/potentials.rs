@@ -4,9 +4,9 @@
 //! Theory: docs/theory.md, sections 4-5.
 
 use crate::error::{check_positive, Error, Result};
-use crate::lanes::{outer, zeros, Real};
+use crate::lanes::{dot, zeros, Real};
 use crate::shapes::ConstraintValue;
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 
 /// The region potential's form, per constraint f_l.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -17,23 +17,27 @@ pub enum RegionPotential {
     Quadratic,
 }
 
-/// The region potential of one agent summed over its constraints: P_G, xi = dP_G/dT and H_G (`R` =
-/// [`Lanes`](crate::lanes::Lanes): W agents').
+/// The region potential of one agent summed over its constraints: P_G, xi = dP_G/dT and its rate
+/// xi' = H_G T' along the agent's motion in T-space (`R` = [`Lanes`](crate::lanes::Lanes): W agents').
+///
+/// The law uses the Hessian H_G = d xi/dT only in zeta' = alpha H_G T' + rho', so the Hessian is
+/// applied to T' constraint by constraint and never formed: D^2 products and sums fewer per
+/// constraint, and D values carried instead of D^2.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RegionTerms<const D: usize, R = f64> {
     /// P_G^i
     pub energy: R,
     /// xi_i = (dP_G/dT)^T
     pub force: SVector<R, D>,
-    /// H_G,i = d xi_i / dT
-    pub hessian: SMatrix<R, D, D>,
+    /// xi_i' = H_G,i T_i', with H_G,i = d xi_i / dT
+    pub force_rate: SVector<R, D>,
 }
 
 impl<const D: usize, R: Real> RegionTerms<D, R> {
     /// No constraint violated: all zero.
     #[inline(always)]
     pub fn zero() -> Self {
-        Self { energy: R::zero(), force: zeros(), hessian: zeros() }
+        Self { energy: R::zero(), force: zeros(), force_rate: zeros() }
     }
 }
 
@@ -62,37 +66,46 @@ impl RegionPotential {
         }
     }
 
-    /// Adds one constraint's contribution; nothing where f <= 0 (lane by lane for `R` = `Lanes<W>`).
+    /// Adds one constraint's contribution at T with rate T' (`position_rate`); nothing where f <= 0
+    /// (lane by lane for `R` = `Lanes<W>`). The Hessian enters only applied to T' (H T'):
     ///
-    /// logcosh:   k_g ln cosh f,  k_g tanh(f) grad f,  k_g [sech^2(f) grad f grad f^T + tanh(f) Hess f]
-    /// quadratic: k_g f^2,        2 k_g f grad f,      2 k_g [grad f grad f^T + f Hess f]
+    /// logcosh:   k_g ln cosh f,  k_g tanh(f) grad f,  k_g [sech^2(f) (grad f . T') grad f + tanh(f) Hess f T']
+    /// quadratic: k_g f^2,        2 k_g f grad f,      2 k_g [(grad f . T') grad f + f Hess f T']
     #[inline(always)]
-    pub fn accumulate<R: Real, const D: usize>(self, k_g: R, c: &ConstraintValue<D, R>, terms: &mut RegionTerms<D, R>) {
+    pub fn accumulate<R: Real, const D: usize>(
+        self,
+        k_g: R,
+        c: &ConstraintValue<D, R>,
+        position_rate: &SVector<R, D>,
+        terms: &mut RegionTerms<D, R>,
+    ) {
         // Inside (f <= 0) contributes nothing; a NaN f goes on, so that it surfaces as a NaN force.
         if !c.f.any_not_at_most_zero() {
             return;
         }
-        let outer = outer(&c.gradient, &c.gradient);
-        let (energy, force, hessian) = match self {
+        // (grad f grad f^T) T' = (grad f . T') grad f
+        let along = c.gradient * dot(&c.gradient, position_rate);
+        let curved = c.hessian_times(position_rate);
+        let (energy, force, force_rate) = match self {
             Self::LogCosh => {
                 let tanh = c.f.map_lanes(f64::tanh);
                 let sech2 = R::one() - tanh * tanh;
                 (
                     terms.energy + k_g * c.f.map_lanes(ln_cosh),
                     terms.force + c.gradient * (k_g * tanh),
-                    terms.hessian + (outer * (k_g * sech2) + c.hessian * (k_g * tanh)),
+                    terms.force_rate + (along * (k_g * sech2) + curved * (k_g * tanh)),
                 )
             }
             Self::Quadratic => (
                 terms.energy + k_g * c.f * c.f,
                 terms.force + c.gradient * (R::splat(2.0) * k_g * c.f),
-                terms.hessian + (outer + c.hessian * c.f) * (R::splat(2.0) * k_g),
+                terms.force_rate + (along + curved * c.f) * (R::splat(2.0) * k_g),
             ),
         };
         let f = c.f;
         terms.energy = f.select_not_positive_or(energy, terms.energy);
         terms.force = force.zip_map(&terms.force, |new, old| f.select_not_positive_or(new, old));
-        terms.hessian = hessian.zip_map(&terms.hessian, |new, old| f.select_not_positive_or(new, old));
+        terms.force_rate = force_rate.zip_map(&terms.force_rate, |new, old| f.select_not_positive_or(new, old));
     }
 }
 
@@ -182,27 +195,41 @@ mod tests {
     use crate::shapes::Shape;
     use nalgebra::Vector2;
 
-    fn region_terms(p: RegionPotential, shape: &Shape<2>, t: &Vector2<f64>) -> RegionTerms<2> {
+    fn region_terms(p: RegionPotential, shape: &Shape<2>, t: &Vector2<f64>, rate: &Vector2<f64>) -> RegionTerms<2> {
         let mut terms = RegionTerms::zero();
-        shape.for_each_constraint(t, |c| p.accumulate(0.3, &c, &mut terms));
+        shape.for_each_constraint(t, |c| p.accumulate(0.3, &c, rate, &mut terms));
         terms
     }
 
+    /// xi = dP_G/dT by central differences along each axis, and xi' = H_G T' as the derivative of xi
+    /// along T' (d/dh xi(T + h T') at h = 0), for both potentials, on a ring (two constraints) and an
+    /// ellipsoid (a Hessian whose diagonal is not uniform).
     #[test]
-    fn xi_is_the_gradient_and_h_its_jacobian() {
+    fn xi_is_the_gradient_and_its_rate_the_derivative_along_t_rate() {
         let h = 1e-6;
-        let shape = Shape::ring(1.0, 2.0, Vector2::new(0.1, 0.2)).unwrap();
-        for p in [RegionPotential::LogCosh, RegionPotential::Quadratic] {
-            for t in [Vector2::new(2.3, 0.4), Vector2::new(0.3, 0.5), Vector2::new(-1.9, -1.7)] {
-                let at = region_terms(p, &shape, &t);
-                assert!(at.energy > 0.0);
-                for k in 0..2 {
-                    let e = Vector2::ith(k, h);
-                    let (plus, minus) = (region_terms(p, &shape, &(t + e)), region_terms(p, &shape, &(t - e)));
-                    let grad = (plus.energy - minus.energy) / (2.0 * h);
-                    assert!((grad - at.force[k]).abs() < 1e-6 * (1.0 + grad.abs()), "{p:?} xi");
-                    let jac = (plus.force - minus.force) / (2.0 * h);
-                    assert!((jac - at.hessian.column(k)).norm() < 1e-6 * (1.0 + jac.norm()), "{p:?} H");
+        let shapes = [
+            Shape::ring(1.0, 2.0, Vector2::new(0.1, 0.2)).unwrap(),
+            Shape::ellipsoid(Vector2::new(0.15, 0.2), Vector2::new(0.1, 0.2)).unwrap(),
+        ];
+        let rates = [Vector2::new(0.7, -1.3), Vector2::new(1.0, 0.0), Vector2::new(0.0, 2.0)];
+        for shape in &shapes {
+            for p in [RegionPotential::LogCosh, RegionPotential::Quadratic] {
+                for t in [Vector2::new(2.3, 0.4), Vector2::new(0.3, 0.5), Vector2::new(-1.9, -1.7)] {
+                    for rate in &rates {
+                        let at = region_terms(p, shape, &t, rate);
+                        assert!(at.energy > 0.0);
+                        for k in 0..2 {
+                            let e = Vector2::ith(k, h);
+                            let (plus, minus) =
+                                (region_terms(p, shape, &(t + e), rate), region_terms(p, shape, &(t - e), rate));
+                            let grad = (plus.energy - minus.energy) / (2.0 * h);
+                            assert!((grad - at.force[k]).abs() < 1e-6 * (1.0 + grad.abs()), "{p:?} xi");
+                        }
+                        let along = |sign: f64| region_terms(p, shape, &(t + rate * (sign * h)), rate).force;
+                        let derivative = (along(1.0) - along(-1.0)) / (2.0 * h);
+                        let error = (derivative - at.force_rate).norm();
+                        assert!(error < 1e-6 * (1.0 + derivative.norm()), "{shape:?} {p:?} xi' = H_G T'");
+                    }
                 }
             }
         }
@@ -225,7 +252,7 @@ mod tests {
             g * d
         };
         let (g, dg) = u.force_factors(dt.norm_squared());
-        let jac = SMatrix::<f64, 2, 2>::identity() * g + 2.0 * dg * dt * dt.transpose();
+        let jac = nalgebra::Matrix2::<f64>::identity() * g + 2.0 * dg * dt * dt.transpose();
         for k in 0..2 {
             let e = Vector2::ith(k, h);
             let grad = (energy(dt + e) - energy(dt - e)) / (2.0 * h);

@@ -1,22 +1,32 @@
 //! Base shapes of the region, in T-space. Each shape is one or more constraints f_l(T) <= 0; the
-//! region is the intersection of all of them. A constraint gives f, grad f and Hess f at T.
+//! region is the intersection of all of them. A constraint gives f, grad f and Hess f at T. Every
+//! shape's Hessian is diagonal in T-space (the quadrics are axis-aligned, a halfspace's is 0), so a
+//! constraint gives its diagonal: Hess f v is then D products, not a matrix-vector product.
 //!
 //! Theory: docs/theory.md, section 3 (shapes).
 
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::lanes::{dot, zeros, Real};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 
-/// One constraint evaluated at a point: f, its gradient and its Hessian with respect to T (`R` =
-/// [`Lanes`](crate::lanes::Lanes): at W points, one per lane).
+/// One constraint evaluated at a point: f, its gradient and its (diagonal) Hessian with respect to T
+/// (`R` = [`Lanes`](crate::lanes::Lanes): at W points, one per lane).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ConstraintValue<const D: usize, R = f64> {
     /// f_l(T)
     pub f: R,
     /// grad f_l(T)
     pub gradient: SVector<R, D>,
-    /// Hess f_l(T)
-    pub hessian: SMatrix<R, D, D>,
+    /// the diagonal of Hess f_l(T) = diag(h), the whole Hessian (see the module doc)
+    pub hessian_diagonal: SVector<R, D>,
+}
+
+impl<const D: usize, R: Real> ConstraintValue<D, R> {
+    /// Hess f_l(T) v = h ∘ v.
+    #[inline(always)]
+    pub fn hessian_times(&self, v: &SVector<R, D>) -> SVector<R, D> {
+        self.hessian_diagonal.component_mul(v)
+    }
 }
 
 /// A base shape, validated by its constructors ([`Shape::ball`], ...): its parameters are private.
@@ -141,14 +151,14 @@ impl<const D: usize> Shape<D> {
     pub fn for_each_constraint<R: Real>(&self, t: &SVector<R, D>, mut visit: impl FnMut(ConstraintValue<D, R>)) {
         let two = R::splat(2.0);
         let splat = |v: &SVector<f64, D>| v.map(R::splat);
-        let identity = SMatrix::<R, D, D>::identity();
+        let twos = SVector::<R, D>::repeat(two);
         match &self.0 {
             Kind::Ball { radius, center } => {
                 let d = t - splat(center);
                 visit(ConstraintValue {
                     f: dot(&d, &d) - R::splat(radius * radius),
                     gradient: d * two,
-                    hessian: identity * two,
+                    hessian_diagonal: twos,
                 });
             }
             Kind::Ellipsoid { semi_axes, center } => {
@@ -157,18 +167,22 @@ impl<const D: usize> Shape<D> {
                 visit(ConstraintValue {
                     f: dot(&d.component_mul(&d), &inv_sq) - R::one(),
                     gradient: d.component_mul(&inv_sq) * two,
-                    hessian: SMatrix::from_diagonal(&(inv_sq * two)),
+                    hessian_diagonal: inv_sq * two,
                 });
             }
             Kind::Ring { inner, outer, center } => {
                 let d = t - splat(center);
                 let q = dot(&d, &d);
-                visit(ConstraintValue { f: q - R::splat(outer * outer), gradient: d * two, hessian: identity * two });
-                visit(ConstraintValue { f: R::splat(inner * inner) - q, gradient: d * -two, hessian: identity * -two });
+                visit(ConstraintValue { f: q - R::splat(outer * outer), gradient: d * two, hessian_diagonal: twos });
+                visit(ConstraintValue { f: R::splat(inner * inner) - q, gradient: d * -two, hessian_diagonal: -twos });
             }
             Kind::Halfspace { normal, offset } => {
                 let normal = splat(normal);
-                visit(ConstraintValue { f: dot(&normal, t) - R::splat(*offset), gradient: normal, hessian: zeros() });
+                visit(ConstraintValue {
+                    f: dot(&normal, t) - R::splat(*offset),
+                    gradient: normal,
+                    hessian_diagonal: zeros(),
+                });
             }
         }
     }
@@ -211,7 +225,8 @@ mod tests {
                     let df = (plus[l].f - minus[l].f) / (2.0 * h);
                     assert!((df - at[l].gradient[k]).abs() < 1e-7, "{shape:?} grad");
                     let dg = (plus[l].gradient - minus[l].gradient) / (2.0 * h);
-                    assert!((dg - at[l].hessian.column(k)).norm() < 1e-7, "{shape:?} hess");
+                    let column = at[l].hessian_times(&Vector2::ith(k, 1.0));
+                    assert!((dg - column).norm() < 1e-7, "{shape:?} hess");
                 }
             }
         }

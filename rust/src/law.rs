@@ -332,7 +332,7 @@ pub fn closed_loop<R: Real, const D: usize>(
     agent: &AgentState<D, R>,
     inputs: &LawInputs<'_, R, D>,
 ) -> LawOutputs<R, D> {
-    use crate::lanes::{dot, mat_t_vec, mat_vec};
+    use crate::lanes::{dot, plane_block_mat_t_vec as mat_t_vec, plane_block_mat_vec as mat_vec};
     let gains = inputs.gains;
     let zeta = inputs.region_force * gains.alpha + inputs.rho;
     let zeta_rate = inputs.region_force_rate * gains.alpha + inputs.rho_rate;

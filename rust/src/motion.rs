@@ -126,6 +126,10 @@ pub struct Motion<const D: usize> {
 
 /// A(t) and everything the controller needs of it at one time (`R` = [`Lanes`](crate::lanes::Lanes):
 /// the same frame in every lane).
+///
+/// The rotation is about z, so R and S are block-diagonal (a 2 x 2 block on axes 0, 1, a diagonal on
+/// the rest) and so is every matrix here: the law multiplies by them with
+/// [`plane_block_mat_vec`](crate::lanes::plane_block_mat_vec).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Frame<const D: usize, R = f64> {
     /// x_o(t)
@@ -146,7 +150,7 @@ impl<const D: usize, R: crate::lanes::Real> Frame<D, R> {
     /// T = A (x - x_o) and T' = A' (x - x_o) + A (x' - x_o') of a point at x moving at x'.
     #[inline(always)]
     pub fn transform(&self, x: &SVector<R, D>, v: &SVector<R, D>) -> (SVector<R, D>, SVector<R, D>) {
-        use crate::lanes::mat_vec;
+        use crate::lanes::plane_block_mat_vec as mat_vec;
         let dx = x - self.center;
         (mat_vec(&self.a, &dx), mat_vec(&self.a_rate, &dx) + mat_vec(&self.a, &(v - self.center_rate)))
     }
@@ -341,5 +345,33 @@ mod tests {
         let z = SVector::<f64, 3>::new(0.0, 0.0, 1.0);
         assert!((f.a * z - z).norm() < 1e-15);
         assert!((f.a_rate * z).norm() < 1e-15);
+    }
+
+    /// Every frame matrix of a 3-D motion that moves, stretches unevenly and turns is exactly zero
+    /// outside the plane block (what `plane_block_mat_vec` leaves out), and the block products are
+    /// the full ones.
+    #[test]
+    fn frame_matrices_are_plane_blocks() {
+        let m = Motion::<3>::new(
+            Keyframes::new("c", vec![0.0, 2.0], vec![1.0, -2.0, 0.5, 3.0, 1.0, -1.5], 3).unwrap(),
+            Keyframes::new("s", vec![0.0, 2.0], vec![1.0, 2.0, 0.5, 3.0, 0.7, 1.2], 3).unwrap(),
+            Keyframes::new("a", vec![0.0, 2.0], vec![0.3, -1.1], 1).unwrap(),
+        )
+        .unwrap();
+        let v = SVector::<f64, 3>::new(0.7, -1.9, 2.3);
+        for &t in &[0.0, 0.4, 1.3, 2.5] {
+            let f = m.frame(t);
+            for (name, a) in
+                [("A", f.a), ("A'", f.a_rate), ("A''", f.a_accel), ("A^-1", f.a_inv), ("A A^-1", f.a * f.a_inv)]
+            {
+                for (r, c) in [(0, 2), (1, 2), (2, 0), (2, 1)] {
+                    assert_eq!(a[(r, c)], 0.0, "{name}[{r}, {c}] at t = {t}");
+                }
+                let (block, full) = (crate::lanes::plane_block_mat_vec(&a, &v), a * v);
+                assert!((block - full).norm() <= 1e-15 * full.norm(), "{name} v at t = {t}");
+                let (block, full) = (crate::lanes::plane_block_mat_t_vec(&a, &v), a.transpose() * v);
+                assert!((block - full).norm() <= 1e-15 * full.norm(), "{name}^T v at t = {t}");
+            }
+        }
     }
 }

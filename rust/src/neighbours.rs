@@ -297,7 +297,7 @@ impl<const D: usize, R: Real> Drift<D, R> {
     #[inline(always)]
     pub fn grow(&mut self, t: &SVector<R, D>, t_ref: &SVector<R, D>, frame_change: &SMatrix<R, D, D>) {
         self.riding.grow(&(t - t_ref));
-        self.staying.grow(&(t - crate::lanes::mat_vec(frame_change, t_ref)));
+        self.staying.grow(&(t - crate::lanes::plane_block_mat_vec(frame_change, t_ref)));
     }
 
     /// Both sets of agents.

@@ -288,17 +288,49 @@ impl<const W: usize> Lanes<W> {
 /// 0, 1 and a diagonal on the rest, as every frame matrix is (A, A', A'', A^-1, and A A_ref^-1; see
 /// [`Frame`](crate::motion::Frame)). (M v)_r = M_r0 v_0 + M_r1 v_1 for r < 2 and M_rr v_r beyond: in
 /// 3-D 5 products and 2 sums, not 9 and 6. The entries left out are exact zeros, so this is the full
-/// product (up to the sign of a zero result). Written out because nalgebra's generic product calls
-/// an out-of-line kernel for a non-primitive scalar.
+/// product (up to the sign of a zero result). In 2-D it is the full product, written as before: the
+/// block form there, the same operations, made the compiler lay out the 2-D pass of the Python
+/// extension differently and slower (about 1.15x its time).
 #[inline(always)]
 pub fn plane_block_mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+    if D == 2 {
+        return full_mat_vec(m, v);
+    }
     from_fn(|r, _| if r < 2 { m[(r, 0)] * v[0] + m[(r, 1)] * v[1] } else { m[(r, r)] * v[r] })
 }
 
 /// M^T v for M as in [`plane_block_mat_vec`], in its order.
 #[inline(always)]
 pub fn plane_block_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+    if D == 2 {
+        return full_mat_t_vec(m, v);
+    }
     from_fn(|r, _| if r < 2 { m[(0, r)] * v[0] + m[(1, r)] * v[1] } else { m[(r, r)] * v[r] })
+}
+
+/// M^T v, in the order of [`full_mat_vec`].
+#[inline(always)]
+fn full_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+    from_fn(|r, _| {
+        let mut sum = m[(0, r)] * v[0];
+        for c in 1..D {
+            sum += m[(c, r)] * v[c];
+        }
+        sum
+    })
+}
+
+/// M v, summed over columns in order: (M v)_r = ((M_r0 v_0 + M_r1 v_1) + ...). Written out because
+/// nalgebra's generic product calls an out-of-line kernel for a non-primitive scalar.
+#[inline(always)]
+fn full_mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+    from_fn(|r, _| {
+        let mut sum = m[(r, 0)] * v[0];
+        for c in 1..D {
+            sum += m[(r, c)] * v[c];
+        }
+        sum
+    })
 }
 
 /// u . v = ((u_0 v_0 + u_1 v_1) + ...).

@@ -332,18 +332,19 @@ pub fn closed_loop<R: Real, const D: usize>(
     agent: &AgentState<D, R>,
     inputs: &LawInputs<'_, R, D>,
 ) -> LawOutputs<R, D> {
-    use crate::lanes::{dot, plane_block_mat_t_vec as mat_t_vec, plane_block_mat_vec as mat_vec};
+    use crate::lanes::{dot, plane_block_mat_t_vec, plane_block_mat_vec};
     let gains = inputs.gains;
     let zeta = inputs.region_force * gains.alpha + inputs.rho;
     let zeta_rate = inputs.region_force_rate * gains.alpha + inputs.rho_rate;
 
     let dx = agent.x - frame.center;
     let dx_rate = agent.v - frame.center_rate;
-    let w = mat_vec(&frame.a_rate, &dx) + zeta;
-    let w_rate = mat_vec(&frame.a_accel, &dx) + mat_vec(&frame.a_rate, &dx_rate) + zeta_rate;
-    let a_inv_w = mat_vec(&frame.a_inv, &w);
+    let w = plane_block_mat_vec(&frame.a_rate, &dx) + zeta;
+    let w_rate = plane_block_mat_vec(&frame.a_accel, &dx) + plane_block_mat_vec(&frame.a_rate, &dx_rate) + zeta_rate;
+    let a_inv_w = plane_block_mat_vec(&frame.a_inv, &w);
     let reference_velocity = frame.center_rate - a_inv_w;
-    let reference_acceleration = mat_vec(&frame.a_inv, &(mat_vec(&frame.a_rate, &a_inv_w) - w_rate));
+    let reference_acceleration =
+        plane_block_mat_vec(&frame.a_inv, &(plane_block_mat_vec(&frame.a_rate, &a_inv_w) - w_rate));
     let sliding_variable = agent.v - reference_velocity;
 
     // A zero denominator means beta_hat |s| = 0 and delta = 0: the robust term is then 0.
@@ -351,7 +352,7 @@ pub fn closed_loop<R: Real, const D: usize>(
     let denominator = agent.beta_hat * s_norm + agent.delta;
     let robust_factor = -agent.beta_hat * agent.beta_hat / denominator;
     let robust = sliding_variable.map(|s| denominator.select_nonzero(s * robust_factor, R::zero()));
-    let tau = -sliding_variable * gains.k_s - mat_t_vec(&frame.a, &zeta)
+    let tau = -sliding_variable * gains.k_s - plane_block_mat_t_vec(&frame.a, &zeta)
         + plant::regressor_product(&reference_acceleration, &reference_velocity, &agent.theta_hat)
         + robust;
 

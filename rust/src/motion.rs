@@ -150,9 +150,12 @@ impl<const D: usize, R: crate::lanes::Real> Frame<D, R> {
     /// T = A (x - x_o) and T' = A' (x - x_o) + A (x' - x_o') of a point at x moving at x'.
     #[inline(always)]
     pub fn transform(&self, x: &SVector<R, D>, v: &SVector<R, D>) -> (SVector<R, D>, SVector<R, D>) {
-        use crate::lanes::plane_block_mat_vec as mat_vec;
+        use crate::lanes::plane_block_mat_vec;
         let dx = x - self.center;
-        (mat_vec(&self.a, &dx), mat_vec(&self.a_rate, &dx) + mat_vec(&self.a, &(v - self.center_rate)))
+        (
+            plane_block_mat_vec(&self.a, &dx),
+            plane_block_mat_vec(&self.a_rate, &dx) + plane_block_mat_vec(&self.a, &(v - self.center_rate)),
+        )
     }
 }
 

@@ -151,7 +151,8 @@ impl<const D: usize> Shape<D> {
     pub fn for_each_constraint<R: Real>(&self, t: &SVector<R, D>, mut visit: impl FnMut(ConstraintValue<D, R>)) {
         let two = R::splat(2.0);
         let splat = |v: &SVector<f64, D>| v.map(R::splat);
-        let twos = SVector::<R, D>::repeat(two);
+        // Built as an array (`lanes::from_fn`), not by nalgebra's `repeat`: see `lanes::zeros`.
+        let twos: SVector<R, D> = crate::lanes::from_fn(|_, _| two);
         match &self.0 {
             Kind::Ball { radius, center } => {
                 let d = t - splat(center);

@@ -485,3 +485,39 @@ fn every_cpu_path_evaluates_and_integrates_adaptively_bitwise_the_same() {
     on_every_cpu_path(|| case::<2>(9));
     on_every_cpu_path(|| case::<3>(5));
 }
+
+#[test]
+fn the_record_of_step_0_is_the_evaluation_of_the_state_it_records() {
+    // The first record of step 0 reuses the terms of `Simulation::new`'s check at t = 0: they must
+    // be those of an evaluation of the initial state, and a reset or restored state must be
+    // evaluated afresh.
+    let (closed_loop, state) = swarm::<2>(RegionPotential::LogCosh, 4, 0.83);
+    let plan = Plan::new(0.05, 0.01, 1, Fields::ALL).unwrap();
+    let first_record = |sim: &Simulation<2>, t: f64, state: &[AgentState<2>]| {
+        let mut fresh = Simulation::new(sim.closed_loop().clone(), state.to_vec()).unwrap();
+        let terms = fresh.evaluate(t, state).unwrap();
+        let recording = sim.recording();
+        let n = state.len();
+        let tau: Vec<_> = terms.iter().map(|term| term.tau).collect();
+        assert_eq!(recording.tau[..n], tau[..], "tau at step 0");
+        let lyapunov = fresh.lyapunov(t, state).unwrap();
+        assert!((recording.lyapunov[0] - lyapunov).abs() <= 1e-12 * lyapunov.abs(), "V at step 0");
+        assert!(terms.iter().any(|term| term.pair_energy > 0.0), "pairs in range");
+    };
+    let mut sim = Simulation::new(closed_loop, state.clone()).unwrap();
+    // An evaluation elsewhere in between uses the workspace, not the check's terms.
+    let moved: Vec<_> = state.iter().map(|a| AgentState { x: a.x * 1.01, ..*a }).collect();
+    sim.evaluate(0.3, &moved).unwrap();
+    sim.run(plan).unwrap();
+    first_record(&sim, 0.0, &state);
+    let once = sim.recording().clone();
+    sim.reset();
+    sim.run(plan).unwrap();
+    assert_eq!(*sim.recording(), once, "a reset run records what the first did");
+    // Restored before anything was recorded: the check's terms are of another state.
+    let mut restored = Simulation::new(sim.closed_loop().clone(), state.clone()).unwrap();
+    restored.restore(0.01, 0, moved.clone()).unwrap();
+    restored.run(plan).unwrap();
+    first_record(&restored, 0.0, &moved);
+    assert_ne!(restored.recording().tau, once.tau);
+}

@@ -203,6 +203,9 @@ pub struct Simulation<const D: usize> {
     deferred: Option<(f64, Extremes)>,
     ws: Workspace<D>,
     snapshots: Vec<Snapshot<D>>,
+    /// the extremes of the initial state at t = 0 while `snapshots` still holds its terms (from the
+    /// check of `new`), so that the first record of step 0 needs no evaluation of its own
+    initial_snapshots: Option<Extremes>,
     extremes: RunExtremes,
     evaluations: usize,
     /// the last step recorded (the recording itself may have been handed over)
@@ -256,27 +259,30 @@ impl<const D: usize> Simulation<D> {
             deferred: None,
             ws,
             snapshots: vec![],
+            initial_snapshots: None,
             extremes: RunExtremes::none(),
             evaluations: 0,
             last_recorded: None,
         };
         sim.state.copy_from_slice(&sim.initial);
-        // Zero-sized outputs: the check keeps nothing, so it costs no memory per agent.
-        let mut nothing = vec![(); sim.initial.len()];
-        if let Err(e) = sim.closed_loop.evaluate_into(&mut sim.ws, 0.0, &sim.initial, &mut nothing, |_, _| ()) {
-            return Err(match e {
-                Error::Collision { first, second, distance, min_distance, .. } => Error::invalid(
-                    "positions",
-                    format!("agents farther apart than min_distance = {min_distance} in T-space at t = 0"),
-                    format!("agents {first} and {second} at T-distance {distance}"),
-                ),
-                Error::NonFinite { agent, what, .. } => Error::invalid(
-                    "initial state",
-                    "finite control terms at t = 0 (check the gains, masses and the region's size)",
-                    format!("a non-finite {what} at agent {agent}"),
-                ),
-                other => other,
-            });
+        // The check evaluates what the record of step 0 keeps, which that record then reuses.
+        match sim.evaluate_snapshots(0.0) {
+            Ok(extremes) => sim.initial_snapshots = Some(extremes),
+            Err(e) => {
+                return Err(match e {
+                    Error::Collision { first, second, distance, min_distance, .. } => Error::invalid(
+                        "positions",
+                        format!("agents farther apart than min_distance = {min_distance} in T-space at t = 0"),
+                        format!("agents {first} and {second} at T-distance {distance}"),
+                    ),
+                    Error::NonFinite { agent, what, .. } => Error::invalid(
+                        "initial state",
+                        "finite control terms at t = 0 (check the gains, masses and the region's size)",
+                        format!("a non-finite {what} at agent {agent}"),
+                    ),
+                    other => other,
+                })
+            }
         }
         Ok(sim)
     }
@@ -358,6 +364,7 @@ impl<const D: usize> Simulation<D> {
     /// Back to the initial state with an empty recording.
     pub fn reset(&mut self) {
         self.state.copy_from_slice(&self.initial);
+        self.initial_snapshots = None;
         self.ws.forget_carried();
         self.step = 0;
         self.plan = None;
@@ -598,21 +605,31 @@ impl<const D: usize> Simulation<D> {
         Ok(())
     }
 
-    /// Records the current state; folds the recorded evaluation into the run's extremes when `observe`.
-    fn record(&mut self, observe: bool) -> Result<()> {
-        let plan = self.plan.expect("a plan is set before recording");
-        let t = self.step as f64 * plan.dt;
+    /// Evaluates the current state at t into `snapshots`; returns the extremes over agents.
+    fn evaluate_snapshots(&mut self, t: f64) -> Result<Extremes> {
         crate::error::reserve_len("the recorded terms", &mut self.snapshots, self.state.len())?;
         self.snapshots.resize(self.state.len(), Snapshot::default());
         let (closed_loop, state) = (&self.closed_loop, &self.state);
-        let extremes = closed_loop.evaluate_into(&mut self.ws, t, state, &mut self.snapshots, |i, terms| Snapshot {
+        closed_loop.evaluate_into(&mut self.ws, t, state, &mut self.snapshots, |i, terms| Snapshot {
             tau: terms.tau,
             zeta: terms.zeta,
             lyapunov: closed_loop.lyapunov_part(i, &state[i], terms),
             nearest_squared: terms.nearest_squared,
             inside: terms.inside(),
             violation: terms.violation,
-        })?;
+        })
+    }
+
+    /// Records the current state; folds the recorded evaluation into the run's extremes when `observe`.
+    fn record(&mut self, observe: bool) -> Result<()> {
+        let plan = self.plan.expect("a plan is set before recording");
+        let t = self.step as f64 * plan.dt;
+        // Step 0 of the initial state was evaluated by the check of `new`, unless something has
+        // been recorded or reset since.
+        let extremes = match self.initial_snapshots.take() {
+            Some(extremes) if self.step == 0 => extremes,
+            _ => self.evaluate_snapshots(t)?,
+        };
         if observe {
             self.extremes.fold(t, &extremes);
         }
@@ -622,7 +639,7 @@ impl<const D: usize> Simulation<D> {
                 snapshot.tau = *tau;
             }
         }
-        self.recording.push(self.step, t, plan.fields, state, &self.snapshots);
+        self.recording.push(self.step, t, plan.fields, &self.state, &self.snapshots);
         self.last_recorded = Some(self.step);
         Ok(())
     }

@@ -1160,12 +1160,25 @@ impl<const D: usize> ClosedLoop<D> {
         let (_, drift) =
             self.fused_pass(ws, buffers, state, (t_next, &end), &end, StageUpdate::Last { w: dt / 6.0 }, false)?;
         let (stage, slots) = (&buffers.stage, &*ws);
-        state.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, agents)| {
-            for (k, agent) in agents.iter_mut().enumerate() {
-                let slot = slots.slot(c * AGENT_CHUNK + k);
-                *agent = stage[slot / BLOCK].lane(slot % BLOCK);
-            }
-        });
+        if slots.order.is_empty() {
+            // Agent i in slot i: a block's agents are one run of the state.
+            state.par_chunks_mut(AGENT_CHUNK).zip(stage.par_chunks(AGENT_CHUNK / BLOCK)).for_each(
+                |(agents, blocks)| {
+                    for (agents, block) in agents.chunks_mut(BLOCK).zip(blocks) {
+                        for (l, agent) in agents.iter_mut().enumerate() {
+                            *agent = block.lane(l);
+                        }
+                    }
+                },
+            );
+        } else {
+            state.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, agents)| {
+                for (k, agent) in agents.iter_mut().enumerate() {
+                    let slot = slots.slot(c * AGENT_CHUNK + k);
+                    *agent = stage[slot / BLOCK].lane(slot % BLOCK);
+                }
+            });
+        }
         // The T, T' computed in the last pass are those of the new state at t_next: the next step
         // starts from them instead of computing them again.
         ws.carried = Some((t_next, drift));

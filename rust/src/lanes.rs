@@ -122,9 +122,9 @@ impl<const W: usize> Lanes<W> {
         Self(std::array::from_fn(f))
     }
 
-    /// Lane l.
+    /// Lane l (read in place: taken by value, the W lanes were copied out first).
     #[inline(always)]
-    pub fn lane(self, l: usize) -> f64 {
+    pub fn lane(&self, l: usize) -> f64 {
         self.0[l]
     }
 }

@@ -1262,7 +1262,7 @@ impl<const D: usize> ClosedLoop<D> {
                 pass: &Pass<'_, D>,
                 chunk: &mut Chunk<'_, D>,
             ) -> ChunkOutcome<D> {
-                cl.pass_chunk::<true>(pass, chunk)
+                cl.pass_chunk::<true, true>(pass, chunk)
             }
             #[target_feature(enable = "avx512f")]
             fn avx512<const D: usize>(
@@ -1270,7 +1270,7 @@ impl<const D: usize> ClosedLoop<D> {
                 pass: &Pass<'_, D>,
                 chunk: &mut Chunk<'_, D>,
             ) -> ChunkOutcome<D> {
-                cl.pass_chunk::<true>(pass, chunk)
+                cl.pass_chunk::<true, true>(pass, chunk)
             }
             match path {
                 // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
@@ -1280,8 +1280,8 @@ impl<const D: usize> ClosedLoop<D> {
             }
         }
         match path {
-            CpuPath::Scalar => self.pass_chunk::<false>(pass, chunk),
-            _ => self.pass_chunk::<true>(pass, chunk),
+            CpuPath::Scalar => self.pass_chunk::<false, false>(pass, chunk),
+            _ => self.pass_chunk::<true, false>(pass, chunk),
         }
     }
 
@@ -1289,9 +1289,14 @@ impl<const D: usize> ClosedLoop<D> {
     /// rest one by one (all one by one without `LANES`). A block that fails in any way is redone one
     /// by one, which finds the same failure the scalar path reports (a law error before a state
     /// error); after a failure the chunk's remaining agents go one by one too, so that the failure
-    /// kept is the lowest-numbered agent's whatever the slots' order.
+    /// kept is the lowest-numbered agent's whatever the slots' order. `AVX`: compiled for a path with
+    /// AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]).
     #[inline(always)]
-    fn pass_chunk<const LANES: bool>(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>) -> ChunkOutcome<D> {
+    fn pass_chunk<const LANES: bool, const AVX: bool>(
+        &self,
+        pass: &Pass<'_, D>,
+        chunk: &mut Chunk<'_, D>,
+    ) -> ChunkOutcome<D> {
         let mut outcome = ChunkOutcome::new();
         let n = chunk.next_t.len();
         let mut k = 0;
@@ -1303,7 +1308,9 @@ impl<const D: usize> ClosedLoop<D> {
             let mut lane_drift_boxes = Drift::<D, Lanes<BLOCK>>::none();
             let lane_drift = std::hint::black_box(&mut lane_drift_boxes);
             while k + BLOCK <= n {
-                if outcome.failure.is_some() || !self.lane_block(pass, &lanes, chunk, k, &mut outcome, lane_drift) {
+                if outcome.failure.is_some()
+                    || !self.lane_block::<AVX>(pass, &lanes, chunk, k, &mut outcome, lane_drift)
+                {
                     for l in 0..BLOCK {
                         self.scalar_agent(pass, chunk, k + l, &mut outcome);
                     }
@@ -1385,7 +1392,7 @@ impl<const D: usize> ClosedLoop<D> {
     /// False when anything in the block fails: nothing is then written but the disturbance cache, and
     /// the caller redoes the block one agent at a time.
     #[inline(always)]
-    fn lane_block(
+    fn lane_block<const AVX: bool>(
         &self,
         pass: &Pass<'_, D>,
         lanes: &LaneConstants<D, BLOCK>,
@@ -1406,7 +1413,7 @@ impl<const D: usize> ClosedLoop<D> {
         // again), and the block's records are taken as one slice (one bounds check, not W).
         let own_t: &[SVector<f64, D>; W] = ws.transformed[s0..s0 + W].try_into().expect("a whole block");
         let own_t_rate: &[SVector<f64, D>; W] = ws.transformed_rate[s0..s0 + W].try_into().expect("a whole block");
-        let own = (lanes::gather::<W, D>(|l| own_t[l]), lanes::gather::<W, D>(|l| own_t_rate[l]));
+        let own = (lanes::gather_run::<AVX, W, D>(own_t), lanes::gather_run::<AVX, W, D>(own_t_rate));
         let own = std::hint::black_box(&own);
         let (position, position_rate) = (&own.0, &own.1);
         // Referenced, not copied: the splatted gains and plant are 13 lane values, which a copy per
@@ -1511,11 +1518,11 @@ impl<const D: usize> ClosedLoop<D> {
         if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
             // In lane form through memory too: gathered straight into the boxes' arithmetic, 3-D
             // records were shuffled across registers for each box.
-            let reference = &reference[s0..s0 + W];
+            let reference: &[SVector<f64, D>; W] = reference[s0..s0 + W].try_into().expect("a whole block");
             // Grown as a copy read through `black_box` and stored whole: growing the boxes in place
             // compiled to a comparison and a masked store per bound, not one min or max.
             let mut grown = *std::hint::black_box(&*lane_drift);
-            grown.grow(t, std::hint::black_box(&lanes::gather(|l| reference[l])), frame_change);
+            grown.grow(t, std::hint::black_box(&lanes::gather_run::<AVX, W, D>(reference)), frame_change);
             *lane_drift = grown;
         }
         if pass.observe {

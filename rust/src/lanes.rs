@@ -385,6 +385,23 @@ pub fn gather<const W: usize, const D: usize>(column: impl Fn(usize) -> SVector<
     from_fn(|r, _| Lanes::from_fn(|l| columns[l][r]))
 }
 
+/// The vector whose lane l is `records[l]`: a run of W records (a block's own T or T', which sit side
+/// by side) turned into lane form. With `AVX` (only where the engine runs an AVX2 or AVX-512 path) the
+/// 2-D and 3-D runs of eight are transposed in whole registers ([`x86::transposed_run`]); elsewhere, and
+/// without it, value by value (which the compiler had loaded one value at a time, parked on the stack
+/// and copied again: 20 instructions per agent-evaluation of the 3-D pass). The same values either way.
+#[inline(always)]
+pub fn gather_run<const AVX: bool, const W: usize, const D: usize>(
+    records: &[SVector<f64, D>; W],
+) -> SVector<Lanes<W>, D> {
+    #[cfg(target_arch = "x86_64")]
+    if AVX && W == 8 && (D == 2 || D == 3) {
+        // SAFETY: the engine sets AVX only on the paths `cpu_path` chose because the CPU has AVX2.
+        return unsafe { x86::transposed_run(records) };
+    }
+    from_fn(|r, _| Lanes::from_fn(|l| records[l][r]))
+}
+
 /// Lane l of a vector.
 #[inline(always)]
 pub fn lane_of<const W: usize, const D: usize>(v: &SVector<Lanes<W>, D>, l: usize) -> SVector<f64, D> {
@@ -425,7 +442,10 @@ impl CpuPath {
             #[cfg(target_arch = "x86_64")]
             Self::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
             #[cfg(target_arch = "x86_64")]
-            Self::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            // (Every AVX-512 CPU has AVX2; the lanes' transposes rely on it.)
+            Self::Avx512 => {
+                std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx2")
+            }
             #[cfg(not(target_arch = "x86_64"))]
             Self::Avx2 | Self::Avx512 => false,
         }
@@ -465,4 +485,90 @@ pub fn set_cpu_path(path: CpuPath) -> crate::Result<()> {
     let k = CpuPath::ALL.iter().position(|p| *p == path).expect("a listed path");
     CHOSEN.store(k as u8 + 1, Ordering::Relaxed);
     Ok(())
+}
+
+/// The AVX2 transposes of [`gather_run`].
+#[cfg(target_arch = "x86_64")]
+pub mod x86 {
+    use super::Lanes;
+    use nalgebra::SVector;
+    use std::arch::x86_64::*;
+
+    /// Eight records of D = 2 or 3 values, side by side, as D lanes of eight, four records at a time.
+    /// D = 3: three 256-bit loads [x0 y0 z0 x1], [y1 z1 x2 y2], [z2 x3 y3 z3]; their 128-bit halves
+    /// paired as [x0 y0 | x2 y2], [z0 x1 | z2 x3], [y1 z1 | y3 z3]; then each coordinate taken from
+    /// two of those, lane by lane. D = 2: [x0 y0 x1 y1] and [x2 y2 x3 y3] unpacked into
+    /// [x0 x2 x1 x3] and [y0 y2 y1 y3], whose middle lanes are then swapped.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2. W must be 8 and D 2 or 3 (anything else panics).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn transposed_run<const W: usize, const D: usize>(
+        records: &[SVector<f64, D>; W],
+    ) -> SVector<Lanes<W>, D> {
+        assert!(W == 8 && (D == 2 || D == 3));
+        // An SVector<f64, D> is D contiguous f64 (nalgebra's Matrix is repr(C) around an array), so
+        // the W records are W D contiguous f64.
+        const { assert!(std::mem::size_of::<SVector<f64, D>>() == 8 * D) };
+        let p = records.as_ptr() as *const f64;
+        let mut out: SVector<Lanes<W>, D> = super::zeros();
+        for half in 0..2 {
+            // SAFETY (every load and store): records 4 half .. 4 half + 4 are the 4 D f64 from
+            // p + 4 D half, and lanes 4 half .. 4 half + 4 of each out[r] are 4 f64 of its 8.
+            let at = p.add(4 * D * half);
+            let coordinates: [__m256d; 3] = if D == 3 {
+                let (a, b, c) = (_mm256_loadu_pd(at), _mm256_loadu_pd(at.add(4)), _mm256_loadu_pd(at.add(8)));
+                let xy = _mm256_permute2f128_pd(a, b, 0x30);
+                let zx = _mm256_permute2f128_pd(a, c, 0x21);
+                let yz = _mm256_permute2f128_pd(b, c, 0x30);
+                [
+                    _mm256_shuffle_pd(xy, zx, 0b1010),
+                    _mm256_shuffle_pd(xy, yz, 0b0101),
+                    _mm256_shuffle_pd(zx, yz, 0b1010),
+                ]
+            } else {
+                let (a, b) = (_mm256_loadu_pd(at), _mm256_loadu_pd(at.add(4)));
+                let (x, y) = (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b));
+                [_mm256_permute4x64_pd(x, 0b11_01_10_00), _mm256_permute4x64_pd(y, 0b11_01_10_00), x]
+            };
+            for (r, &v) in coordinates.iter().enumerate().take(D) {
+                _mm256_storeu_pd(out[r].0.as_mut_ptr().add(4 * half), v);
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_of_records_in_lane_form_is_the_same_with_and_without_avx2() {
+        fn case<const D: usize>() {
+            // Distinct values, a negative zero and a NaN among them: a transpose moves bits.
+            let records: [SVector<f64, D>; 8] = std::array::from_fn(|l| {
+                SVector::from_fn(|r, _| match (l, r) {
+                    (3, 1) => -0.0,
+                    (6, 0) => f64::from_bits(0x7ff8_0000_0000_1234),
+                    _ => (10 * l + r) as f64 + 0.25,
+                })
+            });
+            let bits =
+                |v: &SVector<Lanes<8>, D>| -> Vec<u64> { (0..D).flat_map(|r| v[r].0.map(f64::to_bits)).collect() };
+            let portable = gather_run::<false, 8, D>(&records);
+            for (l, record) in records.iter().enumerate() {
+                for r in 0..D {
+                    assert_eq!(portable[r].0[l].to_bits(), record[r].to_bits());
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                assert_eq!(bits(&gather_run::<true, 8, D>(&records)), bits(&portable), "D = {D}");
+            }
+        }
+        case::<2>();
+        case::<3>();
+    }
 }

@@ -841,7 +841,7 @@ impl<const D: usize> ClosedLoop<D> {
                 out: &mut [T],
                 keep: &F,
             ) -> ChunkOutcome<D> {
-                cl.evaluate_chunk::<true, T, F>(evaluation, first, out, keep)
+                cl.evaluate_chunk::<true, true, T, F>(evaluation, first, out, keep)
             }
             #[target_feature(enable = "avx512f")]
             fn avx512<const D: usize, T, F: Fn(usize, &AgentTerms<D>) -> T>(
@@ -851,7 +851,7 @@ impl<const D: usize> ClosedLoop<D> {
                 out: &mut [T],
                 keep: &F,
             ) -> ChunkOutcome<D> {
-                cl.evaluate_chunk::<true, T, F>(evaluation, first, out, keep)
+                cl.evaluate_chunk::<true, true, T, F>(evaluation, first, out, keep)
             }
             match path {
                 // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
@@ -861,16 +861,17 @@ impl<const D: usize> ClosedLoop<D> {
             }
         }
         match path {
-            CpuPath::Scalar => self.evaluate_chunk::<false, T, F>(evaluation, first, out, keep),
-            _ => self.evaluate_chunk::<true, T, F>(evaluation, first, out, keep),
+            CpuPath::Scalar => self.evaluate_chunk::<false, false, T, F>(evaluation, first, out, keep),
+            _ => self.evaluate_chunk::<true, false, T, F>(evaluation, first, out, keep),
         }
     }
 
     /// Agents `first ..` of an evaluation, into `out`: whole blocks of BLOCK agents in lanes
     /// (`LANES`), the rest one by one. A block that fails in any way is redone one by one, which
-    /// names the failure as the scalar path does; the chunk stops at its first failing agent.
+    /// names the failure as the scalar path does; the chunk stops at its first failing agent. `AVX` as
+    /// in [`ClosedLoop::pass_chunk`].
     #[inline(always)]
-    fn evaluate_chunk<const LANES: bool, T, F: Fn(usize, &AgentTerms<D>) -> T>(
+    fn evaluate_chunk<const LANES: bool, const AVX: bool, T, F: Fn(usize, &AgentTerms<D>) -> T>(
         &self,
         evaluation: &Evaluation<'_, D>,
         first: usize,
@@ -884,7 +885,7 @@ impl<const D: usize> ClosedLoop<D> {
             let frame_lanes: Frame<D, Lanes<BLOCK>> = frame.splat();
             let uniform = self.params.uniform.map(|(g, p)| (g.splat(), p.splat()));
             while k + BLOCK <= out.len() {
-                let Some(terms) = self.lane_terms(evaluation, &frame_lanes, &uniform, first + k) else {
+                let Some(terms) = self.lane_terms::<AVX>(evaluation, &frame_lanes, &uniform, first + k) else {
                     break;
                 };
                 for (l, terms) in terms.iter().enumerate() {
@@ -915,7 +916,7 @@ impl<const D: usize> ClosedLoop<D> {
     /// the same inputs, each pair sum in its row's order. None when anything fails (a collision, a
     /// non-finite rate); the caller then goes on one agent at a time, which names the failure.
     #[inline(always)]
-    fn lane_terms(
+    fn lane_terms<const AVX: bool>(
         &self,
         evaluation: &Evaluation<'_, D>,
         frame: &Frame<D, Lanes<BLOCK>>,
@@ -925,11 +926,19 @@ impl<const D: usize> ClosedLoop<D> {
         const W: usize = BLOCK;
         let Evaluation { ws, t, state, .. } = *evaluation;
         let slots: [usize; W] = std::array::from_fn(|l| ws.slot(i0 + l));
-        // Through memory in lane form, as in `lane_block`.
-        let own = (
-            lanes::gather::<W, D>(|l| ws.transformed[slots[l]]),
-            lanes::gather::<W, D>(|l| ws.transformed_rate[slots[l]]),
-        );
+        // Through memory in lane form, as in `lane_block`; a run of records when the agents sit in
+        // their own slots.
+        let own = if ws.order.is_empty() {
+            let run = |records: &[SVector<f64, D>]| -> SVector<Lanes<W>, D> {
+                lanes::gather_run::<AVX, W, D>(records[i0..i0 + W].try_into().expect("a whole block"))
+            };
+            (run(&ws.transformed), run(&ws.transformed_rate))
+        } else {
+            (
+                lanes::gather::<W, D>(|l| ws.transformed[slots[l]]),
+                lanes::gather::<W, D>(|l| ws.transformed_rate[slots[l]]),
+            )
+        };
         let own = std::hint::black_box(&own);
         let (position, position_rate) = (&own.0, &own.1);
         let gathered;

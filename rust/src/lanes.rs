@@ -7,7 +7,9 @@
 //! turns into SSE2, AVX2 or AVX-512 instructions), Rust never contracts a * b + c into a fused
 //! multiply-add, tanh and ln cosh are libm's lane by lane, and sine is [`crate::sine`]'s plain lane
 //! arithmetic: so every agent's result is bitwise the same on every path, for every W, and as `f64`
-//! code. The tests compare the paths bit for bit.
+//! code. The tests compare the paths bit for bit. One thing is written with AVX2 instructions directly:
+//! turning a run of eight records into lane form ([`gather_run`]), a transpose that moves bits and so
+//! changes none.
 //!
 //! Theory: docs/theory.md, section 17 (lanes).
 

@@ -532,6 +532,7 @@ pub mod x86 {
             } else {
                 let (a, b) = (_mm256_loadu_pd(at), _mm256_loadu_pd(at.add(4)));
                 let (x, y) = (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b));
+                // The third entry only fills the array: D = 2 stores the first two.
                 [_mm256_permute4x64_pd(x, 0b11_01_10_00), _mm256_permute4x64_pd(y, 0b11_01_10_00), x]
             };
             for (r, &v) in coordinates.iter().enumerate().take(D) {

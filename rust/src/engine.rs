@@ -1519,11 +1519,11 @@ impl<const D: usize> ClosedLoop<D> {
         let next_transformed = lanes.next_frame.transform(&next.x, &next.v);
         let next_transformed = std::hint::black_box(&next_transformed);
         let (t, t_rate) = (&next_transformed.0, &next_transformed.1);
-        let (next_t, next_t_rate) = (&mut chunk.next_t[k..k + W], &mut chunk.next_t_rate[k..k + W]);
-        for l in 0..W {
-            next_t[l] = lanes::lane_of(t, l);
-            next_t_rate[l] = lanes::lane_of(t_rate, l);
-        }
+        let next_t: &mut [SVector<f64, D>; W] = (&mut chunk.next_t[k..k + W]).try_into().expect("a whole block");
+        lanes::scatter_run::<AVX, W, D>(t, next_t);
+        let next_t_rate: &mut [SVector<f64, D>; W] =
+            (&mut chunk.next_t_rate[k..k + W]).try_into().expect("a whole block");
+        lanes::scatter_run::<AVX, W, D>(t_rate, next_t_rate);
         if let (Some((_, reference)), Some(frame_change)) = (&pass.drift, &lanes.frame_change) {
             // In lane form through memory too: gathered straight into the boxes' arithmetic, 3-D
             // records were shuffled across registers for each box.

@@ -8,8 +8,8 @@
 //! multiply-add, tanh and ln cosh are libm's lane by lane, and sine is [`crate::sine`]'s plain lane
 //! arithmetic: so every agent's result is bitwise the same on every path, for every W, and as `f64`
 //! code. The tests compare the paths bit for bit. One thing is written with AVX2 instructions directly:
-//! turning a run of eight records into lane form ([`gather_run`]), a transpose that moves bits and so
-//! changes none.
+//! turning a run of eight records into lane form ([`gather_run`]) and back ([`scatter_run`]),
+//! transposes that move bits and so change none.
 //!
 //! Theory: docs/theory.md, section 17 (lanes).
 
@@ -404,6 +404,27 @@ pub fn gather_run<const AVX: bool, const W: usize, const D: usize>(
     from_fn(|r, _| Lanes::from_fn(|l| records[l][r]))
 }
 
+/// Writes lane l of `v` to `records[l]`: the inverse of [`gather_run`], for a block's next T and T',
+/// which the next stage's pair loops read as records. With `AVX` (the AVX2 and AVX-512 paths) the 2-D
+/// and 3-D runs of eight are transposed back in whole registers and stored 256 bits at a time
+/// ([`x86::store_transposed_run`]); elsewhere value by value (which the compiler had done as one 64-bit
+/// load and store per value: 12 instructions per agent-evaluation of the 3-D pass). The same bits
+/// either way.
+#[inline(always)]
+pub fn scatter_run<const AVX: bool, const W: usize, const D: usize>(
+    v: &SVector<Lanes<W>, D>,
+    records: &mut [SVector<f64, D>; W],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX && W == 8 && (D == 2 || D == 3) {
+        // SAFETY: as in `gather_run`.
+        return unsafe { x86::store_transposed_run(v, records) };
+    }
+    for (l, record) in records.iter_mut().enumerate() {
+        *record = lane_of(v, l);
+    }
+}
+
 /// Lane l of a vector.
 #[inline(always)]
 pub fn lane_of<const W: usize, const D: usize>(v: &SVector<Lanes<W>, D>, l: usize) -> SVector<f64, D> {
@@ -541,6 +562,45 @@ pub mod x86 {
         }
         out
     }
+
+    /// The inverse of [`transposed_run`]: D lanes of eight written out as eight records side by side,
+    /// four records at a time. D = 3: from X = [x0 x1 x2 x3], Y and Z, the pairs [x0 y0 | x2 y2] =
+    /// unpacklo(X, Y), [z0 x1 | z2 x3] (a shuffle of Z and X) and [y1 z1 | y3 z3] = unpackhi(Y, Z),
+    /// whose 128-bit halves are the records' 256-bit runs [x0 y0 z0 x1], [y1 z1 x2 y2] and
+    /// [z2 x3 y3 z3]. D = 2: [x0 y0 | x2 y2] and [x1 y1 | x3 y3] by unpacking, their halves paired
+    /// into [x0 y0 x1 y1] and [x2 y2 x3 y3].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2. W must be 8 and D 2 or 3 (anything else panics).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn store_transposed_run<const W: usize, const D: usize>(
+        v: &SVector<Lanes<W>, D>,
+        records: &mut [SVector<f64, D>; W],
+    ) {
+        assert!(W == 8 && (D == 2 || D == 3));
+        const { assert!(std::mem::size_of::<SVector<f64, D>>() == 8 * D) };
+        let p = records.as_mut_ptr() as *mut f64;
+        for half in 0..2 {
+            // SAFETY (every load and store): as in `transposed_run`, the other way round.
+            let lanes = |r: usize| _mm256_loadu_pd(v[r].0.as_ptr().add(4 * half));
+            let at = p.add(4 * D * half);
+            if D == 3 {
+                let (x, y, z) = (lanes(0), lanes(1), lanes(2));
+                let xy = _mm256_unpacklo_pd(x, y);
+                let zx = _mm256_shuffle_pd(z, x, 0b1010);
+                let yz = _mm256_unpackhi_pd(y, z);
+                _mm256_storeu_pd(at, _mm256_permute2f128_pd(xy, zx, 0x20));
+                _mm256_storeu_pd(at.add(4), _mm256_permute2f128_pd(yz, xy, 0x30));
+                _mm256_storeu_pd(at.add(8), _mm256_permute2f128_pd(zx, yz, 0x31));
+            } else {
+                let (x, y) = (lanes(0), lanes(1));
+                let (low, high) = (_mm256_unpacklo_pd(x, y), _mm256_unpackhi_pd(x, y));
+                _mm256_storeu_pd(at, _mm256_permute2f128_pd(low, high, 0x20));
+                _mm256_storeu_pd(at.add(4), _mm256_permute2f128_pd(low, high, 0x31));
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -548,7 +608,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_run_of_records_in_lane_form_is_the_same_with_and_without_avx2() {
+    fn a_run_of_records_in_lane_form_and_back_is_the_same_with_and_without_avx2() {
         fn case<const D: usize>() {
             // Distinct values, a negative zero and a NaN among them: a transpose moves bits.
             let records: [SVector<f64, D>; 8] = std::array::from_fn(|l| {
@@ -569,6 +629,19 @@ mod tests {
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx2") {
                 assert_eq!(bits(&gather_run::<true, 8, D>(&records)), bits(&portable), "D = {D}");
+            }
+            // And back: lane form written out as records, portably and with AVX2, gives the records.
+            let record_bits = |rs: &[SVector<f64, D>; 8]| -> Vec<u64> {
+                rs.iter().flat_map(|r| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>()).collect()
+            };
+            let mut written = [SVector::<f64, D>::repeat(7.0); 8];
+            scatter_run::<false, 8, D>(&portable, &mut written);
+            assert_eq!(record_bits(&written), record_bits(&records), "D = {D}");
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                let mut written = [SVector::<f64, D>::repeat(7.0); 8];
+                scatter_run::<true, 8, D>(&portable, &mut written);
+                assert_eq!(record_bits(&written), record_bits(&records), "D = {D}");
             }
         }
         case::<2>();

@@ -195,10 +195,10 @@ pub fn region_terms<R: Real, const D: usize>(
     let mut region = RegionTerms::zero();
     let mut violation = R::splat(f64::NEG_INFINITY);
     for shape in shapes {
-        shape.for_each_constraint(position, |c| {
+        for c in shape.constraints(position).iter() {
             violation = violation.max(c.f);
-            potential.accumulate(k_g, &c, position_rate, &mut region);
-        });
+            potential.accumulate(k_g, c, position_rate, &mut region);
+        }
     }
     (region, violation)
 }

@@ -197,7 +197,9 @@ mod tests {
 
     fn region_terms(p: RegionPotential, shape: &Shape<2>, t: &Vector2<f64>, rate: &Vector2<f64>) -> RegionTerms<2> {
         let mut terms = RegionTerms::zero();
-        shape.for_each_constraint(t, |c| p.accumulate(0.3, &c, rate, &mut terms));
+        for c in shape.constraints(t).iter() {
+            p.accumulate(0.3, c, rate, &mut terms);
+        }
         terms
     }
 

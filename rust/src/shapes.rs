@@ -29,6 +29,22 @@ impl<const D: usize, R: Real> ConstraintValue<D, R> {
     }
 }
 
+/// A shape's constraints at a point: one, or a ring's two ([`Shape::constraints`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Constraints<const D: usize, R = f64> {
+    /// the first `len` are the constraints (a copy of the first fills the rest)
+    values: [ConstraintValue<D, R>; 2],
+    len: usize,
+}
+
+impl<const D: usize, R> Constraints<D, R> {
+    /// The constraints, in the shape's order.
+    #[inline(always)]
+    pub fn iter(&self) -> std::slice::Iter<'_, ConstraintValue<D, R>> {
+        self.values[..self.len].iter()
+    }
+}
+
 /// A base shape, validated by its constructors ([`Shape::ball`], ...): its parameters are private.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Shape<const D: usize>(Kind<D>);
@@ -145,54 +161,60 @@ impl<const D: usize> Shape<D> {
         }
     }
 
-    /// Calls `visit` with each of this shape's constraints evaluated at T (at W points in lanes for
-    /// `R` = `Lanes<W>`, the same operations per lane).
+    /// This shape's constraints evaluated at T (at W points in lanes for `R` = `Lanes<W>`, the same
+    /// operations per lane): one, or a ring's two. Returned, not handed to a callback: a callback that
+    /// sums the region potential was compiled out of line (without the caller's AVX2, and with every
+    /// vector register spilled around the call).
     #[inline(always)]
-    pub fn for_each_constraint<R: Real>(&self, t: &SVector<R, D>, mut visit: impl FnMut(ConstraintValue<D, R>)) {
+    pub fn constraints<R: Real>(&self, t: &SVector<R, D>) -> Constraints<D, R> {
         let two = R::splat(2.0);
         let splat = |v: &SVector<f64, D>| v.map(R::splat);
         // Built as an array (`lanes::from_fn`), not by nalgebra's `repeat`: see `lanes::zeros`.
         let twos: SVector<R, D> = crate::lanes::from_fn(|_, _| two);
+        let one = |c: ConstraintValue<D, R>| Constraints { values: [c, c], len: 1 };
         match &self.0 {
             Kind::Ball { radius, center } => {
                 let d = t - splat(center);
-                visit(ConstraintValue {
+                one(ConstraintValue {
                     f: dot(&d, &d) - R::splat(radius * radius),
                     gradient: d * two,
                     hessian_diagonal: twos,
-                });
+                })
             }
             Kind::Ellipsoid { semi_axes, center } => {
                 let inv_sq = splat(&semi_axes.map(|a| 1.0 / (a * a)));
                 let d = t - splat(center);
-                visit(ConstraintValue {
+                one(ConstraintValue {
                     f: dot(&d.component_mul(&d), &inv_sq) - R::one(),
                     gradient: d.component_mul(&inv_sq) * two,
                     hessian_diagonal: inv_sq * two,
-                });
+                })
             }
             Kind::Ring { inner, outer, center } => {
                 let d = t - splat(center);
                 let q = dot(&d, &d);
-                visit(ConstraintValue { f: q - R::splat(outer * outer), gradient: d * two, hessian_diagonal: twos });
-                visit(ConstraintValue { f: R::splat(inner * inner) - q, gradient: d * -two, hessian_diagonal: -twos });
+                Constraints {
+                    values: [
+                        ConstraintValue { f: q - R::splat(outer * outer), gradient: d * two, hessian_diagonal: twos },
+                        ConstraintValue { f: R::splat(inner * inner) - q, gradient: d * -two, hessian_diagonal: -twos },
+                    ],
+                    len: 2,
+                }
             }
             Kind::Halfspace { normal, offset } => {
                 let normal = splat(normal);
-                visit(ConstraintValue {
+                one(ConstraintValue {
                     f: dot(&normal, t) - R::splat(*offset),
                     gradient: normal,
                     hessian_diagonal: zeros(),
-                });
+                })
             }
         }
     }
 
     /// Whether every constraint of the shape holds (f_l <= 0) at T.
     pub fn contains(&self, t: &SVector<f64, D>) -> bool {
-        let mut inside = true;
-        self.for_each_constraint(t, |c| inside &= c.f <= 0.0);
-        inside
+        self.constraints(t).iter().all(|c| c.f <= 0.0)
     }
 }
 
@@ -215,13 +237,12 @@ mod tests {
         let h = 1e-6;
         let p = Vector2::new(0.9, -0.4);
         for shape in shapes() {
-            let mut at = vec![];
-            shape.for_each_constraint(&p, |c| at.push(c));
+            let at = shape.constraints(&p);
+            let at = at.iter().as_slice();
             for k in 0..2 {
                 let e = Vector2::ith(k, h);
-                let (mut plus, mut minus) = (vec![], vec![]);
-                shape.for_each_constraint(&(p + e), |c| plus.push(c));
-                shape.for_each_constraint(&(p - e), |c| minus.push(c));
+                let (plus, minus) = (shape.constraints(&(p + e)), shape.constraints(&(p - e)));
+                let (plus, minus) = (plus.iter().as_slice(), minus.iter().as_slice());
                 for l in 0..at.len() {
                     let df = (plus[l].f - minus[l].f) / (2.0 * h);
                     assert!((df - at[l].gradient[k]).abs() < 1e-7, "{shape:?} grad");

@@ -93,7 +93,7 @@ def swarm(n: int, dim: int = 2, seed: int = 0) -> Scenario:
         raise ValueError(f"dim: expected 2 or 3, got {dim}")
     seed = v.count("seed", seed, minimum=0, maximum=2**64 - 1)
     radius, time_scale = _core.mission_scales(n, dim)
-    params = dict(SEED_PARAMETERS, k_g=0.2 * (4.0 / radius) ** 2)
+    params: dict[str, Any] = dict(SEED_PARAMETERS, k_g=0.2 * (4.0 / radius) ** 2)
     return Scenario(_core.lattice(n, dim, seed), Region([Ball(radius)], seed_motion(dim, time_scale)), **params)
 
 

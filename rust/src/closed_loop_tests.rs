@@ -182,9 +182,50 @@ fn results_do_not_depend_on_the_thread_count() {
             sim.run(Plan::new(0.5, 0.01, 10, Fields::ALL).unwrap()).unwrap().clone()
         })
     };
-    let (one, two) = (run(1), run(2));
+    // Three workers on a two-core machine: the kept workers must share the cores, not hold them.
+    let (one, two, three) = (run(1), run(2), run(3));
     assert_eq!(one, two);
+    assert_eq!(one, three);
     assert!(one.lyapunov.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn workers_kept_awake_still_take_the_pool_s_work_and_are_released_by_a_panic() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::{Duration, Instant};
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    pool.install(|| {
+        // The first half of the join waits for the second, which only the other worker can run
+        // (this one is busy waiting): a kept worker that did not take jobs would never set it.
+        let set = AtomicBool::new(false);
+        let (seen, here) = engine::run_on_busy_pool(|| {
+            let here = rayon::current_thread_index();
+            let (seen, _) = rayon::join(
+                || {
+                    let began = Instant::now();
+                    while !set.load(Ordering::Acquire) && began.elapsed() < Duration::from_secs(60) {
+                        std::hint::spin_loop();
+                    }
+                    set.load(Ordering::Acquire)
+                },
+                || {
+                    set.store(true, Ordering::Release);
+                    rayon::current_thread_index()
+                },
+            );
+            (seen, here)
+        });
+        assert!(seen, "the kept worker never ran the stolen half");
+        assert!(here.is_some());
+        // A panic in the steps reaches the caller, and the workers are let go: the pool still works.
+        let unwound = std::panic::catch_unwind(|| engine::run_on_busy_pool(|| panic!("in the steps")));
+        assert!(unwound.is_err());
+        let sum = engine::run_on_busy_pool(|| {
+            use rayon::prelude::*;
+            (0..10_000u64).into_par_iter().sum::<u64>()
+        });
+        assert_eq!(sum, 10_000 * 9_999 / 2);
+    });
 }
 
 #[test]

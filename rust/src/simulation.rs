@@ -265,8 +265,10 @@ impl<const D: usize> Simulation<D> {
             last_recorded: None,
         };
         sim.state.copy_from_slice(&sim.initial);
-        // The check evaluates what the record of step 0 keeps, which that record then reuses.
-        match sim.evaluate_snapshots(0.0) {
+        // The check evaluates what the record of step 0 keeps, which that record then reuses. On the
+        // pool like a run's steps: the list's build and the evaluation are several parallel passes.
+        let checked = crate::engine::run_on_busy_pool(|| sim.evaluate_snapshots(0.0));
+        match checked {
             Ok(extremes) => sim.initial_snapshots = Some(extremes),
             Err(e) => {
                 return Err(match e {
@@ -513,8 +515,9 @@ impl<const D: usize> Simulation<D> {
     pub fn advance(&mut self, max_steps: usize) -> Result<usize> {
         // The steps run on a worker of the thread pool, so that each parallel pass is split among
         // the workers from there rather than sent to the pool from outside and waited for (a
-        // wake-up and a sleep of the calling thread per pass, several per step).
-        rayon::scope(|_| self.advance_here(max_steps))
+        // wake-up and a sleep of the calling thread per pass, several per step), and the other
+        // workers are kept awake between the passes.
+        crate::engine::run_on_busy_pool(|| self.advance_here(max_steps))
     }
 
     fn advance_here(&mut self, max_steps: usize) -> Result<usize> {

@@ -265,10 +265,8 @@ impl<const D: usize> Simulation<D> {
             last_recorded: None,
         };
         sim.state.copy_from_slice(&sim.initial);
-        // The check evaluates what the record of step 0 keeps, which that record then reuses. On the
-        // pool like a run's steps: the list's build and the evaluation are several parallel passes.
-        let checked = crate::engine::run_on_busy_pool(|| sim.evaluate_snapshots(0.0));
-        match checked {
+        // The check evaluates what the record of step 0 keeps, which that record then reuses.
+        match sim.evaluate_snapshots(0.0) {
             Ok(extremes) => sim.initial_snapshots = Some(extremes),
             Err(e) => {
                 return Err(match e {

@@ -198,7 +198,7 @@ fn workers_kept_awake_still_take_the_pool_s_work_and_are_released_by_a_panic() {
         // The first half of the join waits for the second, which only the other worker can run
         // (this one is busy waiting): a kept worker that did not take jobs would never set it.
         let set = AtomicBool::new(false);
-        let (seen, here) = engine::run_on_busy_pool(|| {
+        let (seen, here) = engine::run_on_busy_pool(usize::MAX, || {
             let here = rayon::current_thread_index();
             let (seen, _) = rayon::join(
                 || {
@@ -218,9 +218,9 @@ fn workers_kept_awake_still_take_the_pool_s_work_and_are_released_by_a_panic() {
         assert!(seen, "the kept worker never ran the stolen half");
         assert!(here.is_some());
         // A panic in the steps reaches the caller, and the workers are let go: the pool still works.
-        let unwound = std::panic::catch_unwind(|| engine::run_on_busy_pool(|| panic!("in the steps")));
+        let unwound = std::panic::catch_unwind(|| engine::run_on_busy_pool(usize::MAX, || panic!("in the steps")));
         assert!(unwound.is_err());
-        let sum = engine::run_on_busy_pool(|| {
+        let sum = engine::run_on_busy_pool(usize::MAX, || {
             use rayon::prelude::*;
             (0..10_000u64).into_par_iter().sum::<u64>()
         });

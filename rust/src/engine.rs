@@ -28,8 +28,9 @@ pub(crate) const AGENT_CHUNK: usize = 512;
 /// Idle rounds of a kept worker between two offers of its core to other threads.
 const KEPT_SPINS: u32 = 16;
 
-/// Runs `steps` (a run of steps, each several parallel passes) on a worker of the thread pool with
-/// every other worker kept awake until it returns.
+/// Runs `steps` (a run of steps of `agents` robots, each several parallel passes) on a worker of the
+/// thread pool, with every other worker kept awake until it returns when a pass has work for more
+/// than one of them (more than one chunk of [`AGENT_CHUNK`] robots).
 ///
 /// Why: between two passes (and at a pass's end, waiting for the last chunk) an idle rayon worker
 /// yields 32 times and then sleeps on a futex, and the next pass wakes it again. On a virtual
@@ -37,8 +38,10 @@ const KEPT_SPINS: u32 = 16;
 /// latency: `perf` put 5-10 % of a 2-D run at 2e4 agents in `try_to_wake_up`, and two threads ran
 /// the passes only 1.0-1.4x faster than one. Kept awake, a worker spins between passes and runs any
 /// job that is offered (`rayon::yield_now` steals like an idle worker), so the passes are split
-/// exactly as before. Which worker runs which chunk never changes a result.
-pub fn run_on_busy_pool<R: Send>(steps: impl FnOnce() -> R + Send) -> R {
+/// exactly as before. Which worker runs which chunk never changes a result. A run of one chunk per
+/// pass (up to 512 robots, the seed's experiments) gives the other workers nothing to do, so they are
+/// left to sleep rather than spin for the whole run.
+pub fn run_on_busy_pool<R: Send>(agents: usize, steps: impl FnOnce() -> R + Send) -> R {
     use std::sync::atomic::{AtomicBool, Ordering};
     /// Tells the kept workers to stop, also when `steps` unwinds.
     struct Release<'a>(&'a AtomicBool);
@@ -46,6 +49,9 @@ pub fn run_on_busy_pool<R: Send>(steps: impl FnOnce() -> R + Send) -> R {
         fn drop(&mut self) {
             self.0.store(true, Ordering::Release);
         }
+    }
+    if agents <= AGENT_CHUNK {
+        return rayon::scope(|_| steps());
     }
     let done = AtomicBool::new(false);
     let done = &done;

@@ -515,7 +515,7 @@ impl<const D: usize> Simulation<D> {
         // the workers from there rather than sent to the pool from outside and waited for (a
         // wake-up and a sleep of the calling thread per pass, several per step), and the other
         // workers are kept awake between the passes.
-        crate::engine::run_on_busy_pool(|| self.advance_here(max_steps))
+        crate::engine::run_on_busy_pool(self.state.len(), || self.advance_here(max_steps))
     }
 
     fn advance_here(&mut self, max_steps: usize) -> Result<usize> {

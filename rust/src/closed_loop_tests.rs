@@ -198,9 +198,9 @@ fn workers_kept_awake_still_take_the_pool_s_work_and_are_released_by_a_panic() {
         // The first half of the join waits for the second, which only the other worker can run
         // (this one is busy waiting): a kept worker that did not take jobs would never set it.
         let set = AtomicBool::new(false);
-        let (seen, here) = engine::run_on_busy_pool(usize::MAX, || {
+        let (seen, here, stolen_by) = engine::run_on_busy_pool(usize::MAX, || {
             let here = rayon::current_thread_index();
-            let (seen, _) = rayon::join(
+            let (seen, stolen_by) = rayon::join(
                 || {
                     let began = Instant::now();
                     while !set.load(Ordering::Acquire) && began.elapsed() < Duration::from_secs(60) {
@@ -213,10 +213,10 @@ fn workers_kept_awake_still_take_the_pool_s_work_and_are_released_by_a_panic() {
                     rayon::current_thread_index()
                 },
             );
-            (seen, here)
+            (seen, here, stolen_by)
         });
         assert!(seen, "the kept worker never ran the stolen half");
-        assert!(here.is_some());
+        assert!(here.is_some() && stolen_by.is_some() && stolen_by != here, "{here:?} {stolen_by:?}");
         // A panic in the steps reaches the caller, and the workers are let go: the pool still works.
         let unwound = std::panic::catch_unwind(|| engine::run_on_busy_pool(usize::MAX, || panic!("in the steps")));
         assert!(unwound.is_err());

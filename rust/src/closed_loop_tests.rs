@@ -246,6 +246,35 @@ fn a_collision_names_both_agents_and_leaves_the_state_at_the_last_good_step() {
 }
 
 #[test]
+fn a_failure_in_a_step_s_last_pass_leaves_the_state_at_the_step_s_start() {
+    // The last pass of a step finishes each agent in place (agent i in slot i) and keeps its y in
+    // the stage, from which a failure restores every agent. Agents 0 and 1 close at 20 m/s from
+    // 0.95 apart (k_p = 0), so the 3rd step starts them 0.55 apart: 0.45 apart at its mid stages
+    // and 0.35 (< r = 0.4) at its end. The collision is found in that step's 4th pass, after the
+    // other 23 agents (three blocks of lanes and a tail of one) were finished in place. On every
+    // CPU path: the scalar path and the lanes write the state in place apart.
+    let case = || {
+        let (closed_loop, mut state) = swarm_with::<2>(RegionPotential::LogCosh, 5, 1.3, |_, _, _, k_p| *k_p = 0.0);
+        state[1].x = state[0].x + Vector2::new(0.95, 0.0);
+        state[0].v = Vector2::new(10.0, 0.0);
+        state[1].v = Vector2::new(-10.0, 0.0);
+        let mut sim = Simulation::new(closed_loop.clone(), state.clone()).unwrap();
+        let err = sim.run(Plan::new(1.0, 0.01, 1, Fields::ALL).unwrap()).unwrap_err();
+        let Error::Collision { first, second, time, .. } = err else { panic!("expected a collision, got {err:?}") };
+        assert_eq!((first, second), (0, 1));
+        let steps = sim.step_index();
+        assert_eq!(steps, 2);
+        assert_eq!(time, (steps + 1) as f64 * 0.01, "found at the end of the failed step (its 4th pass)");
+        // The same run stopped before the failed step.
+        let mut before = Simulation::new(closed_loop, state).unwrap();
+        before.run(Plan::new(steps as f64 * 0.01, 0.01, 1, Fields::ALL).unwrap()).unwrap();
+        assert_eq!(bits(sim.state()), bits(before.state()));
+        (steps, bits(sim.state()))
+    };
+    on_every_cpu_path(case);
+}
+
+#[test]
 fn a_recording_that_cannot_fit_is_refused_before_the_run() {
     let (closed_loop, state) = swarm::<2>(RegionPotential::LogCosh, 3, 1.1);
     let mut sim = Simulation::new(closed_loop, state).unwrap();

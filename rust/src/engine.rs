@@ -392,11 +392,16 @@ impl<const D: usize> ChunkOutcome<D> {
 /// agents' values load and store as whole SIMD registers.
 pub const BLOCK: usize = 8;
 
+/// How many blocks ahead a fused pass prefetches.
+const PREFETCH_AHEAD: usize = 4;
+
 /// BLOCK agents' states, one per lane.
 pub type Block<const D: usize> = AgentState<D, Lanes<BLOCK>>;
 
 /// The per-agent buffers of an RK4 step, in blocks of [`BLOCK`] slots: the running sum
-/// k1 + 2 k2 + 2 k3, the stage state (the finished step after the last pass), and, while the slots
+/// k1 + 2 k2 + 2 k3, the stage state (after the last pass: y where the robots sit in their own slots
+/// and the step was finished in the caller's state, the finished step where they are renumbered),
+/// and, while the slots
 /// are renumbered and memory allows, the step's start state y by slot (so that the passes after the
 /// first load it as whole blocks instead of gathering it from the caller's order).
 #[derive(Debug, Clone, Default)]
@@ -423,9 +428,13 @@ impl<const D: usize> Rk4Buffers<D> {
 /// What one fused RK4 pass does with agent i's rate k after evaluating it at the stage state.
 #[derive(Debug, Clone, Copy)]
 enum StageUpdate {
-    /// sum = k, stage = y + h k (the first stage)
+    /// sum = k, and T, T' of y + h k (the first stage, evaluated at y). The stage state y + h k
+    /// itself is not stored: the second pass rebuilds it from the sum with the same bits, which saves
+    /// the first pass a write stream of a whole state per robot (out of cache at 3.2e5 robots).
     First { h: f64 },
-    /// sum += 2 k, stage = y + h k (the mid stages)
+    /// evaluated at y + h sum (= y + h k1, rebuilt), then sum += 2 k, stage = y + h k (the second stage)
+    Second { h: f64 },
+    /// sum += 2 k, stage = y + h k (the third stage)
     Mid { h: f64 },
     /// stage = y + w (sum + k) (the last stage: the finished step, w = dt/6)
     Last { w: f64 },
@@ -434,7 +443,8 @@ enum StageUpdate {
 /// What every chunk of a fused RK4 pass reads.
 struct Pass<'a, const D: usize> {
     ws: &'a Workspace<D>,
-    /// the step's start state (in the agents' order, not the slots')
+    /// the step's start state (in the agents' order, not the slots'); empty when the chunks hold
+    /// it (`Chunk::own_y`)
     y: &'a [AgentState<D>],
     /// the stage's time and frame
     t: f64,
@@ -459,6 +469,18 @@ impl<const D: usize> Pass<'_, D> {
     }
 }
 
+impl<const D: usize> Chunk<'_, D> {
+    /// y of agent i, in slot `first + k`.
+    #[inline(always)]
+    fn y<'s>(&'s self, pass: &'s Pass<'_, D>, k: usize, i: usize) -> &'s AgentState<D> {
+        if self.own_y.is_empty() {
+            &pass.y[i]
+        } else {
+            &self.own_y[k]
+        }
+    }
+}
+
 /// One chunk's part of the buffers a fused pass writes; slot `first + k` is at index k (lane k % BLOCK
 /// of block k / BLOCK).
 struct Chunk<'a, const D: usize> {
@@ -467,6 +489,9 @@ struct Chunk<'a, const D: usize> {
     stage: &'a mut [Block<D>],
     /// y by slot (empty unless the pass keeps it)
     start: &'a mut [Block<D>],
+    /// y of the chunk's own agents, when agent i is in slot i and the pass is the last: it writes
+    /// the finished step there in place, and y to `stage` in its stead (empty otherwise)
+    own_y: &'a mut [AgentState<D>],
     next_t: &'a mut [SVector<f64, D>],
     next_t_rate: &'a mut [SVector<f64, D>],
     dist: &'a mut [f64],
@@ -1220,25 +1245,25 @@ impl<const D: usize> ClosedLoop<D> {
             self.fused_pass(ws, buffers, state, (t, &start), &mid, StageUpdate::First { h: 0.5 * dt }, true)?;
         self.next_stage(ws, &mid, &drift)?;
         let (_, drift) =
-            self.fused_pass(ws, buffers, state, (t_mid, &mid), &mid, StageUpdate::Mid { h: 0.5 * dt }, false)?;
+            self.fused_pass(ws, buffers, state, (t_mid, &mid), &mid, StageUpdate::Second { h: 0.5 * dt }, false)?;
         self.next_stage(ws, &mid, &drift)?;
         let (_, drift) = self.fused_pass(ws, buffers, state, (t_mid, &mid), &end, StageUpdate::Mid { h: dt }, false)?;
         self.next_stage(ws, &end, &drift)?;
-        let (_, drift) =
-            self.fused_pass(ws, buffers, state, (t_next, &end), &end, StageUpdate::Last { w: dt / 6.0 }, false)?;
-        let (stage, slots) = (&buffers.stage, &*ws);
-        if slots.order.is_empty() {
-            // Agent i in slot i: a block's agents are one run of the state.
-            state.par_chunks_mut(AGENT_CHUNK).zip(stage.par_chunks(AGENT_CHUNK / BLOCK)).for_each(
-                |(agents, blocks)| {
-                    for (agents, block) in agents.chunks_mut(BLOCK).zip(blocks) {
-                        for (l, agent) in agents.iter_mut().enumerate() {
-                            *agent = block.lane(l);
-                        }
-                    }
-                },
-            );
-        } else {
+        let last = StageUpdate::Last { w: dt / 6.0 };
+        let in_place = ws.order.is_empty();
+        let drift = match self.fused_pass(ws, buffers, state, (t_next, &end), &end, last, false) {
+            Ok((_, drift)) => drift,
+            Err(e) => {
+                if in_place {
+                    // The pass wrote each finished agent in place and its y to the stage: put y back.
+                    Self::copy_out(&buffers.stage, state);
+                }
+                return Err(e);
+            }
+        };
+        // With agent i in slot i the last pass wrote the finished step into `state` itself.
+        if !in_place {
+            let (stage, slots) = (&buffers.stage, &*ws);
             state.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, agents)| {
                 for (k, agent) in agents.iter_mut().enumerate() {
                     let slot = slots.slot(c * AGENT_CHUNK + k);
@@ -1250,6 +1275,17 @@ impl<const D: usize> ClosedLoop<D> {
         // starts from them instead of computing them again.
         ws.carried = Some((t_next, drift));
         Ok(extremes)
+    }
+
+    /// state[i] = lane i % BLOCK of block i / BLOCK of `blocks` (agent i in slot i).
+    fn copy_out(blocks: &[Block<D>], state: &mut [AgentState<D>]) {
+        state.par_chunks_mut(AGENT_CHUNK).zip(blocks.par_chunks(AGENT_CHUNK / BLOCK)).for_each(|(agents, blocks)| {
+            for (agents, block) in agents.chunks_mut(BLOCK).zip(blocks) {
+                for (l, agent) in agents.iter_mut().enumerate() {
+                    *agent = block.lane(l);
+                }
+            }
+        });
     }
 
     /// Makes the next stage's T, T' current and the neighbour list valid for them (their drift was
@@ -1265,7 +1301,7 @@ impl<const D: usize> ClosedLoop<D> {
     }
 
     /// One fused pass of [`ClosedLoop::rk4_step`]: evaluates every agent at the stage state (`y` for
-    /// the first pass, `buffers.stage` after), updates the sum and the stage, and writes T, T' of the
+    /// the first pass, y + h sum for the second, `buffers.stage` after: see [`StageUpdate`]), updates the sum and the stage, and writes T, T' of the
     /// new stage state under `next_frame`. Agent i reads only its own stage state and the neighbours'
     /// current T, T', so the stage is updated in place. Each chunk runs on the CPU path of
     /// [`lanes::cpu_path`]; every path gives bitwise the same result.
@@ -1274,7 +1310,7 @@ impl<const D: usize> ClosedLoop<D> {
         &self,
         ws: &mut Workspace<D>,
         buffers: &mut Rk4Buffers<D>,
-        y: &[AgentState<D>],
+        y: &mut [AgentState<D>],
         (t, frame): (f64, &Frame<D>),
         next_frame: &Frame<D>,
         update: StageUpdate,
@@ -1286,28 +1322,39 @@ impl<const D: usize> ClosedLoop<D> {
         let mut next_t = std::mem::take(&mut ws.next_transformed);
         let mut next_t_rate = std::mem::take(&mut ws.next_transformed_rate);
         let (frame_change, reference) = ws.neighbours.drift_reference(&next_frame.a);
-        let drift = (reference.len() == y.len()).then_some((frame_change, reference));
+        let n = y.len();
+        let drift = (reference.len() == n).then_some((frame_change, reference));
         let start_kept = !buffers.start.is_empty();
-        let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached, drift, start_kept };
-        let path = lanes::cpu_path();
-        let chunks = y.len().div_ceil(AGENT_CHUNK);
+        let chunks = n.div_ceil(AGENT_CHUNK);
         let start: Vec<&mut [Block<D>]> = if start_kept {
             buffers.start.chunks_mut(AGENT_CHUNK / BLOCK).collect()
         } else {
             (0..chunks).map(|_| <&mut [Block<D>]>::default()).collect()
         };
+        // The last pass with agent i in slot i finishes the step in place: each chunk owns its
+        // agents' states (the caller restores y from the stage if the pass fails).
+        let in_place = matches!(update, StageUpdate::Last { .. }) && ws.order.is_empty();
+        let (y, own_y): (&[AgentState<D>], Vec<&mut [AgentState<D>]>) = if in_place {
+            (&[], y.chunks_mut(AGENT_CHUNK).collect())
+        } else {
+            (&*y, (0..chunks).map(|_| <&mut [AgentState<D>]>::default()).collect())
+        };
+        let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached, drift, start_kept };
+        let path = lanes::cpu_path();
         let outcome = (
             buffers.sum.par_chunks_mut(AGENT_CHUNK / BLOCK),
             buffers.stage.par_chunks_mut(AGENT_CHUNK / BLOCK),
             start,
+            own_y,
             next_t.par_chunks_mut(AGENT_CHUNK),
             next_t_rate.par_chunks_mut(AGENT_CHUNK),
             disturbance.par_chunks_mut(AGENT_CHUNK),
         )
             .into_par_iter()
             .enumerate()
-            .map(|(c, (sum, stage, start, next_t, next_t_rate, dist))| {
-                let mut chunk = Chunk { first: c * AGENT_CHUNK, sum, stage, start, next_t, next_t_rate, dist };
+            .map(|(c, (sum, stage, start, own_y, next_t, next_t_rate, dist))| {
+                let first = c * AGENT_CHUNK;
+                let mut chunk = Chunk { first, sum, stage, start, own_y, next_t, next_t_rate, dist };
                 self.pass_chunk_on(path, &pass, &mut chunk)
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged);
@@ -1375,6 +1422,7 @@ impl<const D: usize> ClosedLoop<D> {
             let mut lane_drift_boxes = Drift::<D, Lanes<BLOCK>>::none();
             let lane_drift = std::hint::black_box(&mut lane_drift_boxes);
             while k + BLOCK <= n {
+                self.prefetch_block(pass, chunk, k + PREFETCH_AHEAD * BLOCK);
                 if outcome.failure.is_some()
                     || !self.lane_block::<AVX>(pass, &lanes, chunk, k, &mut outcome, lane_drift)
                 {
@@ -1393,6 +1441,34 @@ impl<const D: usize> ClosedLoop<D> {
         outcome
     }
 
+    /// Prefetches what the block of slots `chunk.first + k ..` reads and writes in a fused pass.
+    #[inline(always)]
+    fn prefetch_block(&self, pass: &Pass<'_, D>, chunk: &Chunk<'_, D>, k: usize) {
+        let (s0, b) = (chunk.first + k, k / BLOCK);
+        let ws = pass.ws;
+        lanes::prefetch(&ws.transformed, s0, BLOCK);
+        lanes::prefetch(&ws.transformed_rate, s0, BLOCK);
+        lanes::prefetch(chunk.next_t, k, BLOCK);
+        lanes::prefetch(chunk.next_t_rate, k, BLOCK);
+        lanes::prefetch(chunk.sum, b, 1);
+        if !pass.first() {
+            // The second pass writes the stage without reading it; the others read it.
+            lanes::prefetch(chunk.stage, b, 1);
+        }
+        if pass.start_kept && !pass.first() {
+            lanes::prefetch(chunk.start, b, 1);
+        } else if !chunk.own_y.is_empty() {
+            lanes::prefetch(chunk.own_y, k, BLOCK);
+        } else if ws.order.is_empty() {
+            lanes::prefetch(pass.y, s0, BLOCK);
+        }
+        if let Some((_, reference)) = &pass.drift {
+            lanes::prefetch(reference, s0, BLOCK);
+        }
+        lanes::prefetch(chunk.dist, k, BLOCK);
+        lanes::prefetch(ws.neighbours.rows().0, s0, BLOCK + 1);
+    }
+
     /// The agent in slot `chunk.first + k` of a fused pass through the `f64` law; a failure goes to
     /// `outcome`.
     #[inline(always)]
@@ -1400,7 +1476,18 @@ impl<const D: usize> ClosedLoop<D> {
         let slot = chunk.first + k;
         let i = pass.ws.agent(slot);
         let (b, l) = (k / BLOCK, k % BLOCK);
-        let agent = if pass.first() { pass.y[i] } else { chunk.stage[b].lane(l) };
+        let y = *chunk.y(pass, k, i);
+        let agent = match pass.update {
+            StageUpdate::First { .. } => y,
+            StageUpdate::Second { h } => y.advanced(h, &chunk.sum[b].lane(l)),
+            StageUpdate::Mid { .. } | StageUpdate::Last { .. } => chunk.stage[b].lane(l),
+        };
+        // Finishing in place, the stage keeps y in the agent's stead, to be restored if the pass
+        // fails, for this agent or another.
+        let in_place = !chunk.own_y.is_empty();
+        if in_place {
+            chunk.stage[b].set_lane(l, &y);
+        }
         // The copy of y by slot is whole after the first pass whichever path ran each slot (the CPU
         // path may change between passes), so the lanes of a later pass can read any block of it.
         if pass.first() && pass.start_kept {
@@ -1414,13 +1501,13 @@ impl<const D: usize> ClosedLoop<D> {
         if pass.observe {
             outcome.extremes.observe(i, &terms);
         }
-        let (y, rate) = (&pass.y[i], &terms.rate);
+        let (y, rate) = (&y, &terms.rate);
         let next = match pass.update {
             StageUpdate::First { h } => {
                 chunk.sum[b].set_lane(l, rate);
                 y.advanced(h, rate)
             }
-            StageUpdate::Mid { h } => {
+            StageUpdate::Second { h } | StageUpdate::Mid { h } => {
                 chunk.sum[b].set_lane(l, &chunk.sum[b].lane(l).advanced(2.0, rate));
                 y.advanced(h, rate)
             }
@@ -1432,7 +1519,11 @@ impl<const D: usize> ClosedLoop<D> {
                 next
             }
         };
-        chunk.stage[b].set_lane(l, &next);
+        if in_place {
+            chunk.own_y[k] = next;
+        } else if !pass.first() {
+            chunk.stage[b].set_lane(l, &next);
+        }
         // The last pass's T, T' are those the next step starts from (carried over to it).
         let (t, t_rate) = pass.next_frame.transform(&next.x, &next.v);
         chunk.next_t[k] = t;
@@ -1525,7 +1616,8 @@ impl<const D: usize> ClosedLoop<D> {
             chunk.start[b]
         } else {
             let y = if identity {
-                let own_y: &[AgentState<D>; W] = pass.y[s0..s0 + W].try_into().expect("a whole block");
+                let own_y = if chunk.own_y.is_empty() { &pass.y[s0..s0 + W] } else { &chunk.own_y[k..k + W] };
+                let own_y: &[AgentState<D>; W] = own_y.try_into().expect("a whole block");
                 Block::<D>::gather(|l| own_y[l])
             } else {
                 Block::<D>::gather(|l| pass.y[agent_of[l]])
@@ -1535,7 +1627,11 @@ impl<const D: usize> ClosedLoop<D> {
             }
             y
         };
-        let agent = if pass.first() { y } else { chunk.stage[b] };
+        let agent = match pass.update {
+            StageUpdate::First { .. } => y,
+            StageUpdate::Second { h } => y.advanced(Lanes::splat(h), &chunk.sum[b]),
+            StageUpdate::Mid { .. } | StageUpdate::Last { .. } => chunk.stage[b],
+        };
         let inputs = LawInputs {
             gains,
             plant,
@@ -1557,7 +1653,9 @@ impl<const D: usize> ClosedLoop<D> {
             return false;
         }
         let next = match pass.update {
-            StageUpdate::First { h } | StageUpdate::Mid { h } => y.advanced(Lanes::splat(h), rate),
+            StageUpdate::First { h } | StageUpdate::Second { h } | StageUpdate::Mid { h } => {
+                y.advanced(Lanes::splat(h), rate)
+            }
             StageUpdate::Last { w } => {
                 let next = y.advanced(Lanes::splat(w), &chunk.sum[b].advanced(Lanes::splat(1.0), rate));
                 if !next.all_finite() {
@@ -1568,10 +1666,20 @@ impl<const D: usize> ClosedLoop<D> {
         };
         match pass.update {
             StageUpdate::First { .. } => chunk.sum[b] = *rate,
-            StageUpdate::Mid { .. } => chunk.sum[b] = chunk.sum[b].advanced(Lanes::splat(2.0), rate),
+            StageUpdate::Second { .. } | StageUpdate::Mid { .. } => {
+                chunk.sum[b] = chunk.sum[b].advanced(Lanes::splat(2.0), rate)
+            }
             StageUpdate::Last { .. } => {}
         }
-        chunk.stage[b] = next;
+        if !chunk.own_y.is_empty() {
+            // Finishing in place: y to the stage (see `scalar_agent`), the finished step to the state.
+            chunk.stage[b] = y;
+            for (l, agent) in chunk.own_y[k..k + W].iter_mut().enumerate() {
+                *agent = next.lane(l);
+            }
+        } else if !pass.first() {
+            chunk.stage[b] = next;
+        }
         // Through memory in lane form, so that T, T' are computed in whole registers. Written
         // straight to the robots' records lane by lane, they were computed one lane at a time.
         let next_transformed = lanes.next_frame.transform(&next.x, &next.v);

@@ -425,6 +425,27 @@ pub fn scatter_run<const AVX: bool, const W: usize, const D: usize>(
     }
 }
 
+/// Asks the CPU to bring the cache lines of `count` values of `values` from index `from` on into
+/// its caches: a hint, which never faults (an index past the end is allowed: the addresses are only
+/// computed, never read) and changes no result.
+#[inline(always)]
+pub fn prefetch<T>(values: &[T], from: usize, count: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let start = values.as_ptr().wrapping_add(from) as *const i8;
+        let bytes = count * std::mem::size_of::<T>();
+        let mut line = 0;
+        while line < bytes {
+            // SAFETY: a prefetch does not access memory; any address is allowed.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(line)) };
+            line += 64;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (values, from, count);
+}
+
 /// Lane l of a vector.
 #[inline(always)]
 pub fn lane_of<const W: usize, const D: usize>(v: &SVector<Lanes<W>, D>, l: usize) -> SVector<f64, D> {

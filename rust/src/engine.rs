@@ -924,7 +924,7 @@ impl<const D: usize> ClosedLoop<D> {
                 out: &mut [T],
                 keep: &F,
             ) -> ChunkOutcome<D> {
-                cl.evaluate_chunk::<true, true, T, F>(evaluation, first, out, keep)
+                cl.evaluate_chunk::<true, true, false, T, F>(evaluation, first, out, keep)
             }
             #[target_feature(enable = "avx512f")]
             fn avx512<const D: usize, T, F: Fn(usize, &AgentTerms<D>) -> T>(
@@ -934,7 +934,7 @@ impl<const D: usize> ClosedLoop<D> {
                 out: &mut [T],
                 keep: &F,
             ) -> ChunkOutcome<D> {
-                cl.evaluate_chunk::<true, true, T, F>(evaluation, first, out, keep)
+                cl.evaluate_chunk::<true, true, true, T, F>(evaluation, first, out, keep)
             }
             match path {
                 // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
@@ -944,17 +944,17 @@ impl<const D: usize> ClosedLoop<D> {
             }
         }
         match path {
-            CpuPath::Scalar => self.evaluate_chunk::<false, false, T, F>(evaluation, first, out, keep),
-            _ => self.evaluate_chunk::<true, false, T, F>(evaluation, first, out, keep),
+            CpuPath::Scalar => self.evaluate_chunk::<false, false, false, T, F>(evaluation, first, out, keep),
+            _ => self.evaluate_chunk::<true, false, false, T, F>(evaluation, first, out, keep),
         }
     }
 
     /// Agents `first ..` of an evaluation, into `out`: whole blocks of BLOCK agents in lanes
     /// (`LANES`), the rest one by one. A block that fails in any way is redone one by one, which
-    /// names the failure as the scalar path does; the chunk stops at its first failing agent. `AVX` as
-    /// in [`ClosedLoop::pass_chunk`].
+    /// names the failure as the scalar path does; the chunk stops at its first failing agent. `AVX` and
+    /// `AVX512` as in [`ClosedLoop::pass_chunk`].
     #[inline(always)]
-    fn evaluate_chunk<const LANES: bool, const AVX: bool, T, F: Fn(usize, &AgentTerms<D>) -> T>(
+    fn evaluate_chunk<const LANES: bool, const AVX: bool, const AVX512: bool, T, F: Fn(usize, &AgentTerms<D>) -> T>(
         &self,
         evaluation: &Evaluation<'_, D>,
         first: usize,
@@ -968,7 +968,7 @@ impl<const D: usize> ClosedLoop<D> {
             let frame_lanes: Frame<D, Lanes<BLOCK>> = frame.splat();
             let uniform = self.params.uniform.map(|(g, p)| (g.splat(), p.splat()));
             while k + BLOCK <= out.len() {
-                let Some(terms) = self.lane_terms::<AVX>(evaluation, &frame_lanes, &uniform, first + k) else {
+                let Some(terms) = self.lane_terms::<AVX, AVX512>(evaluation, &frame_lanes, &uniform, first + k) else {
                     break;
                 };
                 for (l, terms) in terms.iter().enumerate() {
@@ -999,7 +999,7 @@ impl<const D: usize> ClosedLoop<D> {
     /// the same inputs, each pair sum in its row's order. None when anything fails (a collision, a
     /// non-finite rate); the caller then goes on one agent at a time, which names the failure.
     #[inline(always)]
-    fn lane_terms<const AVX: bool>(
+    fn lane_terms<const AVX: bool, const AVX512: bool>(
         &self,
         evaluation: &Evaluation<'_, D>,
         frame: &Frame<D, Lanes<BLOCK>>,
@@ -1038,7 +1038,7 @@ impl<const D: usize> ClosedLoop<D> {
         let offsets = ws.neighbours.rows().0;
         let rows: [Range<usize>; W] =
             std::array::from_fn(|l| offsets[slots[l]] as usize..offsets[slots[l] + 1] as usize);
-        let pairs = self.lane_pair_sums::<W, true, true>(ws, rows, position, position_rate)?;
+        let pairs = self.lane_pair_sums::<W, true, true, AVX512>(ws, rows, position, position_rate)?;
         let disturbance = if ws.disturbance_cached(t, state.len()) {
             Lanes::from_fn(|l| ws.disturbance[slots[l]])
         } else {
@@ -1376,7 +1376,7 @@ impl<const D: usize> ClosedLoop<D> {
                 pass: &Pass<'_, D>,
                 chunk: &mut Chunk<'_, D>,
             ) -> ChunkOutcome<D> {
-                cl.pass_chunk::<true, true>(pass, chunk)
+                cl.pass_chunk::<true, true, false>(pass, chunk)
             }
             #[target_feature(enable = "avx512f")]
             fn avx512<const D: usize>(
@@ -1384,7 +1384,7 @@ impl<const D: usize> ClosedLoop<D> {
                 pass: &Pass<'_, D>,
                 chunk: &mut Chunk<'_, D>,
             ) -> ChunkOutcome<D> {
-                cl.pass_chunk::<true, true>(pass, chunk)
+                cl.pass_chunk::<true, true, true>(pass, chunk)
             }
             match path {
                 // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
@@ -1394,8 +1394,8 @@ impl<const D: usize> ClosedLoop<D> {
             }
         }
         match path {
-            CpuPath::Scalar => self.pass_chunk::<false, false>(pass, chunk),
-            _ => self.pass_chunk::<true, false>(pass, chunk),
+            CpuPath::Scalar => self.pass_chunk::<false, false, false>(pass, chunk),
+            _ => self.pass_chunk::<true, false, false>(pass, chunk),
         }
     }
 
@@ -1404,9 +1404,11 @@ impl<const D: usize> ClosedLoop<D> {
     /// by one, which finds the same failure the scalar path reports (a law error before a state
     /// error); after a failure the chunk's remaining agents go one by one too, so that the failure
     /// kept is the lowest-numbered agent's whatever the slots' order. `AVX`: compiled for a path with
-    /// AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]).
+    /// AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]); `AVX512`: compiled
+    /// for the AVX-512 path, whose pair loops read the neighbours one value at a time
+    /// ([`lanes::load_alone`]).
     #[inline(always)]
-    fn pass_chunk<const LANES: bool, const AVX: bool>(
+    fn pass_chunk<const LANES: bool, const AVX: bool, const AVX512: bool>(
         &self,
         pass: &Pass<'_, D>,
         chunk: &mut Chunk<'_, D>,
@@ -1424,7 +1426,7 @@ impl<const D: usize> ClosedLoop<D> {
             while k + BLOCK <= n {
                 self.prefetch_block(pass, chunk, k + PREFETCH_AHEAD * BLOCK);
                 if outcome.failure.is_some()
-                    || !self.lane_block::<AVX>(pass, &lanes, chunk, k, &mut outcome, lane_drift)
+                    || !self.lane_block::<AVX, AVX512>(pass, &lanes, chunk, k, &mut outcome, lane_drift)
                 {
                     for l in 0..BLOCK {
                         self.scalar_agent(pass, chunk, k + l, &mut outcome);
@@ -1550,7 +1552,7 @@ impl<const D: usize> ClosedLoop<D> {
     /// False when anything in the block fails: nothing is then written but the disturbance cache, and
     /// the caller redoes the block one agent at a time.
     #[inline(always)]
-    fn lane_block<const AVX: bool>(
+    fn lane_block<const AVX: bool, const AVX512: bool>(
         &self,
         pass: &Pass<'_, D>,
         lanes: &LaneConstants<D, BLOCK>,
@@ -1595,9 +1597,9 @@ impl<const D: usize> ClosedLoop<D> {
             *row = offsets[l] as usize..offsets[l + 1] as usize;
         }
         let pairs = if pass.observe {
-            self.lane_pair_sums::<W, true, false>(ws, rows, position, position_rate)
+            self.lane_pair_sums::<W, true, false, AVX512>(ws, rows, position, position_rate)
         } else {
-            self.lane_pair_sums::<W, false, false>(ws, rows, position, position_rate)
+            self.lane_pair_sums::<W, false, false, AVX512>(ws, rows, position, position_rate)
         };
         let Some(pairs) = pairs else {
             return false;
@@ -1718,7 +1720,7 @@ impl<const D: usize> ClosedLoop<D> {
     /// it), the nearest neighbour only with `NEAREST` (of the fused passes, only the observed one
     /// reports it).
     #[inline(always)]
-    fn lane_pair_sums<const W: usize, const NEAREST: bool, const ENERGY: bool>(
+    fn lane_pair_sums<const W: usize, const NEAREST: bool, const ENERGY: bool, const AVX512: bool>(
         &self,
         ws: &Workspace<D>,
         rows: [Range<usize>; W],
@@ -1760,7 +1762,7 @@ impl<const D: usize> ClosedLoop<D> {
                 j[l] = unsafe { *list.get_unchecked(rows[l].start + m) } as usize;
                 let p = unsafe { t.get_unchecked(j[l]) };
                 for r in 0..D {
-                    other[r].0[l] = p[r];
+                    other[r].0[l] = if AVX512 { lanes::load_alone(&p[r]) } else { p[r] };
                 }
             }
             let offset = position - other;
@@ -1777,7 +1779,15 @@ impl<const D: usize> ClosedLoop<D> {
             }
             // T' only for a slot with a pair in range (rows nearest first make later slots skip).
             // SAFETY: j[l] < t_rate.len(), asserted above.
-            let relative_rate = position_rate - lanes::gather::<W, D>(|l| *unsafe { t_rate.get_unchecked(j[l]) });
+            let relative_rate = position_rate
+                - lanes::gather::<W, D>(|l| {
+                    let p = unsafe { t_rate.get_unchecked(j[l]) };
+                    if AVX512 {
+                        SVector::from_fn(|r, _| lanes::load_alone(&p[r]))
+                    } else {
+                        *p
+                    }
+                });
             // The force factors are zeroed outside the interacting lanes (where they may be anything,
             // q being out of range or the entry not listed), and the sums then add the pair in every
             // lane: there it adds +-0 (0 times finite values), which leaves a sum's bits as they were

@@ -425,6 +425,18 @@ pub fn scatter_run<const AVX: bool, const W: usize, const D: usize>(
     }
 }
 
+/// `*value`, read by a load of its own, which the compiler may not merge with the loads beside it.
+/// The pair loops read the neighbours' T, T' this way on the AVX-512 path: there the compiler turned
+/// the eight lanes' loads of a component into one `vgatherqpd`, and on the AMD EPYC this was measured
+/// on the 3-D pass took 1/0.87 of the time it takes with one load per value (`farm-bench`, median
+/// pair ratio 0.87 at 2e4 and 3.2e5 robots; 0.95 in 2-D). On AVX2 the compiler's own loads were
+/// faster (these took 1.15x the time), so only the AVX-512 path uses them. The same value either way.
+#[inline(always)]
+pub fn load_alone(value: &f64) -> f64 {
+    // SAFETY: `value` is a valid, aligned reference; a volatile read of it is a plain load.
+    unsafe { std::ptr::read_volatile(value) }
+}
+
 /// Asks the CPU to bring the cache lines of `count` values of `values` from index `from` on into
 /// its caches: a hint, which never faults (an index past the end is allowed: the addresses are only
 /// computed, never read) and changes no result.

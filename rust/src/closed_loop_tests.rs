@@ -248,20 +248,30 @@ fn a_collision_names_both_agents_and_leaves_the_state_at_the_last_good_step() {
 #[test]
 fn a_failure_in_a_step_s_last_pass_leaves_the_state_at_the_step_s_start() {
     // The last pass of a step finishes each agent in place (agent i in slot i) and keeps its y in
-    // the stage, from which a failure restores every agent. Agents 0 and 1 close at 20 m/s from
+    // the stage, from which a failure restores every agent. Agents a and a + 1 close at 20 m/s from
     // 0.95 apart (k_p = 0), so the 3rd step starts them 0.55 apart: 0.45 apart at its mid stages
-    // and 0.35 (< r = 0.4) at its end. The collision is found in that step's 4th pass, after the
-    // other 23 agents (three blocks of lanes and a tail of one) were finished in place. On every
-    // CPU path: the scalar path and the lanes write the state in place apart.
-    let case = || {
-        let (closed_loop, mut state) = swarm_with::<2>(RegionPotential::LogCosh, 5, 1.3, |_, _, _, k_p| *k_p = 0.0);
-        state[1].x = state[0].x + Vector2::new(0.95, 0.0);
-        state[0].v = Vector2::new(10.0, 0.0);
-        state[1].v = Vector2::new(-10.0, 0.0);
+    // and 0.35 (< r = 0.4) at its end, and the collision is found in that step's 4th pass. The pair
+    // is placed after agents that are finished in lanes before it: 25 agents with the pair in the
+    // third block of eight (the first two blocks in lanes; the failing block and all after it one
+    // by one), and 625 agents with the pair in the second chunk of 512 (the whole first chunk in
+    // lanes). On every CPU path: the scalar path and the lanes write the state in place apart.
+    fn case(side: usize, a: usize) -> (usize, Vec<u64>) {
+        // The same gains, plant and estimates for every agent: the fixture's grow with the agent's
+        // number, and with 625 agents two far apart (37 and 476) then collide in the first step.
+        let (closed_loop, mut state) = swarm_with::<2>(RegionPotential::LogCosh, side, 1.3, |gains, plant, _, k_p| {
+            *k_p = 0.0;
+            gains.iter_mut().for_each(|g| (g.k_g, g.alpha) = (0.2, 1.0));
+            plant.iter_mut().for_each(|p| p.mass = 1.0);
+        });
+        state.iter_mut().for_each(|agent| agent.theta_hat = Vector2::new(0.5, 0.1));
+        assert_ne!(a % side, side - 1, "agent a + 1 is agent a's neighbour in x");
+        state[a + 1].x = state[a].x + Vector2::new(0.95, 0.0);
+        state[a].v = Vector2::new(10.0, 0.0);
+        state[a + 1].v = Vector2::new(-10.0, 0.0);
         let mut sim = Simulation::new(closed_loop.clone(), state.clone()).unwrap();
         let err = sim.run(Plan::new(1.0, 0.01, 1, Fields::ALL).unwrap()).unwrap_err();
         let Error::Collision { first, second, time, .. } = err else { panic!("expected a collision, got {err:?}") };
-        assert_eq!((first, second), (0, 1));
+        assert_eq!((first, second), (a, a + 1));
         let steps = sim.step_index();
         assert_eq!(steps, 2);
         assert_eq!(time, (steps + 1) as f64 * 0.01, "found at the end of the failed step (its 4th pass)");
@@ -270,8 +280,9 @@ fn a_failure_in_a_step_s_last_pass_leaves_the_state_at_the_step_s_start() {
         before.run(Plan::new(steps as f64 * 0.01, 0.01, 1, Fields::ALL).unwrap()).unwrap();
         assert_eq!(bits(sim.state()), bits(before.state()));
         (steps, bits(sim.state()))
-    };
-    on_every_cpu_path(case);
+    }
+    on_every_cpu_path(|| case(5, 16));
+    on_every_cpu_path(|| case(25, 600));
 }
 
 #[test]

@@ -1249,19 +1249,11 @@ impl<const D: usize> ClosedLoop<D> {
         self.next_stage(ws, &mid, &drift)?;
         let (_, drift) = self.fused_pass(ws, buffers, state, (t_mid, &mid), &end, StageUpdate::Mid { h: dt }, false)?;
         self.next_stage(ws, &end, &drift)?;
-        let last = StageUpdate::Last { w: dt / 6.0 };
         let in_place = ws.order.is_empty();
-        let drift = match self.fused_pass(ws, buffers, state, (t_next, &end), &end, last, false) {
-            Ok((_, drift)) => drift,
-            Err(e) => {
-                if in_place {
-                    // The pass wrote each finished agent in place and its y to the stage: put y back.
-                    Self::copy_out(&buffers.stage, state);
-                }
-                return Err(e);
-            }
-        };
-        // With agent i in slot i the last pass wrote the finished step into `state` itself.
+        let (_, drift) =
+            self.fused_pass(ws, buffers, state, (t_next, &end), &end, StageUpdate::Last { w: dt / 6.0 }, false)?;
+        // With agent i in slot i the last pass wrote the finished step into `state` itself (and
+        // restored it if the pass failed).
         if !in_place {
             let (stage, slots) = (&buffers.stage, &*ws);
             state.par_chunks_mut(AGENT_CHUNK).enumerate().for_each(|(c, agents)| {
@@ -1310,7 +1302,7 @@ impl<const D: usize> ClosedLoop<D> {
         &self,
         ws: &mut Workspace<D>,
         buffers: &mut Rk4Buffers<D>,
-        y: &mut [AgentState<D>],
+        state: &mut [AgentState<D>],
         (t, frame): (f64, &Frame<D>),
         next_frame: &Frame<D>,
         update: StageUpdate,
@@ -1322,7 +1314,7 @@ impl<const D: usize> ClosedLoop<D> {
         let mut next_t = std::mem::take(&mut ws.next_transformed);
         let mut next_t_rate = std::mem::take(&mut ws.next_transformed_rate);
         let (frame_change, reference) = ws.neighbours.drift_reference(&next_frame.a);
-        let n = y.len();
+        let n = state.len();
         let drift = (reference.len() == n).then_some((frame_change, reference));
         let start_kept = !buffers.start.is_empty();
         let chunks = n.div_ceil(AGENT_CHUNK);
@@ -1332,12 +1324,15 @@ impl<const D: usize> ClosedLoop<D> {
             (0..chunks).map(|_| <&mut [Block<D>]>::default()).collect()
         };
         // The last pass with agent i in slot i finishes the step in place: each chunk owns its
-        // agents' states (the caller restores y from the stage if the pass fails).
+        // agents' states, and keeps each agent's y in the stage in its stead (restored below if the
+        // pass fails). Every chunk runs every one of its agents, failed or not, so after the pass
+        // every slot's stage holds y. (A panic in the pass, a bug, would leave the state part
+        // finished.)
         let in_place = matches!(update, StageUpdate::Last { .. }) && ws.order.is_empty();
         let (y, own_y): (&[AgentState<D>], Vec<&mut [AgentState<D>]>) = if in_place {
-            (&[], y.chunks_mut(AGENT_CHUNK).collect())
+            (&[], state.chunks_mut(AGENT_CHUNK).collect())
         } else {
-            (&*y, (0..chunks).map(|_| <&mut [AgentState<D>]>::default()).collect())
+            (&*state, (0..chunks).map(|_| <&mut [AgentState<D>]>::default()).collect())
         };
         let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached, drift, start_kept };
         let path = lanes::cpu_path();
@@ -1358,6 +1353,9 @@ impl<const D: usize> ClosedLoop<D> {
                 self.pass_chunk_on(path, &pass, &mut chunk)
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged);
+        if in_place && outcome.failure.is_some() {
+            Self::copy_out(&buffers.stage, state);
+        }
         ws.disturbance = disturbance;
         ws.next_transformed = next_t;
         ws.next_transformed_rate = next_t_rate;
@@ -1454,7 +1452,8 @@ impl<const D: usize> ClosedLoop<D> {
         lanes::prefetch(chunk.next_t_rate, k, BLOCK);
         lanes::prefetch(chunk.sum, b, 1);
         if !pass.first() {
-            // The second pass writes the stage without reading it; the others read it.
+            // The third and fourth passes read the stage; the second writes it without reading it
+            // (the first does neither).
             lanes::prefetch(chunk.stage, b, 1);
         }
         if pass.start_kept && !pass.first() {

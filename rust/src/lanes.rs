@@ -445,12 +445,14 @@ pub fn prefetch<T>(values: &[T], from: usize, count: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // Every 64-byte line the values touch, from the one their first byte is in.
         let start = values.as_ptr().wrapping_add(from) as *const i8;
-        let bytes = count * std::mem::size_of::<T>();
+        let skew = start as usize % 64;
+        let (first_line, bytes) = (start.wrapping_sub(skew), skew + count * std::mem::size_of::<T>());
         let mut line = 0;
         while line < bytes {
             // SAFETY: a prefetch does not access memory; any address is allowed.
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(line)) };
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(first_line.wrapping_add(line)) };
             line += 64;
         }
     }

@@ -1,16 +1,13 @@
 """The command line: bad option values are argparse errors, every command has --progress /
 --no-progress and every option help text and a shown default, progress off a terminal is whole
 lines, a run that collides keeps its partial result, [run] is checked before anything is printed,
-the demo explains itself, and the view / swarm commands plug in when their modules exist."""
+the demo explains itself, and every command is there."""
 import argparse
-import importlib.machinery
-import importlib.util
 import io
 import json
 import os
 import re
 import sys
-import types
 
 import numpy as np
 import pytest
@@ -238,33 +235,14 @@ def test_the_demo_explains_itself(capsys):
     assert verdict.count(";") == 2
 
 
-# --- commands other modules provide -----------------------------------------------------------------
+# --- every command ----------------------------------------------------------------------------------
 
-def fake_module(monkeypatch, name, **attributes):
-    module = types.ModuleType(name)
-    module.__spec__ = importlib.machinery.ModuleSpec(name, None)
-    module.__dict__.update(attributes)
-    monkeypatch.setitem(sys.modules, name, module)
-    return module
-
-
-def test_view_and_swarm_plug_in_when_their_modules_exist(monkeypatch, tmp_path):
-    if importlib.util.find_spec("regiontrack.viewer") is None:
-        assert "view" not in commands(cli.build_parser())
-    calls = []
-
-    def register(command):
-        def register_cli(sub):
-            p = sub.add_parser(command, help=f"the {command} command")
-            p.add_argument("--out", default="x.html", help="where")
-            p.set_defaults(run=lambda args: calls.append((command, args.out)) or 0)
-        return register_cli
-
-    fake_module(monkeypatch, "regiontrack.viewer", register_cli=register("view"))
-    fake_module(monkeypatch, "regiontrack._swarm_cli", register_cli=register("swarm"))
+def test_every_command_is_built_in_and_shows_its_defaults():
     parser = cli.build_parser()
-    assert {"view", "swarm"} <= set(commands(parser))
-    assert "(default: x.html)" in commands(parser)["view"].format_help()  # defaults shown there too
-    assert cli.main(["view", "--out", str(tmp_path / "v.html")]) == 0
-    assert cli.main(["swarm"]) == 0
-    assert calls == [("view", str(tmp_path / "v.html")), ("swarm", "x.html")]
+    found = commands(parser)
+    assert {*OURS, "view", "swarm"} == set(found)
+    # The viewer adds its own command; the parser shows its defaults as it does for the others'.
+    formatter = found["view"]._get_formatter()
+    for a in found["view"]._actions:
+        if a.option_strings and a.nargs != 0:
+            assert "default" in formatter._get_help_string(a), a.option_strings

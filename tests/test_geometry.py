@@ -91,7 +91,7 @@ def _in_dim(shape, n):
     for key, val in d.items():
         if isinstance(val, list):
             d[key] = val[:n]
-    return rt._scenario.shape_from_dict(d)
+    return rt._shapes.shape_from_dict(d)
 
 
 def test_outline_of_an_intersection():

@@ -225,14 +225,8 @@ def test_run_command_reports_schema_errors(tmp_path, capsys):
 
 
 def test_paper_command(tmp_path, capsys, monkeypatch):
-    import importlib.machinery
-    import types
-
-    # A stand-in viewer module: paper writes <experiment>.html through regiontrack.viewer.to_html.
+    # A stand-in for the viewer: paper writes <experiment>.html through regiontrack.viewer.to_html.
     drawn = []
-    viewer = types.ModuleType("regiontrack.viewer")
-    viewer.__spec__ = importlib.machinery.ModuleSpec("regiontrack.viewer", None)
-    viewer.register_cli = lambda sub: None
 
     def to_html(res, path):
         drawn.append((res.scenario.n_agents, path))
@@ -240,8 +234,7 @@ def test_paper_command(tmp_path, capsys, monkeypatch):
             fh.write("<html></html>")
         return path
 
-    viewer.to_html = to_html
-    monkeypatch.setitem(sys.modules, "regiontrack.viewer", viewer)
+    monkeypatch.setattr(rt.viewer, "to_html", to_html)
     out = tmp_path / "paper"
     argv = ["paper", "--out", str(out), "--t-end", "12", "--dpi", "40", "--no-animation", "--no-progress"]
     assert cli.main(argv) == 0

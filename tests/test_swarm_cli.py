@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 import regiontrack as rt
-from regiontrack import _swarm_cli, cli
+from regiontrack import cli
+from regiontrack.cli import swarm as _swarm_cli
 from regiontrack.summary import summarize
 
 FIGURES = ("density", "zeta_tau", "estimates", "safety")

@@ -26,7 +26,9 @@ from typing import TYPE_CHECKING, Any
 from . import scenarios
 from ._core import CollisionError, SimulationError, __version__, cpu_path, cpu_paths, set_cpu_path
 from ._live import RobotController, SwarmController
-from ._scenario import Ball, Ellipsoid, Halfspace, Keyframes, Motion, Region, Ring, Scenario
+from ._motion import Keyframes, Motion
+from ._scenario import Scenario
+from ._shapes import Ball, Ellipsoid, Halfspace, Region, Ring
 from ._simulation import DIAGNOSTICS, FIELDS, Result, Simulation, Terms, load, simulate
 
 if TYPE_CHECKING:  # the lazy names below, for type checkers and editors

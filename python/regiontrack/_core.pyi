@@ -100,7 +100,7 @@ def mission_scales(n: int, dim: int) -> tuple[float, float]:
     c = max(1, D/4) by which the seed's motion is slowed."""
 
 def cpu_paths() -> list[str]:
-    """The CPU paths this machine can run, slowest first, from "scalar", "baseline" (4-wide SSE2
+    """The CPU paths this CPU can run, slowest first, from "scalar", "baseline" (4-wide SSE2
     code), "avx2", "avx512"; the engine picks the last. Every path gives bitwise the same results."""
 
 def cpu_path() -> str:
@@ -217,7 +217,7 @@ class Core:
         """The run's extremes over every step and its evaluation counts: peak_tau (N),
         peak_tau_time (s), peak_tau_agent, closest_distance (m, in T-space), closest_time,
         closest_pair (i, j), worst_violation, worst_violation_time, evaluations, and for dopri5
-        accepted_steps and rejected_steps. None where nothing has been measured yet."""
+        accepted_steps and rejected_steps. None before anything has been recorded."""
     def state(self) -> dict[str, _Array]:
         """The current state: x, v (N, n), theta_hat (N, 2), beta_hat, delta (N,)."""
     def restore(

@@ -4,7 +4,7 @@ refusing every file that is not a well-formed result with a ValueError naming th
 Layout (format 2). Every member is an uncompressed .npy:
 
     __meta__              uint8, the UTF-8 JSON {"format": 2, "dt", "complete", "info", "scenario"}
-    step, t, lyapunov,    the recording (`Result._ARRAYS`; the per-agent fields only when recorded)
+    step, t, lyapunov,    the recording (`_fields.RECORDED`; the per-agent fields only when recorded)
     min_distance, ...
     scenario/positions    (N, n) float64
     scenario/velocities   (N, n) float64
@@ -29,13 +29,17 @@ import struct
 import tempfile
 import zipfile
 import zlib
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from ._scenario import AGENT_PARAMETERS, SHAPES, Keyframes, Motion, Region, Scenario
+from . import _fields
+from ._motion import Keyframes, Motion
+from ._scenario import AGENT_PARAMETERS, Scenario
+from ._shapes import SHAPES, Region
+from ._validate import is_number
 
-__all__ = ["save_result", "load_result", "FORMAT"]
+__all__ = ["FORMAT", "ResultParts", "load_parts", "save_result"]
 
 #: Version of the layout `save_result` writes; `load_result` reads this one and format 1.
 FORMAT = 2
@@ -56,8 +60,8 @@ _SCENARIO_KEYS_2 = _SCENARIO_KEYS_1 - {"positions", "velocities"} | _NEW_IN_2
 _META_KEYS = {1: ({"format", "scenario", "dt"}, {"complete"}),
               2: ({"format", "scenario", "dt", "complete", "info"}, set())}
 
-# A member compressed by a re-packing tool may expand at most this much in total (real
-# trajectories compress by 2x or less; a zip bomb by ~1000x), unless the whole file stays below
+# A member compressed by a re-packing tool may expand at most this much in total (floating-point
+# trajectories compress little, a zip bomb by orders of magnitude), unless the whole file stays below
 # _SMALL_FILE bytes once expanded.
 _MAX_EXPANSION = 50
 _SMALL_FILE = 256 * 2**20
@@ -285,10 +289,6 @@ def _meta_json(raw: np.ndarray) -> dict[str, Any]:
     return meta
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 def _check_meta(meta: dict[str, Any]) -> int:
     """The format version, after checking the metadata's keys and scalar values."""
     fmt = meta.get("format")
@@ -301,7 +301,7 @@ def _check_meta(meta: dict[str, Any]) -> int:
                          + (f"missing {missing}" if missing else "") + (" and " if missing and extra else "")
                          + (f"unexpected {extra}" if extra else ""))
     dt = meta["dt"]
-    if not _is_number(dt) or not math.isfinite(dt) or dt < 0:
+    if not is_number(dt) or not math.isfinite(dt) or dt < 0:
         raise _Malformed(f"dt: expected a finite number > 0, got {dt!r}")
     if not isinstance(meta.get("complete", True), bool):
         raise _Malformed(f"complete: expected true or false, got {meta['complete']!r}")
@@ -363,9 +363,7 @@ def _region_from_json(d: Any) -> Region:
 
 
 def _allowed_member(name: str) -> bool:
-    from ._simulation import Result
-
-    if name == _META or name in Result._ARRAYS or name == _LEGACY_NEAREST:
+    if name == _META or name in _fields.BY_NAME or name == _LEGACY_NEAREST:
         return True
     rest = name[len(_SCENARIO_PREFIX):] if name.startswith(_SCENARIO_PREFIX) else None
     return rest in ("positions", "velocities", *_PER_AGENT)
@@ -373,15 +371,9 @@ def _allowed_member(name: str) -> bool:
 
 def _expected_shapes(n_agents: int, dim: int, records: int) -> dict[str, tuple[tuple[int, ...], str]]:
     """Member name -> (shape, kind) that N agents in dimension n with K records imply."""
-    K, N, n = records, n_agents, dim
-    shapes: dict[str, tuple[tuple[int, ...], str]] = {"step": ((K,), "int"), "t": ((K,), "float")}
-    for name in ("lyapunov", "nearest_distance", _LEGACY_NEAREST, "inside_fraction", "max_violation"):
-        shapes[name] = ((K,), "float")
-    for name in ("x", "v", "tau", "zeta"):
-        shapes[name] = ((K, N, n), "float")
-    shapes["theta_hat"] = ((K, N, 2), "float")
-    shapes["beta_hat"] = ((K, N), "float")
-    shapes["delta"] = ((K, N), "float")
+    N, n = n_agents, dim
+    shapes = {r.name: (_fields.shape(r.name, records, N, n), r.kind) for r in _fields.RECORDED}
+    shapes[_LEGACY_NEAREST] = shapes["nearest_distance"]
     shapes[_SCENARIO_PREFIX + "positions"] = ((N, n), "float")
     shapes[_SCENARIO_PREFIX + "velocities"] = ((N, n), "float")
     for name in _PER_AGENT:
@@ -389,36 +381,28 @@ def _expected_shapes(n_agents: int, dim: int, records: int) -> dict[str, tuple[t
     return shapes
 
 
-#: Arrays every recording has (time and the diagnostics); the per-agent fields are optional.
-_REQUIRED = ("step", "t", "lyapunov", "nearest_distance", "inside_fraction", "max_violation")
-
 #: What format-1 files called the recorded nearest distance.
 _LEGACY_NEAREST = "min_distance"
 
 
 def _check_values(arrays: dict[str, np.ndarray]) -> None:
-    """What the core guarantees of a recording: increasing steps and times, finite states."""
-    step, t = arrays["step"], arrays["t"]
-    if np.any(step < 0) or np.any(np.diff(step) <= 0):
-        raise _Malformed("step: expected strictly increasing step numbers >= 0")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise _Malformed("t: expected finite, strictly increasing times")
-    for name in ("x", "v", "tau", "zeta", "theta_hat", "beta_hat", "delta"):
-        if name in arrays and not np.all(np.isfinite(arrays[name])):
+    """What the core guarantees of a recording (`_fields.RECORDED`): strictly increasing steps and
+    times, every value finite (or, where the table allows it, +inf, never NaN) and within its bounds."""
+    for name in ("step", "t"):
+        if np.any(np.diff(arrays[name]) <= 0):
+            raise _Malformed(f"{name}: expected strictly increasing values")
+    for name, values in arrays.items():
+        r = _fields.BY_NAME[name]
+        if r.finite and not np.all(np.isfinite(values)):
             raise _Malformed(f"{name}: expected finite values")
-    for name in ("lyapunov", "nearest_distance", "max_violation"):  # may be inf (V overflowing, no pair near)
-        if np.any(np.isnan(arrays[name])):
-            raise _Malformed(f"{name}: expected no NaN")
-    if np.any(arrays["nearest_distance"] < 0):
-        raise _Malformed("nearest_distance: expected distances >= 0")
-    fraction = arrays["inside_fraction"]
-    if np.any(~((fraction >= 0) & (fraction <= 1))):
-        raise _Malformed("inside_fraction: expected fractions in [0, 1]")
+        if np.any(np.isnan(values)) or np.any(values == -np.inf):
+            raise _Malformed(f"{name}: expected no NaN and no -inf")
+        low, high = r.bounds
+        if (low is not None and np.any(values < low)) or (high is not None and np.any(values > high)):
+            raise _Malformed(f"{name}: expected values in [{low}, {high}]".replace("None", "inf"))
 
 
-def _load(zf: zipfile.ZipFile, file_size: int):
-    from ._simulation import Result
-
+def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
     infos = zf.infolist()
     names = [i.filename for i in infos]
     if len(set(names)) != len(names):
@@ -478,7 +462,7 @@ def _load(zf: zipfile.ZipFile, file_size: int):
         if len(pshape) != 2 or pshape[1] not in (2, 3) or pshape[0] < 1:
             raise _Malformed(f"member {pos!r}: expected shape (N, 2) or (N, 3), got {pshape}")
         n_agents, dim = pshape
-    missing = [name for name in _REQUIRED if name not in by_name]
+    missing = [name for name in _fields.REQUIRED if name not in by_name]
     if missing:
         raise _Malformed(f"missing recorded arrays {missing}")
     tshape = headers["t"][0]
@@ -506,7 +490,7 @@ def _load(zf: zipfile.ZipFile, file_size: int):
                 raise _Malformed(f"scenario.{name}: expected a number or {{'array': {member!r}}} naming a member, "
                                  f"got {_brief(value)}")
             value = _read_member(zf, by_name[member])
-        elif fmt == 2 and not _is_number(value):
+        elif fmt == 2 and not is_number(value):
             raise _Malformed(f"scenario.{name}: expected a number or {{'array': ...}}, got {_brief(value)}")
         args[name] = value
     stray = [n for n in by_name if n.startswith(_SCENARIO_PREFIX) and n[len(_SCENARIO_PREFIX):] in _PER_AGENT
@@ -527,11 +511,22 @@ def _load(zf: zipfile.ZipFile, file_size: int):
         raise _Malformed(f"scenario: {exc}") from None
     if scenario.n_agents != n_agents:  # format 1: velocities or parameters of another length are caught above
         raise _Malformed(f"scenario: expected {n_agents} agents, got {scenario.n_agents}")
-    return Result(scenario, float(meta["dt"]), arrays, meta.get("complete", True), info=meta.get("info", {}))
+    return ResultParts(scenario, float(meta["dt"]), arrays, meta.get("complete", True), meta.get("info", {}))
 
 
-def load_result(path: os.PathLike[str] | str):
-    """Reads a file `save_result` (or `Result.save`) wrote, in format 2 or 1.
+class ResultParts(NamedTuple):
+    """What a saved result holds: `Result(*parts)` rebuilds it."""
+
+    scenario: Scenario
+    dt: float
+    arrays: dict[str, np.ndarray]
+    complete: bool
+    info: dict[str, Any]
+
+
+def load_parts(path: os.PathLike[str] | str) -> ResultParts:
+    """Reads a file `save_result` (or `Result.save`) wrote, in format 2 or 1: `Result(*parts)` is the
+    result saved.
 
     Everything is checked before it is used: the members and their .npy headers (shape and dtype
     against the N agents, dimension n and K records they imply, sizes against the headers, so a

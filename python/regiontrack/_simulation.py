@@ -12,13 +12,12 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
+from ._fields import ARRAYS, DIAGNOSTICS, FIELDS, describe
+from ._io import load_parts, save_result
 from ._progress import progress_bar
 from ._scenario import Scenario
 
-#: Per-agent fields a run can record; time and the diagnostics are always recorded (both lists are
-#: the compiled core's).
-FIELDS = tuple(_core.FIELDS)
-DIAGNOSTICS = tuple(_core.DIAGNOSTICS)
+__all__ = ["DIAGNOSTICS", "FIELDS", "Result", "Simulation", "Terms", "load", "simulate"]
 
 # A chunk of steps runs without the GIL; between chunks Python sees Ctrl-C and updates progress.
 _CHUNK_SECONDS = 0.1
@@ -50,14 +49,14 @@ class Terms:
 
 
 class Result:
-    """A recorded run. t: (K,); x, v, tau, zeta: (K, N, n); theta_hat: (K, N, 2) [mass, damping];
-    beta_hat, delta: (K, N); step: (K,) step numbers; lyapunov, nearest_distance, inside_fraction: (K,)
-    the Lyapunov function V, the smallest pairwise T-distance (inf when no pair is within the
-    sensing range plus the neighbour skin), the fraction of agents inside the region and
-    max_violation, the largest f_l(T_i) over agents and constraints (<= 0 when all are inside).
-    Fields not recorded are None."""
+    """A recorded run: the scenario, the step dt, whether it ran to its end (`complete`), the run-wide
+    extremes (`RUN_INFO`, kept in `info`) and one array per recorded name (`regiontrack._fields`);
+    fields not recorded are None:
 
-    _ARRAYS = ("step", "t", *FIELDS, *DIAGNOSTICS)
+%s
+    """
+
+    _ARRAYS = ARRAYS
 
     def __init__(self, scenario: Scenario, dt: float, arrays: dict[str, np.ndarray], complete: bool = True,
                  info: dict[str, Any] | None = None):
@@ -106,8 +105,6 @@ class Result:
         """Writes the result to one .npz atomically (see `regiontrack._io.save_result`): the arrays
         as numeric members, the scenario's structure and `info` as JSON. Adds `.npz` when the name has
         no suffix, as np.savez does; returns the path written."""
-        from ._io import save_result
-
         return save_result(self, path)
 
     def __eq__(self, other: Any) -> bool:
@@ -122,12 +119,14 @@ class Result:
         return f"Result(N={self.scenario.n_agents}, dim={self.scenario.dim}, records={len(self.t)}, t_end={t_last})"
 
 
+# The arrays' lines come from the one table of recorded arrays.
+Result.__doc__ = (Result.__doc__ or "") % describe()
+
+
 def load(path: os.PathLike[str] | str) -> Result:
     """Reads a `Result.save` file back (see `regiontrack._io.load_result`); a malformed file is a
     ValueError naming the file and what is wrong."""
-    from ._io import load_result
-
-    return load_result(path)
+    return Result(*load_parts(path))
 
 
 def core_arguments(scenario: Scenario) -> dict[str, Any]:

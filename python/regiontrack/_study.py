@@ -21,6 +21,9 @@ from typing import Any, Callable
 import numpy as np
 
 from . import _validate as v
+from ._scenario import Scenario
+from ._simulation import Simulation
+from .summary import summarize
 
 __all__ = ["ConvergenceTable", "convergence_study", "richardson"]
 
@@ -205,10 +208,6 @@ def convergence_study(scenario: Any, t_end: float, dts: Sequence[float] = (0.02,
 
     A failed run's exception propagates (with a note naming its dt on Python >= 3.11).
     """
-    from ._scenario import Scenario
-    from ._simulation import Simulation
-    from .summary import summarize
-
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario: expected a regiontrack.Scenario, got {type(scenario).__name__}")
     t_end = v.scalar("t_end", t_end, minimum=0.0, strict=True)

@@ -5,28 +5,32 @@
 all work. Scenarios travel to the workers by pickle, and each worker sends back a small dict, not the
 recorded arrays.
 
-The `regiontrack sweep` command runs the seed's trade-off study: a k_s x k_theta grid of the 2-D
-experiment, with peak |tau| against the time |zeta| takes to settle below a threshold.
+`gain_grid`, `write_csv` and `tradeoff_plot` make the seed's trade-off study of k_s x k_theta (run by the
+`regiontrack sweep` command and examples/gain_study.py).
 """
 from __future__ import annotations
 
-import argparse
 import concurrent.futures as cf
 import csv
 import math
 import multiprocessing
 import os
 import pickle
-import sys
-import time
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Callable, Union
 
 import numpy as np
 
+from . import _validate as v
+from . import scenarios
+from ._fields import FIELDS
 from ._progress import progress_bar
+from ._scenario import Scenario
+from ._simulation import simulate
+from .summary import summarize
 
-__all__ = ["sweep", "run_one", "convergence_time", "default_executor", "SUMMARY_FIELDS", "register_cli"]
+__all__ = ["CSV_FIRST", "SUMMARY_FIELDS", "WORKER_DIED", "convergence_time", "default_executor", "gain_grid", "run_one",
+           "sweep", "tradeoff_plot", "write_csv"]
 
 #: The per-agent fields `summary.summarize` reads; a sweep records only these unless told otherwise.
 SUMMARY_FIELDS = ("tau", "zeta", "theta_hat", "beta_hat")
@@ -96,9 +100,6 @@ def run_one(scenario, t_end: float, dt: float, record_every: int,
     never has to be pickled. A metric that raises gives ok False, its error, and the summary.
     Module level, so every executor can pickle it.
     """
-    from ._simulation import simulate
-    from .summary import summarize
-
     try:
         result = simulate(scenario, t_end, dt, record_every=record_every, record=tuple(record))
         row: dict[str, Any] = {"ok": True, **summarize(result)}
@@ -311,10 +312,6 @@ def sweep(scenarios: Iterable[Any], *, t_end: float, dt: float, record_every: in
     running; if it breaks, the runs it lost are failed rows saying so. `progress` shows a bar
     (tqdm when installed).
     """
-    from . import _validate as v
-    from ._scenario import Scenario
-    from ._simulation import FIELDS
-
     t_end = v.scalar("t_end", t_end, minimum=0.0)
     dt = v.scalar("dt", dt, minimum=0.0, strict=True)
     record_every = v.count("record_every", record_every)
@@ -360,23 +357,11 @@ def sweep(scenarios: Iterable[Any], *, t_end: float, dt: float, record_every: in
 
 
 # ---------------------------------------------------------------------------------------------------
-# `regiontrack sweep`: the seed's trade-off study over a k_s x k_theta grid.
-
-def _floats(text: str) -> list[float]:
-    try:
-        values = [float(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-    if not values:
-        raise argparse.ArgumentTypeError("expected at least one number")
-    return values
-
+# The seed's trade-off study over a k_s x k_theta grid (`regiontrack sweep`, examples/gain_study.py).
 
 def gain_grid(k_s: Sequence[float], k_theta: Sequence[float], base=None):
     """(k_s, k_theta, scenario) for every pair, k_s major: `base` (default the seed's 2-D experiment)
     with those two gains replaced."""
-    from . import scenarios
-
     base = scenarios.paper_2d() if base is None else base
     return [(a, b, base.replace(k_s=a, k_theta=b)) for a in k_s for b in k_theta]
 
@@ -412,7 +397,7 @@ def tradeoff_plot(path: str, rows: Sequence[dict[str, Any]], threshold: float, t
     """Peak |tau| against the convergence time, a point per gain pair: colour k_s (log scale),
     marker k_theta, each labelled. Runs that never settled sit at t_end, hollow; failed runs are
     left out and counted in the title. Drawn in the project's one figure style (`plot.style`)."""
-    from . import plot
+    from . import plot  # matplotlib, imported when drawing
 
     with plot.style():
         _tradeoff_plot(path, rows, threshold, t_end)
@@ -458,75 +443,3 @@ def _tradeoff_plot(path: str, rows: Sequence[dict[str, Any]], threshold: float, 
                  + (f" - {failed} failed run(s) not shown" if failed else ""), fontsize=10)
     ax.grid(alpha=0.3)
     fig.savefig(path, dpi=120)
-
-
-def _cli_sweep(args: argparse.Namespace) -> int:
-    import json
-
-    from .cli import want_progress
-
-    try:
-        grid = gain_grid(args.k_s, args.k_theta)
-        metric = convergence_time(args.threshold, until=args.until)
-    except ValueError as exc:  # e.g. a negative gain
-        print(f"regiontrack sweep: error: {exc}", file=sys.stderr)
-        return 2
-    os.makedirs(args.out, exist_ok=True)
-    workers = min(args.workers or os.cpu_count() or 1, len(grid))
-    began = time.perf_counter()
-    rows = sweep([sc for _, _, sc in grid], t_end=args.t_end, dt=args.dt, record_every=args.record_every,
-                 workers=workers, metrics=[metric], progress=want_progress(args))
-    elapsed = time.perf_counter() - began
-    rows = [{"k_s": a, "k_theta": b, **row} for (a, b, _), row in zip(grid, rows)]
-    csv_path = os.path.join(args.out, "sweep.csv")
-    json_path = os.path.join(args.out, "sweep.json")
-    png_path = os.path.join(args.out, "tradeoff.png")
-    write_csv(csv_path, rows)
-    with open(json_path, "w") as fh:  # the exact numbers; the CSV rounds them for reading
-        json.dump({"command": "regiontrack " + " ".join(args.argv), "t_end": args.t_end, "dt": args.dt,
-                   "record_every": args.record_every, "threshold": args.threshold, "rows": rows}, fh, indent=2)
-        fh.write("\n")
-    tradeoff_plot(png_path, rows, args.threshold, min(args.t_end, args.until))
-
-    def cell(x: Any) -> str:
-        return "never" if x is None else f"{x:.4g}"
-
-    print(f"2-D seed experiment, {grid[0][2].n_agents} agents, {len(grid)} runs, t_end = {args.t_end:g} s, "
-          f"dt = {args.dt:g} s, threshold {args.threshold:g} m/s: {elapsed:.1f} s on {workers} worker process(es)")
-    print(f"{'k_s':>8} {'k_theta':>8} {'peak |tau| (N)':>15} {'converged at (s)':>17}")
-    for r in rows:
-        if r["ok"]:
-            print(f"{r['k_s']:>8g} {r['k_theta']:>8g} {r['peak_tau']:>15.4g} {cell(r['convergence_time']):>17}")
-        else:
-            print(f"{r['k_s']:>8g} {r['k_theta']:>8g}  failed: {r['error']}")
-    print(f"wrote {csv_path}, {json_path} and {png_path}")
-    return 0 if all(r["ok"] for r in rows) else 1
-
-
-def register_cli(subparsers) -> None:
-    """Adds `regiontrack sweep` to the CLI's subparsers."""
-    from .cli import add_progress_flags, nonnegative_float, positive_float, positive_int
-
-    p = subparsers.add_parser(
-        "sweep", help="the gain trade-off study: a k_s x k_theta grid of the 2-D experiment",
-        description=("Runs the seed's 2-D experiment for every (k_s, k_theta) pair on a local process pool and writes "
-                     "DIR/sweep.csv (a row per run, numbers rounded to 6 digits), DIR/sweep.json (the same "
-                     "rows, exact) and DIR/tradeoff.png (peak |tau| against the time after which max |zeta| "
-                     "stays below the threshold). If a worker process dies, the other runs still complete."))
-    p.add_argument("--out", required=True, metavar="DIR", help="folder for sweep.csv, sweep.json and tradeoff.png")
-    p.add_argument("--k-s", type=_floats, default=[0.1, 0.3, 1.0, 3.0], metavar="LIST",
-                   help="comma-separated k_s values (default: 0.1,0.3,1,3)")
-    p.add_argument("--k-theta", type=_floats, default=[0.05, 0.1, 0.2], metavar="LIST",
-                   help="comma-separated k_theta values (default: 0.05,0.1,0.2)")
-    p.add_argument("--t-end", type=nonnegative_float, default=40.0, help="run length (s)")
-    p.add_argument("--dt", type=positive_float, default=0.01, help="RK4 step (s)")
-    p.add_argument("--record-every", type=positive_int, default=10, help="record every k-th step")
-    p.add_argument("--threshold", type=positive_float, default=0.1,
-                   help="the |zeta| level (m/s) for the convergence time")
-    # The seed's early phase: until its first knot (T1 = 15 s) the gains set how fast |zeta| falls;
-    # over the whole run the stop of the rotation at 30 s dominates every convergence time.
-    p.add_argument("--until", type=positive_float, default=15.0,
-                   help="only records at t <= UNTIL (s) count for the convergence time (the seed's stretching phase)")
-    p.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: one per core)")
-    add_progress_flags(p)
-    p.set_defaults(run=_cli_sweep)

@@ -38,14 +38,16 @@ Schema (every table but [agents] and [[region.shapes]] is optional):
 from __future__ import annotations
 
 import math
-import numbers
 import os
 from typing import Any
 
 import numpy as np
 
-from . import _core
-from ._scenario import AGENT_PARAMETERS, SHAPES, Keyframes, Motion, Region, Scenario
+from . import _core, scenarios
+from ._motion import Keyframes, Motion
+from ._scenario import AGENT_PARAMETERS, Scenario
+from ._shapes import SHAPES, Region
+from ._validate import is_number
 
 SCENARIO_KEYS = {"potential", "gains", "k_p", "sensing_range", "min_distance"} | {p[0] for p in AGENT_PARAMETERS}
 RUN_DEFAULTS = {"t_end": 40.0, "dt": 0.01, "record_every": 1}
@@ -107,13 +109,8 @@ def _table(parent: dict[str, Any], key: str, where: str) -> dict[str, Any]:
     return value
 
 
-def _is_number(value: Any) -> bool:
-    """A TOML integer or float (TOML booleans are Python bools: not numbers here)."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
 def _number(where: str, value: Any, *, minimum: float | None = None, strict: bool = False) -> float:
-    if not _is_number(value):
+    if not is_number(value):
         raise ScenarioFileError(f"{where}: expected a number, got {_show(value)}")
     value = float(value)
     if not math.isfinite(value):
@@ -151,7 +148,7 @@ def _numeric_tree(where: str, value: Any, depth: int) -> None:
             raise ScenarioFileError(f"{where}: expected a number here, got a list")
         for k, x in enumerate(value):
             _numeric_tree(f"{where}[{k}]", x, depth - 1)
-    elif not _is_number(value):
+    elif not is_number(value):
         raise ScenarioFileError(f"{where}: expected numbers, got {_show(value)}")
 
 
@@ -170,8 +167,6 @@ def _available_memory() -> int | None:
 
 
 def _grid_positions(g: Any) -> np.ndarray:
-    from . import scenarios
-
     where = "[agents] grid"
     if not isinstance(g, dict):
         raise ScenarioFileError(
@@ -275,8 +270,6 @@ def scenario_from_dict(doc: dict[str, Any]) -> tuple[Scenario, dict[str, Any]]:
     Every value is checked for its type before use (no silent coercion: a boolean is not a number,
     2.5 is not a count, "1.5" is not a spacing); errors name the table and the key. A grid too large
     for the available memory is a MemoryError naming it."""
-    from . import scenarios
-
     if not isinstance(doc, dict):
         raise ScenarioFileError(f"scenario file: expected a TOML document (a table), got {_show(doc)}")
     _unknown("scenario file", doc, {"scenario", "agents", "region", "run"})

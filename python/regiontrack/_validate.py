@@ -133,3 +133,9 @@ def count(name: str, value: Any, *, minimum: int = 1, maximum: int | None = None
         bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
         raise ValueError(f"{name}: expected an integer {bound}, got {int(value)}")
     return int(value)
+
+
+def is_number(value: Any) -> bool:
+    """A real number as a parsed document holds it (JSON, TOML): int or float, never a bool (which
+    Python counts as an int)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)

@@ -35,6 +35,10 @@ if not os.environ.get("MPLBACKEND") and not os.environ.get("DISPLAY") and not os
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from ._shapes import boundary, region_outline  # noqa: E402  (the geometry; re-exported)
+from .summary import INSIDE_TOLERANCE  # noqa: E402
+from .viewer import to_html  # noqa: E402  (the interactive page; `rt.plot.to_html` is the same function)
+
 __all__ = [
     "FIGURES", "STYLE", "animate", "beta_hat", "boundary", "compare_peak_input", "damping_hat", "figure", "figures",
     "inside", "lyapunov", "mass_hat", "min_distance", "nearest_distance", "region_outline", "save_all", "style", "tau",
@@ -176,33 +180,13 @@ def _mark_knots(ax, res, label: bool = True) -> None:
                         bbox=dict(boxstyle="square,pad=0.1", fc="white", ec="none", alpha=0.75))
 
 
-# ---------------------------------------------------------------------------------------------
-# The region at time t (the geometry is the shapes' and the motion's own: outline, frame)
-# ---------------------------------------------------------------------------------------------
-
-def region_outline(region, n: int, points: int = 361, lines: int = 9) -> list[np.ndarray]:
-    """The outline of `region` (the intersection of its shapes) in T-space: each shape's `outline`
-    clipped by the other shapes (NaN where a line leaves the intersection). A half-space's line
-    spans 1.1 times the bounded shapes' largest `bounding_radius` (10 when there is none)."""
-    shapes = list(region.shapes)
-    radii = [r for r in (s.bounding_radius() for s in shapes) if r is not None]
-    extent = 1.1 * max(radii) if radii else 10.0
-    return [T for k, shape in enumerate(shapes)
-            for T in shape.outline(n, points, extent, lines, clip=shapes[:k] + shapes[k + 1:])]
-
-
-def boundary(region, t: float, n: int | None = None, points: int = 361, lines: int = 9) -> list[np.ndarray]:
-    """The boundary of `region` (an intersection of shapes) at time t, in world coordinates: a list
-    of polylines (m, n); points outside another shape's constraint are NaN (the line breaks there).
-    2-D: closed curves (and half-space segments) of `points` points; 3-D: a wireframe of `lines`
-    meridians and lines - 2 parallels of max(points // 5, 25) points each. Each point T of the
-    T-space outline maps to x = x_o(t) + A(t)^-1 T, (A, x_o) = `Motion.frame(t)`."""
-    n = n or region.dim() or 2
-    region = region.resolved(n)
-    A, x_o = region.motion.frame(t)
-    A_inv = np.linalg.inv(A)
-    m = points if n == 2 else max(points // 5, 25)
-    return [x_o + T @ A_inv.T for T in region_outline(region, n, m, lines)]
+def _time_axis(axes, res) -> None:
+    """A stack of panels over the run's time (the last one at the bottom): the knots on each
+    (labelled on the first), and the time axis's limits and label."""
+    for k, ax in enumerate(axes):
+        _mark_knots(ax, res, label=k == 0)
+    axes[-1].set_xlim(res.t[0], res.t[-1])
+    axes[-1].set_xlabel("time $t$ (s)")
 
 
 def _snapshot_indices(res, times: Sequence[float] | None) -> list[int]:
@@ -366,11 +350,8 @@ def zeta(res) -> Figure:
     positive = zmean[zmean > 0]
     bottom.set_ylim(max(floor, 0.3 * positive.min()) if positive.size else floor, 2.0 * max(zmax.max(), floor))
     bottom.set_ylabel(r"$|\Delta\zeta|$ (m/s)")
-    bottom.set_xlabel("time $t$ (s)")
     bottom.legend(loc="upper right")
-    for ax in (top, bottom):
-        _mark_knots(ax, res, label=ax is top)
-    bottom.set_xlim(res.t[0], res.t[-1])
+    _time_axis([top, bottom], res)
     _agent_colorbar(fig, top, z.shape[1])
     return fig
 
@@ -390,12 +371,10 @@ def tau(res) -> Figure:
     symlog = typical > 0 and peak.max() > 30.0 * typical
     for c, ax in enumerate(axes):
         _per_agent_lines(ax, res.t, res.tau[:, :, c], colors)
-        _mark_knots(ax, res, label=c == 0)
         ax.set_ylabel(rf"$\tau_{{i,{'xyz'[c]}}}$ (N)")
         if symlog:
             ax.set_yscale("symlog", linthresh=10.0 ** math.ceil(math.log10(max(3.0 * typical, 1e-9))))
-    axes[-1].set_xlim(res.t[0], res.t[-1])
-    axes[-1].set_xlabel("time $t$ (s)")
+    _time_axis(axes, res)
     axes[0].set_title(_title(res, r"Control inputs $\tau_i$" + (" (symlog axes)" if symlog else "")))
     _agent_colorbar(fig, list(axes), res.tau.shape[1])
     return fig
@@ -409,9 +388,7 @@ def _estimate(res, values, true, ylabel, title, true_label, loc="best") -> Figur
     if true is not None:
         ax.axhline(true, color="k", ls="--", lw=1.1, gid="true", label=true_label)
         ax.legend(loc=loc)
-    _mark_knots(ax, res)
-    ax.set_xlim(res.t[0], res.t[-1])
-    ax.set_xlabel("time $t$ (s)")
+    _time_axis([ax], res)
     ax.set_ylabel(ylabel)
     ax.set_title(_title(res, title))
     _agent_colorbar(fig, ax, values.shape[1])
@@ -468,6 +445,14 @@ def violations(res) -> np.ndarray:
 # Theorem 1 made visible, and the safety margins
 # ---------------------------------------------------------------------------------------------
 
+def _finish_panel(ax, res, ylabel: str, what: str, legend: str) -> None:
+    """One panel over the run's time: knots, time axis, its y label, the title and the legend."""
+    _time_axis([ax], res)
+    ax.set_ylabel(ylabel)
+    ax.set_title(_title(res, what))
+    ax.legend(loc=legend)
+
+
 @_styled
 def lyapunov(res) -> Figure:
     """The Lyapunov function V(t) (B5), log scale; dotted lines at the keyframe knots, where the
@@ -477,13 +462,8 @@ def lyapunov(res) -> Figure:
     V = np.asarray(res.lyapunov, float)
     ax.plot(res.t, np.where(V > 0, V, np.nan), color="k", lw=1.3, gid="lyapunov", label="$V(t)$")
     ax.set_yscale("log")
-    _mark_knots(ax, res)
-    ax.set_xlim(res.t[0], res.t[-1])
-    ax.set_xlabel("time $t$ (s)")
     # No unit: V (B5) adds energies to parameter errors over adaptation gains, which carry none.
-    ax.set_ylabel("$V$")
-    ax.set_title(_title(res, "Lyapunov function $V(t)$"))
-    ax.legend(loc="upper right")
+    _finish_panel(ax, res, "$V$", "Lyapunov function $V(t)$", "upper right")
     return fig
 
 
@@ -500,12 +480,7 @@ def nearest_distance(res) -> Figure:
     ax.axhline(sc.min_distance, color=ROBOT_COLOR, ls="--", lw=1.1, gid="r", label=f"$r = {sc.min_distance:g}$ m")
     ax.axhline(sc.sensing_range, color=REGION_COLOR, ls="-.", lw=1.0, gid="R", label=f"$R = {sc.sensing_range:g}$ m")
     ax.set_ylim(0.0, max(1.15 * sc.sensing_range, 1.05 * np.nanmax(np.where(np.isfinite(d), d, np.nan), initial=0.0)))
-    _mark_knots(ax, res)
-    ax.set_xlim(res.t[0], res.t[-1])
-    ax.set_xlabel("time $t$ (s)")
-    ax.set_ylabel("distance in $T$-space (m)")
-    ax.set_title(_title(res, "Minimum pairwise distance"))
-    ax.legend(loc="lower right")
+    _finish_panel(ax, res, "distance in $T$-space (m)", "Minimum pairwise distance", "lower right")
     return fig
 
 
@@ -513,8 +488,6 @@ def nearest_distance(res) -> Figure:
 def inside(res, tolerance: float | None = None) -> Figure:
     """Top: the fraction of agents strictly inside the region (every f_l(T_i) <= 0). Bottom: the
     largest constraint value max_{i,l} f_l(T_i) (symlog) and the summary's tolerance."""
-    from .summary import INSIDE_TOLERANCE
-
     tol = INSIDE_TOLERANCE if tolerance is None else tolerance
     fig = figure((6.4, 4.6))
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[1, 1.25])
@@ -538,11 +511,8 @@ def inside(res, tolerance: float | None = None) -> Figure:
     units = {shape.constraint_unit for shape in res.scenario.region.shapes}
     unit = units.pop() if len(units) == 1 else ""
     bottom.set_ylabel(r"$\max_{i,l} f_l(T_i)$" + (f" ({unit})" if unit else ""))
-    bottom.set_xlabel("time $t$ (s)")
     bottom.legend(loc="upper right")
-    for ax in (top, bottom):
-        _mark_knots(ax, res, label=ax is top)
-    bottom.set_xlim(res.t[0], res.t[-1])
+    _time_axis([top, bottom], res)
     return fig
 
 
@@ -695,8 +665,6 @@ def animate(res, path: os.PathLike[str] | str, fps: int = 15, every: int | None 
     return path
 
 
-# The interactive viewer lives in its own module (no matplotlib); `rt.plot.to_html` is the same function.
-from .viewer import to_html  # noqa: E402
 
 
 def __dir__() -> list:

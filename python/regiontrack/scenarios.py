@@ -7,11 +7,13 @@ from typing import Any
 import numpy as np
 
 from . import _core
-from ._scenario import DEFAULTS, Ball, Keyframes, Motion, Region, Scenario
+from . import _validate as v
+from ._motion import Keyframes, Motion
+from ._scenario import DEFAULTS, Scenario
+from ._shapes import Ball, Region
 
 __all__ = ["LONG_HORIZON", "LOW_GAINS", "SEED_PARAMETERS", "T1", "T2", "grid", "mission_time", "paper_2d", "paper_3d",
            "paper_motion", "seed_motion", "swarm"]
-from . import _validate as v
 
 #: Appendix C's common gains, plant and initial estimates: the Scenario defaults (one copy, in Rust).
 SEED_PARAMETERS = {k: val for k, val in DEFAULTS.items() if k != "potential"}
@@ -21,8 +23,9 @@ LOW_GAINS = dict(k_s=0.1, k_beta=0.05, k_delta=0.2, k_theta=0.05)
 
 #: The robustness modifications recommended for long runs (docs/theory.md, section 10): the
 #: sigma-modifications keep theta_hat and beta_hat bounded (beta_hat -> |s| / sigma_beta) and delta_min
-#: keeps delta off the subnormal floor, so the estimates do not drift; the seed's transient is kept
-#: (max |zeta| at 40 s: 0.0075 against the seed's 0.0016; a larger delta_min, 0.01, gives 0.035).
+#: keeps delta off the subnormal floor, so the estimates do not drift. The values are small so that the
+#: seed's transient stays close to the unmodified law's: the robust term's floor delta_min leaves a
+#: residual |zeta| that grows with it.
 LONG_HORIZON = dict(sigma_theta=0.01, sigma_beta=0.1, delta_min=1e-5)
 
 #: T1, T2 of the seed's motion: stretch on [0, T1], rotate on [T1, T2].

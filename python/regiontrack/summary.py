@@ -9,8 +9,9 @@ import numpy as np
 __all__ = ["INSIDE_TOLERANCE", "LEGEND", "format_table", "report", "summarize", "verdict"]
 
 #: An agent counts as inside for `all_inside_time` when every f_l(T_i) <= this. Agents settle on
-#: the boundary where the region force balances their neighbours' repulsion, a hair outside
-#: (f ~ 1e-3 for the seed's Ball(4)), so a strict f <= 0 would say "never".
+#: the boundary where the region force balances their neighbours' repulsion, a hair outside (the
+#: region force k_g φ'(f⁺) ∇f vanishes at f = 0, so the balance lies at f > 0): a strict f <= 0 would say
+#: "never".
 INSIDE_TOLERANCE = 1e-2
 
 

@@ -25,6 +25,9 @@ from typing import Any
 import numpy as np
 
 from . import _validate as v
+from ._sampling import evenly
+from ._shapes import region_outline
+from ._simulation import Result, load
 
 __all__ = ["register_cli", "to_html"]
 
@@ -32,13 +35,6 @@ __all__ = ["register_cli", "to_html"]
 _OUTLINE_POINTS_2D, _OUTLINE_POINTS_3D, _OUTLINE_LINES_3D = 241, 61, 5
 #: Samples of each linked time plot (maxima over buckets of records, so peaks survive).
 _SERIES_POINTS = 4000
-
-
-def _evenly(count: int, most: int) -> np.ndarray:
-    """At most `most` indices of range(count), evenly spaced, the first and the last included."""
-    if count <= most:
-        return np.arange(count)
-    return np.unique(np.round(np.linspace(0, count - 1, most)).astype(np.int64))
 
 
 def _b64(array: np.ndarray, dtype: str = "<f4") -> str:
@@ -63,23 +59,22 @@ def _thinning_text(kept: int, total: int, what: str) -> str:
     return f"{kept:,} of {total:,} {what} (evenly spaced, about 1 in {total / kept:.3g})"
 
 
-#: The data budget of a page, and what one robot costs per frame (measured on the seed's runs: 3.8 MB
-#: for 49 robots x 2,000 frames in 2-D, 10.9 MB for 125 x 2,000 in 3-D).
+#: The data budget of a page (a few MB, which any browser opens at once), and the most one robot costs
+#: per frame: its n positions and 5 hover values as float32, base64-encoded (4/3 bytes per byte), 43
+#: bytes in 3-D.
 _PAGE_BYTES = 4_800_000
 _BYTES_PER_ROBOT_FRAME = 44
 
 
 def _page_data(res, max_frames: int, max_agents: int):
     """(meta, blobs): the JSON metadata and the named base64 arrays the page reads."""
-    from .plot import region_outline  # the drawing helpers; imported here, plot imports this module
-
     sc = res.scenario
     n = sc.dim
     K, N = res.x.shape[:2]
-    agents = _evenly(N, max_agents)
+    agents = evenly(N, max_agents)
     # A page stays under ~5 MB: each robot costs about _BYTES_PER_ROBOT_FRAME per frame (positions and
     # the hover fields, float32 in base64), so large swarms get fewer frames.
-    frames = _evenly(K, max(2, min(max_frames, _PAGE_BYTES // (_BYTES_PER_ROBOT_FRAME * len(agents)))))
+    frames = evenly(K, max(2, min(max_frames, _PAGE_BYTES // (_BYTES_PER_ROBOT_FRAME * len(agents)))))
     t = np.asarray(res.t, float)[frames]
     x = res.x[frames][:, agents]
     A, x_o = sc.region.motion.frame(t)
@@ -147,8 +142,6 @@ def to_html(res, path: os.PathLike[str] | str, max_frames: int = 2000, max_agent
     tau, zeta, theta_hat, beta_hat feed the hover and the linked plots when recorded). Long runs are
     thinned to at most `max_frames` evenly spaced records and `max_agents` robots (evenly spaced by
     index), and to fewer frames when needed to keep the page under about 5 MB; the page says so. Returns the path."""
-    from ._simulation import Result
-
     if not isinstance(res, Result):
         raise TypeError(f"res: expected a regiontrack.Result, got {type(res).__name__}")
     max_frames = v.count("max_frames", max_frames, minimum=2)
@@ -178,8 +171,6 @@ def to_html(res, path: os.PathLike[str] | str, max_frames: int = 2000, max_agent
 # ---------------------------------------------------------------------------------------------
 
 def _cli_view(args: argparse.Namespace) -> int:
-    from ._simulation import load
-
     out = args.out or os.path.splitext(args.result)[0] + ".html"
     try:
         res = load(args.result)

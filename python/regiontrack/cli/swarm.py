@@ -31,9 +31,23 @@ from typing import Any
 
 import numpy as np
 
-from ._progress import _PlainProgress, progress_bar
+from .. import scenarios, summary
+from .._core import SimulationError
+from .._progress import _PlainProgress, progress_bar
+from .._sampling import evenly
+from .._shapes import Ball, boundary
+from .._simulation import Simulation
+from .options import (
+    add_progress_flags,
+    first_line,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    want_progress,
+    write_summary,
+)
 
-__all__ = ["register_cli"]
+__all__ = ["register"]
 
 #: The per-agent fields recorded: only what the statistics need.
 RECORD = ("x", "tau", "zeta", "theta_hat", "beta_hat")
@@ -51,15 +65,6 @@ MIN_SEGMENTS = 100
 PANELS = 6
 #: What the kept statistics may take (the sample's positions dominate): a larger request is refused.
 STATISTICS_BUDGET = 2 * 2**30
-
-
-def _evenly(count: int, most: int) -> np.ndarray:
-    """At most `most` indices of range(count), evenly spaced, the first and the last included."""
-    if most <= 0:
-        return np.zeros(0, np.int64)
-    if count <= most:
-        return np.arange(count, dtype=np.int64)
-    return np.unique(np.round(np.linspace(0, count - 1, most)).astype(np.int64))
 
 
 def record_steps(total_steps: int, record_every: int) -> np.ndarray:
@@ -124,8 +129,6 @@ def _run(sim, kept: _Kept, segment_steps: list[int], dt: float, record_every: in
     """Runs `sim` to each segment's end step in turn, reducing every segment's records; returns the last
     segment's Result (its run-wide extremes cover every step so far), the exception that stopped the run
     (a SimulationError, Ctrl-C) or None, and the seconds spent integrating."""
-    from . import SimulationError
-
     n_agents = sim.n_agents
     simulated = 0.0
     res, stopped = None, None
@@ -208,8 +211,6 @@ LEGEND = {
 def summary_row(sc, stats: dict[str, np.ndarray], res) -> dict[str, Any]:
     """The numbers of `regiontrack.summary.summarize` from the kept statistics (the same definitions),
     with the peaks over every step (`res`'s run-wide extremes) instead of over the recorded steps."""
-    from .summary import INSIDE_TOLERANCE
-
     t = stats["t"]
     row: dict[str, Any] = {"n_agents": sc.n_agents, "dim": sc.dim, "potential": sc.potential, "t_end": float(t[-1])}
     row.update(peak_tau=res.peak_tau, peak_tau_time=res.peak_tau_time, peak_tau_agent=res.peak_tau_agent)
@@ -224,7 +225,7 @@ def summary_row(sc, stats: dict[str, np.ndarray], res) -> dict[str, Any]:
                nearest_distance_time=res.closest_time, nearest_pair=res.closest_pair)
     row.update(worst_violation=res.worst_violation, worst_violation_time=res.worst_violation_time)
     # Every robot inside (within the tolerance on f) from the record after the last one with a robot outside.
-    inside = stats["max_violation"] <= INSIDE_TOLERANCE
+    inside = stats["max_violation"] <= summary.INSIDE_TOLERANCE
     outside = np.flatnonzero(~inside)
     if not inside[-1]:
         row["all_inside_time"] = None
@@ -236,8 +237,6 @@ def summary_row(sc, stats: dict[str, np.ndarray], res) -> dict[str, Any]:
 
 
 def _report(title: str, notes: list[str], row: dict[str, Any], res) -> str:
-    from . import summary
-
     legend = dict(summary.LEGEND, **LEGEND)
     width = max(len(k) for k in row)
     lines = [title, "=" * len(title), *notes, "", summary.format_table({"swarm": row}), "", "where"]
@@ -265,8 +264,6 @@ def _outline_xy(region, t: float, dim: int) -> list[np.ndarray]:
     """The region's outline at time t in the x-y plane: its boundary (2-D), or the outline of its x-y
     projection (3-D). The swarm's region is a ball, convex, so that outline is the convex hull of the
     projected boundary: its support points in 720 directions, in angular order."""
-    from .plot import boundary
-
     curves = boundary(region, t, dim, points=361, lines=25)
     if dim == 2:
         return curves
@@ -283,7 +280,8 @@ def density_figure(sc, snapshots: list[tuple[float, np.ndarray]]):
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
 
-    from . import plot
+    from .. import plot  # matplotlib, imported when drawing
+
 
     outlines = [_outline_xy(sc.region, t, sc.dim) for t, _ in snapshots]
     pts = np.concatenate([xy for _, xy in snapshots] + [c[np.isfinite(c).all(axis=1)] for cs in outlines for c in cs])
@@ -376,7 +374,7 @@ def _band_legend(fig, extra=()) -> None:
 
 
 def _finish(axes, sc, t) -> None:
-    from . import plot
+    from .. import plot  # matplotlib, imported when drawing
 
     knots = SimpleNamespace(scenario=sc, t=t)
     for k, ax in enumerate(axes):
@@ -401,7 +399,7 @@ def _log_axis(ax, q: np.ndarray) -> float:
 
 def zeta_tau_figure(sc, stats: dict[str, np.ndarray]):
     """|zeta_i| and |tau_i| over robots: percentile bands over time (log scales)."""
-    from . import plot
+    from .. import plot  # matplotlib, imported when drawing
 
     t = stats["t"]
     fig = plot.figure((6.6, 5.4))
@@ -418,8 +416,8 @@ def zeta_tau_figure(sc, stats: dict[str, np.ndarray]):
 def estimates_figure(sc, stats: dict[str, np.ndarray]):
     """M_hat_i, eta_hat_i, beta_hat_i over robots: percentile bands over time, with the true mass and
     damping and the disturbance bound a sqrt(n) (dashed, when every robot shares them)."""
+    from .. import plot  # matplotlib, imported when drawing
 
-    from . import plot
 
     t = stats["t"]
     fig = plot.figure((6.6, 6.8))
@@ -443,7 +441,7 @@ def estimates_figure(sc, stats: dict[str, np.ndarray]):
 def safety_figure(sc, stats: dict[str, np.ndarray], row: dict[str, Any]):
     """Top: the fraction of robots strictly inside. Bottom: the nearest pairwise T-distance at each
     record, the run-wide closest approach (over every step), r and R."""
-    from . import plot
+    from .. import plot  # matplotlib, imported when drawing
 
     t = stats["t"]
     fig = plot.figure((6.6, 4.8))
@@ -472,7 +470,7 @@ def safety_figure(sc, stats: dict[str, np.ndarray], row: dict[str, Any]):
 
 
 def _pictures(out: str, sc, kept: _Kept, stats, row, dpi: int) -> list[str]:
-    from . import plot
+    from .. import plot  # matplotlib, imported when drawing
 
     figures = {"density": lambda: density_figure(sc, kept.snapshot_list()),
                "zeta_tau": lambda: zeta_tau_figure(sc, stats),
@@ -492,15 +490,10 @@ def _pictures(out: str, sc, kept: _Kept, stats, row, dpi: int) -> list[str]:
 
 def _named(exc: BaseException) -> str:
     """"CollisionError: <the message's first line>"."""
-    from .cli import _first_line
-
-    return f"{type(exc).__name__}: {_first_line(exc)}"
+    return f"{type(exc).__name__}: {first_line(exc)}"
 
 
 def _cli_swarm(args: argparse.Namespace) -> int:
-    from . import Ball, Simulation, SimulationError, scenarios
-    from .cli import _write_summary, want_progress
-
     began = time.perf_counter()
     try:
         sc = scenarios.swarm(args.n, args.dim, args.seed)
@@ -522,7 +515,7 @@ def _cli_swarm(args: argparse.Namespace) -> int:
               f"{kept_bytes / 2**30:.1f} GiB; lower --sample or raise --record-every", file=sys.stderr)
         return 2
     steps = record_steps(total, record_every)
-    sample = _evenly(sc.n_agents, args.sample)
+    sample = evenly(sc.n_agents, args.sample)
     bytes_per_record = sc.n_agents * (3 * sc.dim + 3) * 8  # x, tau, zeta; theta_hat (2) and beta_hat, float64
     per_segment = max(1, min(SEGMENT_BYTES // bytes_per_record, math.ceil(len(steps) / MIN_SEGMENTS)))
     segment_steps = [int(s) for s in steps[per_segment::per_segment]]
@@ -534,7 +527,7 @@ def _cli_swarm(args: argparse.Namespace) -> int:
           f"c = {scale:.4g}-fold (mission 40c = {mission:.5g} s); t_end = {t_end:g} s, dt = {args.dt:g} s, "
           f"{total:,} steps, record every {record_every} ({len(steps):,} records)", file=sys.stderr)
     os.makedirs(args.out, exist_ok=True)
-    kept = _Kept(sample, steps[_evenly(len(steps), PANELS)])
+    kept = _Kept(sample, steps[evenly(len(steps), PANELS)])
     bar = _progress(total, sc.n_agents) if want_progress(args) else None
     try:
         res, stopped, simulated = _run(sim, kept, segment_steps, args.dt, record_every, t_end, bar)
@@ -573,7 +566,7 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     if stopped is not None:
         notes.append(f"stopped at t = {row['t_end']:g} s: the numbers are those of the run up to there.")
     text = _report(f"regiontrack swarm: {sc.n_agents:,} robots, {sc.dim}-D", notes, row, res)
-    _write_summary(args.out, text, {"swarm": row}, meta)
+    write_summary(args.out, text, {"swarm": row}, meta)
     print(text)
     print(f"wrote {len(written)} figures, swarm.npz, summary.txt and summary.json to {args.out} "
           f"({meta['seconds']:g} s in all)", file=sys.stderr)
@@ -585,10 +578,8 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     return 0
 
 
-def register_cli(subparsers) -> None:
+def register(subparsers) -> None:
     """Adds `regiontrack swarm --n N --dim 2|3 [--t-end T] --out DIR [...]` to the CLI's subparsers."""
-    from .cli import add_progress_flags, nonnegative_int, positive_float, positive_int
-
     p = subparsers.add_parser(
         "swarm", help="a large swarm's mission (rt.scenarios.swarm): progress, summary and density pictures",
         description=(

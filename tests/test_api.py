@@ -14,6 +14,7 @@ import textwrap
 import types
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import regiontrack as rt
@@ -272,3 +273,28 @@ def test_the_stubs_members_are_the_compiled_classes(name):
     for member, kind in members.items():
         is_property = inspect.isdatadescriptor(inspect.getattr_static(compiled, member))
         assert is_property == (kind == "property"), f"{name}.{member} is not a {kind} in the compiled module"
+
+
+# --- the table of recorded arrays ---------------------------------------------------------------
+
+
+def test_the_recorded_arrays_table_is_the_compiled_cores():
+    from regiontrack import _fields
+
+    assert rt.FIELDS == _fields.FIELDS == tuple(_core.FIELDS)
+    assert rt.DIAGNOSTICS == _fields.DIAGNOSTICS == tuple(_core.DIAGNOSTICS)
+    # What a run hands over is exactly the table's arrays, each of the table's shape and kind.
+    positions = [[-6.0, 0, 0], [-4, 1, 0], [-4, -1, 0], [-2, 0, 1], [-3, 0, -1]]
+    sc = rt.Scenario(positions, rt.Region(rt.Ball(4.0), rt.scenarios.seed_motion(3)))
+    res = rt.simulate(sc, 0.05, 0.01)
+    arrays = res.arrays()
+    assert tuple(arrays) == _fields.ARRAYS
+    for name, values in arrays.items():
+        r = _fields.BY_NAME[name]
+        assert values.shape == _fields.shape(name, len(res.t), 5, 3), name
+        assert values.dtype == (np.int64 if r.kind == "int" else np.float64), name
+        low, high = r.bounds
+        assert low is None or values.min() >= low, name
+        assert high is None or values.max() <= high, name
+    # Result's documentation lists every array.
+    assert all(f"    {name} (" in rt.Result.__doc__ for name in _fields.ARRAYS)

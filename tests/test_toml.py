@@ -148,3 +148,67 @@ def test_unreadable_files(tmp_path):
     (tmp_path / "bin.toml").write_bytes(b"\xff\xfe[scenario]")
     with pytest.raises(ScenarioFileError):
         load_scenario(tmp_path / "bin.toml")
+
+
+# --- one decoder for the file and for a saved result ---------------------------------------------
+
+
+def test_the_file_and_a_saved_result_are_decoded_by_scenario_from_dict(tmp_path, monkeypatch):
+    seen = []
+    decode = rt.Scenario.from_dict.__func__
+
+    def spy(cls, d, place=None):
+        seen.append(sorted(d))
+        return decode(cls, d, place)
+
+    monkeypatch.setattr(rt.Scenario, "from_dict", classmethod(spy))
+    sc, _ = load_scenario(write(tmp_path, BASE))
+    res = rt.simulate(sc, 0.02, 0.01)
+    res.save(tmp_path / "r.npz")
+    assert rt.load(tmp_path / "r.npz").scenario == sc
+    assert len(seen) == 2 and all({"positions", "region", "k_g"} <= set(keys) for keys in seen)
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda d: d["region"]["shapes"][0].update(radius=True), ["region.shapes[0].radius", "expected a number"]),
+    (lambda d: d["region"]["shapes"][0].update(radius="4"), ["region.shapes[0].radius", "expected a number"]),
+    (lambda d: d["region"]["shapes"][0].update(radius=-4.0), ["region.shapes[0]", "radius"]),
+    (lambda d: d["region"]["shapes"][0].update(center=[1, 2, 3]), ["region.shapes[0].center", "2 numbers"]),
+    (lambda d: d["region"]["shapes"][0].update(colour="red"), ["region.shapes[0]", "colour"]),
+    (lambda d: d["region"]["motion"].update(angle={"times": [0, 1], "values": [0, "1"]}),
+     ["region.motion.angle.values[1]"]),
+    (lambda d: d["region"]["motion"].update(center={"times": [1, 0], "values": [[0, 0], [1, 0]]}),
+     ["region.motion.center", "increasing"]),
+    (lambda d: d["region"].update(shapes=[]), ["region.shapes", "at least one"]),
+    (lambda d: d.update(k_g=[[0.1]]), ["scenario.k_g[0]", "a number here"]),
+    (lambda d: d.update(k_s=False), ["scenario.k_s", "expected numbers"]),
+    (lambda d: d.update(k_s=-1.0), ["scenario.k_s", ">= 0"]),
+    (lambda d: d.update(positions=[[0, 0], [1]]), ["scenario.positions", "rows"]),
+    (lambda d: d.update(owner="me"), ["scenario", "owner"]),
+    (lambda d: d.pop("region"), ["scenario", "'region'"]),
+])
+def test_scenario_from_dict_is_strict_and_names_the_place(change, words):
+    sc, _ = load_scenario_text(BASE)
+    d = sc.to_dict()
+    assert rt.Scenario.from_dict(d) == sc  # the round trip
+    change(d)
+    with pytest.raises(ValueError) as info:
+        rt.Scenario.from_dict(d)
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_degrees_and_a_missing_motion_decode_as_in_the_file():
+    sc, _ = load_scenario_text(BASE)
+    d = sc.to_dict()
+    d["region"]["motion"]["angle"] = {"times": [0, 10], "values": [0, 90], "degrees": True}
+    assert rt.Scenario.from_dict(d) == sc
+    del d["region"]["motion"]
+    assert rt.Scenario.from_dict(d).region.motion == rt.Motion().resolved(2)
+
+
+def load_scenario_text(text):
+    import pathlib
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        return load_scenario(write(pathlib.Path(folder), text))

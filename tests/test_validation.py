@@ -165,7 +165,7 @@ def test_region():
     raises(TypeError, "Region.shapes", rt.Region, [rt.Ball(1.0), "ball"])
     raises(TypeError, "Region.shapes", rt.Region, 3)
     raises(TypeError, "Region.motion", rt.Region, [rt.Ball(1.0)], motion="still")
-    raises(ValueError, "shape kind", rt._shapes.shape_from_dict, {"kind": "torus"})
+    raises(ValueError, "shape.kind", rt._shapes.shape_from_dict, {"kind": "torus"})
 
 
 # --- agents that start at or inside min_distance -------------------------------------------------

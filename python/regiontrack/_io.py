@@ -34,10 +34,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from . import _fields
-from ._motion import Keyframes, Motion
-from ._scenario import AGENT_PARAMETERS, Scenario
-from ._shapes import SHAPES, Region
-from ._validate import is_number
+from ._scenario import AGENT_PARAMETERS, PAIR_PARAMETERS, Scenario
+from ._validate import DocumentError, Place, describe, is_number
 
 __all__ = ["FORMAT", "ResultParts", "load_parts", "save_result"]
 
@@ -47,14 +45,13 @@ _KNOWN_FORMATS = (1, 2)
 
 _META = "__meta__"
 _SCENARIO_PREFIX = "scenario/"
-_PAIR_PARAMETERS = ("k_p", "sensing_range", "min_distance")
 _PER_AGENT = tuple(name for name, *_ in AGENT_PARAMETERS)
 # Keys of the scenario's JSON: format 1 had every constructor argument, format 2 all but the two
 # state arrays (members).
 # The robustness gains came after format 1: such files have the seed's law (0).
 _NEW_IN_2 = frozenset({"sigma_theta", "sigma_beta", "delta_min"})
 _SCENARIO_KEYS_1 = (
-    frozenset({"positions", "velocities", "region", "potential", *_PAIR_PARAMETERS, *_PER_AGENT}) - _NEW_IN_2
+    frozenset({"positions", "velocities", "region", "potential", *PAIR_PARAMETERS, *_PER_AGENT}) - _NEW_IN_2
 )
 _SCENARIO_KEYS_2 = _SCENARIO_KEYS_1 - {"positions", "velocities"} | _NEW_IN_2
 _META_KEYS = {1: ({"format", "scenario", "dt"}, {"complete"}),
@@ -106,7 +103,7 @@ def _members(result) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """(the JSON metadata, the .npz members other than __meta__) of a result."""
     sc = result.scenario
     scenario_json: dict[str, Any] = {"region": sc.region.to_dict(), "potential": sc.potential}
-    scenario_json.update({name: float(getattr(sc, name)) for name in _PAIR_PARAMETERS})
+    scenario_json.update({name: float(getattr(sc, name)) for name in PAIR_PARAMETERS})
     arrays: dict[str, np.ndarray] = dict(result.arrays())
     arrays[_SCENARIO_PREFIX + "positions"] = sc.positions
     arrays[_SCENARIO_PREFIX + "velocities"] = sc.velocities
@@ -317,51 +314,6 @@ def _check_meta(meta: dict[str, Any]) -> int:
     return fmt
 
 
-def _keyframes_from_json(where: str, d: Any) -> Keyframes | None:
-    if d is None:
-        return None
-    if not isinstance(d, dict) or set(d) != {"times", "values"}:
-        raise _Malformed(f"{where}: expected {{'times': [...], 'values': [...]}} or null, got {_brief(d)}")
-    return Keyframes(d["times"], d["values"], name=where)
-
-
-def _brief(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) < 80 else text[:77] + "..."
-
-
-def _region_from_json(d: Any) -> Region:
-    """The region, built through the public constructors (every check runs), from its JSON."""
-    if not isinstance(d, dict) or set(d) != {"shapes", "motion"}:
-        raise _Malformed(f"scenario.region: expected {{'shapes': [...], 'motion': {{...}}}}, got {_brief(d)}")
-    shapes_json, motion_json = d["shapes"], d["motion"]
-    if not isinstance(shapes_json, list) or not shapes_json:
-        raise _Malformed(f"scenario.region.shapes: expected a non-empty list, got {_brief(shapes_json)}")
-    shapes = []
-    for k, s in enumerate(shapes_json):
-        where = f"scenario.region.shapes[{k}]"
-        if not isinstance(s, dict) or not isinstance(s.get("kind"), str) or s["kind"] not in SHAPES:
-            raise _Malformed(f"{where}: expected an object with 'kind' one of {sorted(SHAPES)}, got {_brief(s)}")
-        cls = SHAPES[s["kind"]]
-        fields = set(cls._fields)
-        if set(s) - {"kind"} - fields:
-            raise _Malformed(f"{where} ({s['kind']}): unexpected keys {sorted(set(s) - {'kind'} - fields)}")
-        try:
-            shapes.append(cls(**{f: s[f] for f in cls._fields if f in s}))
-        except (TypeError, ValueError) as exc:
-            raise _Malformed(f"{where}: {exc}") from None
-    if not isinstance(motion_json, dict) or not set(motion_json) <= {"center", "scale", "angle"}:
-        raise _Malformed(
-            f"scenario.region.motion: expected an object with center, scale, angle, got {_brief(motion_json)}"
-        )
-    try:
-        motion = Motion(**{k: _keyframes_from_json(f"scenario.region.motion.{k}", motion_json.get(k))
-                           for k in ("center", "scale", "angle")})
-        return Region(shapes, motion)
-    except (TypeError, ValueError) as exc:
-        raise _Malformed(str(exc)) from None
-
-
 def _allowed_member(name: str) -> bool:
     if name == _META or name in _fields.BY_NAME or name == _LEGACY_NEAREST:
         return True
@@ -488,10 +440,10 @@ def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
             member = _SCENARIO_PREFIX + name
             if value != {"array": member} or member not in by_name:
                 raise _Malformed(f"scenario.{name}: expected a number or {{'array': {member!r}}} naming a member, "
-                                 f"got {_brief(value)}")
+                                 f"got {describe(value)}")
             value = _read_member(zf, by_name[member])
         elif fmt == 2 and not is_number(value):
-            raise _Malformed(f"scenario.{name}: expected a number or {{'array': ...}}, got {_brief(value)}")
+            raise _Malformed(f"scenario.{name}: expected a number or {{'array': ...}}, got {describe(value)}")
         args[name] = value
     stray = [n for n in by_name if n.startswith(_SCENARIO_PREFIX) and n[len(_SCENARIO_PREFIX):] in _PER_AGENT
              and not isinstance(scenario_json[n[len(_SCENARIO_PREFIX):]], dict)]
@@ -502,13 +454,12 @@ def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
     else:
         args["positions"] = _read_member(zf, by_name[_SCENARIO_PREFIX + "positions"])
         args["velocities"] = _read_member(zf, by_name[_SCENARIO_PREFIX + "velocities"])
-    for name in ("potential", *_PAIR_PARAMETERS):
+    for name in ("region", "potential", *PAIR_PARAMETERS):
         args[name] = scenario_json[name]
-    region = _region_from_json(scenario_json["region"])
     try:
-        scenario = Scenario(region=region, **args)
-    except (TypeError, ValueError) as exc:
-        raise _Malformed(f"scenario: {exc}") from None
+        scenario = Scenario.from_dict(args, Place("scenario"))
+    except DocumentError as exc:
+        raise _Malformed(str(exc)) from None
     if scenario.n_agents != n_agents:  # format 1: velocities or parameters of another length are caught above
         raise _Malformed(f"scenario: expected {n_agents} agents, got {scenario.n_agents}")
     return ResultParts(scenario, float(meta["dt"]), arrays, meta.get("complete", True), meta.get("info", {}))
@@ -531,9 +482,9 @@ def load_parts(path: os.PathLike[str] | str) -> ResultParts:
     Everything is checked before it is used: the members and their .npy headers (shape and dtype
     against the N agents, dimension n and K records they imply, sizes against the headers, so a
     zip bomb is refused before any expansion), the metadata's keys and types, the recorded values
-    (increasing steps and times, finite states) and the scenario, rebuilt through the public
-    constructors. A file that is not a well-formed result is a ValueError naming the file and what
-    is wrong; a missing file is a FileNotFoundError.
+    (increasing steps and times, finite states) and the scenario, decoded by `Scenario.from_dict`
+    (the decoder the TOML reader uses too). A file that is not a well-formed result is a ValueError
+    naming the file and what is wrong; a missing file is a FileNotFoundError.
     """
     if not isinstance(path, (str, bytes, os.PathLike)):
         raise TypeError(f"path: expected a str or os.PathLike, got {type(path).__name__}")

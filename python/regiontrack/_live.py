@@ -48,7 +48,7 @@ def _output(out: Any, shape: tuple[int, ...], *inputs: np.ndarray) -> np.ndarray
     if not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.shape == shape
             and out.flags.c_contiguous and out.flags.writeable):
         raise TypeError(f"out: expected None or a writeable C-contiguous float64 array of shape {shape}, "
-                        f"got {checks._describe(out)}")
+                        f"got {checks.describe(out)}")
     if any(np.may_share_memory(out, a) for a in inputs):
         raise ValueError("out: expected an array that does not overlap the measured states")
     return out

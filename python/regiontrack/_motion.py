@@ -2,6 +2,7 @@
 that carries the base shapes into the world, T = A(t) (x - x_o(t))."""
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -62,8 +63,27 @@ class Keyframes:
         return {"times": self.times.tolist(), "values": self.values.tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Keyframes:
-        return cls(d["times"], d["values"])
+    def from_dict(cls, d: dict[str, Any], place: v.Place | None = None, *, width: int | None = None,
+                  flat: bool = False) -> Keyframes:
+        """The keyframes of `to_dict`'s form {"times": [...], "values": [...]}, checked strictly (a
+        DocumentError, a ValueError, naming `place` and the key). `flat`: values are (K,) numbers;
+        else (K,) or, when `width` is given, (K, width) rows."""
+        place = v.Place("keyframes") if place is None else place
+        d = v.table(place, d, ("times", "values"), required=("times", "values"))
+        times = v.number_list(place / "times", d["times"])
+        values: Any = d["values"]
+        if flat:
+            values = v.number_list(place / "values", values, length=len(times))
+        elif width is None:
+            v.numeric(place / "values", values, depth=2)
+        elif not isinstance(values, (list, tuple, np.ndarray)):
+            raise (place / "values").error(f"expected a list of rows of {width} numbers, got {v.describe(values)}")
+        else:
+            values = [v.number_list(place / "values" / k, row, length=width) for k, row in enumerate(values)]
+        try:
+            return cls(times, values, name=str(place.path[-1]) if place.path else "Keyframes")
+        except (TypeError, ValueError) as exc:
+            raise place.wrap(exc) from None
 
     def __eq__(self, other: Any) -> bool:
         return (isinstance(other, Keyframes) and np.array_equal(self.times, other.times)
@@ -149,9 +169,28 @@ class Motion:
                 for k in ("center", "scale", "angle")}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Motion:
-        return cls(**{k: (Keyframes.from_dict(d[k]) if d.get(k) is not None else None)
-                      for k in ("center", "scale", "angle")})
+    def from_dict(cls, d: dict[str, Any], place: v.Place | None = None, *, dim: int | None = None) -> Motion:
+        """The motion of `to_dict`'s form, checked strictly (errors name `place` and the key): each of
+        center, scale, angle is keyframes or None (missing: constant); center and scale have rows of
+        `dim` numbers when it is given; angle is in radians, or degrees with "degrees": true."""
+        place = v.Place("motion") if place is None else place
+        d = v.table(place, d, ("center", "scale", "angle"))
+        parts: dict[str, Keyframes | None] = {}
+        for name in ("center", "scale"):
+            kf = d.get(name)
+            parts[name] = None if kf is None else Keyframes.from_dict(kf, place / name, width=dim)
+        angle = d.get("angle")
+        if angle is not None:
+            angle = dict(v.table(place / "angle", angle, ("times", "values", "degrees")))
+            degrees = angle.pop("degrees", False)
+            if not isinstance(degrees, bool):
+                raise (place / "angle" / "degrees").error(f"expected true or false, got {v.describe(degrees)}")
+            kf = Keyframes.from_dict(angle, place / "angle", flat=True)
+            parts["angle"] = Keyframes(kf.times, kf.values * (math.pi / 180.0)) if degrees else kf
+        try:
+            return cls(**parts)
+        except (TypeError, ValueError) as exc:
+            raise place.wrap(exc) from None
 
     def __eq__(self, other: Any) -> bool:
         return isinstance(other, Motion) and all(

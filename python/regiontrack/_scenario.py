@@ -25,6 +25,10 @@ AGENT_PARAMETERS = tuple(
 )
 
 POTENTIALS = ("logcosh", "quadratic")
+#: The parameters of the pair potential, one number each.
+PAIR_PARAMETERS = ("k_p", "sensing_range", "min_distance")
+#: Every constructor keyword.
+KEYWORDS = ("positions", "region", "velocities", "potential", *PAIR_PARAMETERS, *(p for p, *_ in AGENT_PARAMETERS))
 
 
 class Scenario:
@@ -236,10 +240,32 @@ class Scenario:
         return out
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Scenario:
-        d = dict(d)
-        d["region"] = Region.from_dict(d["region"])
-        return cls(**d)
+    def from_dict(cls, d: dict[str, Any], place: v.Place | None = None) -> Scenario:
+        """The scenario of `to_dict`'s form, checked strictly (a DocumentError, a ValueError, naming
+        `place` and the key): the constructor's keywords, positions and region required, numbers as
+        numbers (a bool or a string is none), per-agent values one number or one per agent, the
+        region's vectors of the agents' dimension. `rt.load` and the TOML reader decode with it."""
+        place = v.Place("scenario") if place is None else place
+        d = v.table(place, d, KEYWORDS, required=("positions", "region"))
+        args = {name: d[name] for name in ("potential",) if name in d}
+        for name in ("positions", "velocities"):
+            if d.get(name) is not None:
+                args[name] = v.numeric(place / name, d[name], depth=2)
+        try:
+            rows = np.shape(args["positions"])
+        except ValueError:  # ragged
+            rows = ()
+        if len(rows) != 2 or rows[1] not in (2, 3):
+            raise (place / "positions").error(f"expected (N, 2) or (N, 3): a list of [x, y] or [x, y, z] rows, "
+                                              f"got {v.describe(d['positions'])}")
+        for name in (*PAIR_PARAMETERS, *(p for p, *_ in AGENT_PARAMETERS)):
+            if name in d:
+                args[name] = v.numeric(place / name, d[name], depth=1)
+        region = Region.from_dict(d["region"], place / "region", dim=rows[1])
+        try:
+            return cls(region=region, **args)
+        except (TypeError, ValueError) as exc:
+            raise place.wrap(exc, KEYWORDS) from None
 
     def __eq__(self, other: Any) -> bool:
         if not isinstance(other, Scenario):

@@ -251,14 +251,31 @@ class Halfspace(_Shape):
 SHAPES = {cls.kind: cls for cls in (Ball, Ellipsoid, Ring, Halfspace)}
 
 
-def shape_from_dict(d: dict[str, Any]) -> _Shape:
-    if not isinstance(d, dict):
-        raise TypeError(f"shape: expected a dict with a 'kind', got {type(d).__name__}")
-    d = dict(d)
-    kind = d.pop("kind", None)
-    if kind not in SHAPES:
-        raise ValueError(f"shape kind: expected one of {', '.join(repr(k) for k in SHAPES)}, got {kind!r}")
-    return SHAPES[kind](**d)
+#: The keys of each shape kind that hold one number per dimension (the others hold one number).
+_VECTOR_KEYS = {name for layout in _core.SHAPE_LAYOUTS.values() for name, width in layout if width == 0}
+
+
+def shape_from_dict(d: dict[str, Any], place: v.Place | None = None, *, dim: int | None = None) -> _Shape:
+    """The shape of `to_dict`'s form {"kind": ..., parameters}, checked strictly (a DocumentError, a
+    ValueError, naming `place` and the key); a vector has `dim` numbers when it is given."""
+    place = v.Place("shape") if place is None else place
+    kind = d.get("kind") if isinstance(d, dict) else None
+    if not isinstance(kind, str) or kind not in SHAPES:
+        if not isinstance(d, dict):
+            raise place.error(f"expected a table with a 'kind', got {v.describe(d)}")
+        raise (place / "kind").error(f"expected one of {sorted(SHAPES)}, got {v.describe(kind)}")
+    cls = SHAPES[kind]
+    v.table(place, d, ("kind", *cls._fields))
+    args: dict[str, Any] = {}
+    for key, value in d.items():
+        if key in _VECTOR_KEYS:  # None: the default (a centre at the origin), as to_dict writes it
+            args[key] = None if value is None else v.number_list(place / key, value, length=dim)
+        elif key != "kind":
+            args[key] = v.number(place / key, value)
+    try:
+        return cls(**args)
+    except (TypeError, ValueError) as exc:
+        raise place.wrap(exc) from None
 
 
 class Region:
@@ -298,8 +315,23 @@ class Region:
         return {"shapes": [s.to_dict() for s in self.shapes], "motion": self.motion.to_dict()}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Region:
-        return cls([shape_from_dict(s) for s in d["shapes"]], Motion.from_dict(d["motion"]))
+    def from_dict(cls, d: dict[str, Any], place: v.Place | None = None, *, dim: int | None = None) -> Region:
+        """The region of `to_dict`'s form {"shapes": [...], "motion": {...}}, checked strictly (a
+        DocumentError, a ValueError, naming `place` and the key): at least one shape; the motion is
+        optional (at rest); vectors have `dim` numbers when it is given."""
+        place = v.Place("region") if place is None else place
+        d = v.table(place, d, ("shapes", "motion"), required=("shapes",))
+        shapes = d["shapes"]
+        if not isinstance(shapes, list) or not shapes:
+            raise (place / "shapes").error(f"expected a list of at least one shape, got {v.describe(shapes)}")
+        motion = d.get("motion")
+        try:
+            return cls([shape_from_dict(s, place / "shapes" / k, dim=dim) for k, s in enumerate(shapes)],
+                       Motion.from_dict({} if motion is None else motion, place / "motion", dim=dim))
+        except v.DocumentError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise place.wrap(exc) from None
 
     def __eq__(self, other: Any) -> bool:
         return isinstance(other, Region) and self.shapes == other.shapes and self.motion == other.motion

@@ -380,7 +380,7 @@ def _run_arguments(t_end: Any, dt: Any, record_every: Any, record: Any):
         except TypeError as exc:
             raise TypeError(
                 f"record: expected None, a field name or an iterable of field names among {FIELDS}, "
-                f"got {v._describe(record)}"
+                f"got {v.describe(record)}"
             ) from exc
         fields = [v.choice("record", f, FIELDS) for f in items]
     # The step cap (round(t_end / dt) <= 1e12) and the memory budget are the core's rules.

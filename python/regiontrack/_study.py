@@ -133,7 +133,7 @@ def _check_dts(dts: Any, t_end: float) -> tuple[list[float], float]:
     """dts as floats: at least 3, positive, finite, strictly decreasing, each dividing t_end into whole
     steps, the three finest in a constant ratio. Returns (dts, ratio)."""
     if isinstance(dts, (str, bytes)) or not hasattr(dts, "__iter__"):
-        raise TypeError(f"dts: expected a sequence of at least 3 step sizes, got {v._describe(dts)}")
+        raise TypeError(f"dts: expected a sequence of at least 3 step sizes, got {v.describe(dts)}")
     values = [v.scalar(f"dts[{k}]", dt, minimum=0.0, strict=True) for k, dt in enumerate(dts)]
     if len(values) < 3:
         raise ValueError(f"dts: expected at least 3 step sizes (the order needs three runs), got {len(values)}")
@@ -158,11 +158,11 @@ def _check_metrics(metrics: Any) -> list[tuple[str, Callable[[Any], Any]]] | Non
     if metrics is None:
         return None
     if not isinstance(metrics, Mapping):
-        raise TypeError(f"metrics: expected None or a dict name -> callable(result), got {v._describe(metrics)}")
+        raise TypeError(f"metrics: expected None or a dict name -> callable(result), got {v.describe(metrics)}")
     items = []
     for name, metric in metrics.items():
         if not isinstance(name, str) or not name:
-            raise TypeError(f"metrics: expected non-empty string names, got {v._describe(name)}")
+            raise TypeError(f"metrics: expected non-empty string names, got {v.describe(name)}")
         if name in _RESERVED:
             raise ValueError(f"metrics[{name!r}]: the name is taken by the study's own columns; choose another")
         if not callable(metric):
@@ -180,7 +180,7 @@ def _real_or_none(name: str, value: Any) -> float | None:
         value = value.item()
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise TypeError(f"metrics[{name!r}]: expected the metric to return a real number or None, "
-                        f"got {v._describe(value)}")
+                        f"got {v.describe(value)}")
     return float(value)
 
 
@@ -214,7 +214,7 @@ def convergence_study(scenario: Any, t_end: float, dts: Sequence[float] = (0.02,
     steps, ratio = _check_dts(dts, t_end)
     named = _check_metrics(metrics)
     if not isinstance(method, str) or not method:
-        raise TypeError(f"method: expected the name of an integration method, got {v._describe(method)}")
+        raise TypeError(f"method: expected the name of an integration method, got {v.describe(method)}")
     for name in ("scenario", "t_end", "dt"):
         if name in run_kwargs:
             raise TypeError(f"{name}: given twice (convergence_study sets it for each run); remove it from the "

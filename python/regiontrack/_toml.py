@@ -39,21 +39,18 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from . import _core, scenarios
-from ._motion import Keyframes, Motion
-from ._scenario import AGENT_PARAMETERS, Scenario
-from ._shapes import SHAPES, Region
-from ._validate import is_number
+from . import _validate as v
+from . import scenarios
+from ._scenario import KEYWORDS, Scenario
 
-SCENARIO_KEYS = {"potential", "gains", "k_p", "sensing_range", "min_distance"} | {p[0] for p in AGENT_PARAMETERS}
+#: The keys of [scenario]: the Scenario keywords other than the agents and the region, and gains.
+SCENARIO_KEYS = {*KEYWORDS, "gains"} - {"positions", "velocities", "region"}
 RUN_DEFAULTS = {"t_end": 40.0, "dt": 0.01, "record_every": 1}
-# Each shape kind's keys, and the keys that hold one number per dimension: the core's layouts.
-SHAPE_KEYS = {kind: {name for name, _ in layout} for kind, layout in _core.SHAPE_LAYOUTS.items()}
-_VECTOR_KEYS = {name for layout in _core.SHAPE_LAYOUTS.values() for name, width in layout if width == 0}
 # Bytes per robot a scenario needs beyond its positions and velocities (the per-agent parameters,
 # copies while building): a grid needing more than the available memory is refused up front.
 _BYTES_PER_ROBOT_AND_AXIS = 8 * 4
@@ -91,65 +88,38 @@ def load(path: os.PathLike[str] | str) -> dict[str, Any]:
         raise ScenarioFileError(f"{path}: not valid TOML: {type(exc).__name__}: {str(exc)[:200]}") from None
 
 
-def _show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) < 60 else text[:57] + "..."
-
-
-def _unknown(where: str, table: dict[str, Any], allowed) -> None:
-    extra = sorted(set(table) - set(allowed))
-    if extra:
-        raise ScenarioFileError(f"{where}: unknown key(s) {extra}; expected some of {sorted(allowed)}")
-
-
-def _table(parent: dict[str, Any], key: str, where: str) -> dict[str, Any]:
-    value = parent.get(key, {})
-    if not isinstance(value, dict):
-        raise ScenarioFileError(f"{where}: expected a table, got {_show(value)}")
-    return value
-
-
-def _number(where: str, value: Any, *, minimum: float | None = None, strict: bool = False) -> float:
-    if not is_number(value):
-        raise ScenarioFileError(f"{where}: expected a number, got {_show(value)}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ScenarioFileError(f"{where}: expected a finite number, got {value}")
-    if minimum is not None and (value <= minimum if strict else value < minimum):
-        raise ScenarioFileError(f"{where}: expected a number {'>' if strict else '>='} {minimum:g}, got {value:g}")
-    return value
-
-
-def _count(where: str, value: Any, minimum: int = 1) -> int:
-    """A whole number >= minimum: a TOML integer, or a float with an integral value (1e9)."""
-    if isinstance(value, float) and math.isfinite(value) and value == int(value):
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ScenarioFileError(f"{where}: expected a whole number >= {minimum}, got {_show(value)}")
-    if value < minimum:
-        raise ScenarioFileError(f"{where}: expected a whole number >= {minimum}, got {value}")
-    return value
-
-
-def _numbers(where: str, value: Any, length: int | None = None) -> list[float]:
-    """A flat list of finite numbers (of `length` when given)."""
-    if not isinstance(value, list):
-        raise ScenarioFileError(f"{where}: expected a list of numbers, got {_show(value)}")
-    out = [_number(f"{where}[{k}]", x) for k, x in enumerate(value)]
-    if length is not None and len(out) != length:
-        raise ScenarioFileError(f"{where}: expected {length} numbers, got {len(out)}")
+def _keys(path: Sequence[str | int]) -> str:
+    """Keys and list indices after a table's name: `radius`, `values[1]`, `grid shape[0]`."""
+    out = ""
+    for key in path:
+        out += f"[{key}]" if isinstance(key, int) else (f" {key}" if out else str(key))
     return out
 
 
-def _numeric_tree(where: str, value: Any, depth: int) -> None:
-    """Numbers, or lists of them nested at most `depth` deep (NumPy then checks the shape)."""
-    if isinstance(value, list):
-        if depth == 0:
-            raise ScenarioFileError(f"{where}: expected a number here, got a list")
-        for k, x in enumerate(value):
-            _numeric_tree(f"{where}[{k}]", x, depth - 1)
-    elif not is_number(value):
-        raise ScenarioFileError(f"{where}: expected numbers, got {_show(value)}")
+def _place_text(path: Sequence[str | int]) -> str:
+    """A place in the scenario's structure as the file writes it: the table, then the keys, e.g.
+    ("region", "shapes", 0, "radius") -> "[[region.shapes]] #1 radius"; ("k_g",) -> "[scenario] k_g"."""
+    if not path:
+        return "scenario file"
+    head = path[0]
+    if head in ("scenario", "agents", "run"):  # the tables themselves
+        table, rest = f"[{head}]", path[1:]
+    elif head in ("positions", "velocities"):
+        table, rest = "[agents]", path
+    elif head != "region":
+        table, rest = "[scenario]", path
+    elif path[1:2] == ("shapes",):
+        number = f" #{int(path[2]) + 1}" if len(path) > 2 else ""  # counted from 1, as the file's tables
+        table, rest = f"[[region.shapes]]{number}", path[3:]
+    elif path[1:2] == ("motion",):
+        table, rest = "[region.motion" + (f".{path[2]}]" if len(path) > 2 else "]"), path[3:]
+    else:
+        table, rest = "[region]", path[1:]
+    return f"{table} {_keys(rest)}" if rest else table
+
+
+#: The scenario file's root: its places read as the file writes them.
+_FILE = v.Place(show=_place_text)
 
 
 def _available_memory() -> int | None:
@@ -167,174 +137,67 @@ def _available_memory() -> int | None:
 
 
 def _grid_positions(g: Any) -> np.ndarray:
-    where = "[agents] grid"
-    if not isinstance(g, dict):
-        raise ScenarioFileError(
-            f"{where}: expected a table {{shape = [...], spacing = ..., center = [...]}}, got {_show(g)}"
-        )
-    _unknown(where, g, {"shape", "spacing", "center"})
-    if "shape" not in g:
-        raise ScenarioFileError(f"{where}: missing 'shape'")
+    where = _FILE / "agents" / "grid"
+    g = v.table(where, g, ("shape", "spacing", "center"), required=("shape",))
     shape = g["shape"]
     if not isinstance(shape, list) or len(shape) not in (2, 3):
-        raise ScenarioFileError(f"{where} shape: expected a list of 2 or 3 whole numbers (robots per axis), "
-                                f"got {_show(shape)}")
-    shape = [_count(f"{where} shape[{k}]", s) for k, s in enumerate(shape)]
-    spacing = _number(f"{where} spacing", g.get("spacing", 1.5), minimum=0.0, strict=True)
-    center = _numbers(f"{where} center", g.get("center", [0.0] * len(shape)), length=len(shape))
+        raise (where / "shape").error(f"expected a list of 2 or 3 whole numbers (robots per axis), "
+                                      f"got {v.describe(shape)}")
+    shape = [v.whole(where / "shape" / k, s) for k, s in enumerate(shape)]
+    spacing = v.number(where / "spacing", g.get("spacing", 1.5), minimum=0.0, strict=True)
+    center = v.number_list(where / "center", g.get("center", [0.0] * len(shape)), length=len(shape))
     robots = math.prod(shape)
     needed = robots * len(shape) * _BYTES_PER_ROBOT_AND_AXIS
     memory = _available_memory()
     if memory is not None and needed > memory:
-        raise MemoryError(f"{where} shape = {shape}: {robots:.3g} robots need at least {needed / 1e9:.3g} GB "
+        raise MemoryError(f"{where / 'shape'} = {shape}: {robots:.3g} robots need at least {needed / 1e9:.3g} GB "
                           f"for their state, more than the {memory / 1e9:.3g} GB of memory available")
     try:
         return scenarios.grid(shape, spacing, center)
     except MemoryError:
-        raise MemoryError(f"{where} shape = {shape}: not enough memory for {robots:.3g} robots") from None
+        raise MemoryError(f"{where / 'shape'} = {shape}: not enough memory for {robots:.3g} robots") from None
 
 
-def _keyframes(name: str, d: Any, dim: int) -> Keyframes:
-    where = f"[region.motion.{name}]"
-    if not isinstance(d, dict):
-        raise ScenarioFileError(f"{where}: expected a table with times and values, got {_show(d)}")
-    _unknown(where, d, {"times", "values"} | ({"degrees"} if name == "angle" else set()))
-    for key in ("times", "values"):
-        if key not in d:
-            raise ScenarioFileError(f"{where}: missing '{key}'")
-    times = _numbers(f"{where} times", d["times"])
-    if name == "angle":
-        values: Any = _numbers(f"{where} values", d["values"], length=len(times))
-        degrees = d.get("degrees", False)
-        if not isinstance(degrees, bool):
-            raise ScenarioFileError(f"{where} degrees: expected true or false, got {_show(degrees)}")
-        if degrees:
-            values = [a * (math.pi / 180.0) for a in values]
-    else:
-        rows = d["values"]
-        if not isinstance(rows, list):
-            raise ScenarioFileError(
-                f"{where} values: expected a list of [{', '.join(['x'] * dim)}] rows, got {_show(rows)}"
-            )
-        values = [_numbers(f"{where} values[{k}]", row, length=dim) for k, row in enumerate(rows)]
-    try:
-        return Keyframes(times, values, name=f"region.motion.{name}")
-    except (TypeError, ValueError) as exc:
-        raise ScenarioFileError(f"{where}: {exc}") from None
-
-
-def _shapes(shape_list: Any, dim: int) -> list:
-    if not isinstance(shape_list, list) or not shape_list:
-        raise ScenarioFileError(
-            "[[region.shapes]]: expected at least one shape table, e.g. kind = \"ball\", radius = 4"
-        )
-    shapes = []
-    for k, s in enumerate(shape_list):
-        kind = s.get("kind") if isinstance(s, dict) else None
-        if not isinstance(kind, str) or kind not in SHAPES:
-            raise ScenarioFileError(
-                f"[[region.shapes]] #{k + 1}: kind: expected one of {sorted(SHAPES)}, got {_show(kind)}"
-            )
-        where = f"[[region.shapes]] #{k + 1} ({kind})"
-        _unknown(where, s, SHAPE_KEYS[kind] | {"kind"})
-        args: dict[str, Any] = {}
-        for key, value in s.items():
-            if key == "kind":
-                continue
-            if key in _VECTOR_KEYS:
-                args[key] = _numbers(f"{where} {key}", value, length=dim)
-            else:
-                args[key] = _number(f"{where} {key}", value)
-        try:
-            shapes.append(SHAPES[kind](**args))
-        except (TypeError, ValueError) as exc:
-            raise ScenarioFileError(f"{where}: {exc}") from None
-    return shapes
-
-
-def _run_options(run_t: dict[str, Any]) -> dict[str, Any]:
-    _unknown("[run]", run_t, set(RUN_DEFAULTS))
+def _run_options(run_t: Any) -> dict[str, Any]:
+    where = _FILE / "run"
+    v.table(where, run_t, RUN_DEFAULTS)
     run = dict(RUN_DEFAULTS)
     if "t_end" in run_t:
-        run["t_end"] = _number("[run] t_end", run_t["t_end"], minimum=0.0)
+        run["t_end"] = v.number(where / "t_end", run_t["t_end"], minimum=0.0)
     if "dt" in run_t:
-        run["dt"] = _number("[run] dt", run_t["dt"], minimum=0.0, strict=True)
+        run["dt"] = v.number(where / "dt", run_t["dt"], minimum=0.0, strict=True)
     if "record_every" in run_t:
-        run["record_every"] = _count("[run] record_every", run_t["record_every"])
+        run["record_every"] = v.whole(where / "record_every", run_t["record_every"])
     return run
 
 
 def scenario_from_dict(doc: dict[str, Any]) -> tuple[Scenario, dict[str, Any]]:
     """(Scenario, run options {t_end, dt, record_every}) from a parsed scenario document.
 
-    Every value is checked for its type before use (no silent coercion: a boolean is not a number,
-    2.5 is not a count, "1.5" is not a spacing); errors name the table and the key. A grid too large
-    for the available memory is a MemoryError naming it."""
-    if not isinstance(doc, dict):
-        raise ScenarioFileError(f"scenario file: expected a TOML document (a table), got {_show(doc)}")
-    _unknown("scenario file", doc, {"scenario", "agents", "region", "run"})
-    sc_table = dict(_table(doc, "scenario", "[scenario]"))
-    _unknown("[scenario]", sc_table, SCENARIO_KEYS)
+    The tables become `Scenario.from_dict`'s document (the one strict decoder `rt.load` uses too):
+    [scenario] over the seed's values (and its low gains with gains = "low"), the agents' positions
+    (or their grid) and velocities, and the region. Every value is checked for its type before use
+    (no silent coercion: a boolean is not a number, 2.5 is not a count, "1.5" is not a spacing);
+    errors name the table and the key. A grid too large for the available memory is a MemoryError
+    naming it."""
+    v.table(_FILE, doc, ("scenario", "agents", "region", "run"))
+    sc_table = dict(v.table(_FILE / "scenario", doc.get("scenario", {}), SCENARIO_KEYS))
     gains = sc_table.pop("gains", "default")
     if gains not in ("default", "low"):
-        raise ScenarioFileError(f"[scenario] gains: expected 'default' or 'low', got {_show(gains)}")
-    if "potential" in sc_table and not isinstance(sc_table["potential"], str):
-        raise ScenarioFileError(
-            f"[scenario] potential: expected \"logcosh\" or \"quadratic\", got {_show(sc_table['potential'])}"
-        )
-    for key, value in sc_table.items():
-        if key != "potential":
-            _numeric_tree(f"[scenario] {key}", value, depth=1)
-    params: dict[str, Any] = dict(scenarios.SEED_PARAMETERS)
-    if gains == "low":
-        params.update(scenarios.LOW_GAINS)
-    params.update(sc_table)
-    run = _run_options(_table(doc, "run", "[run]"))
-
-    agents = _table(doc, "agents", "[agents]")
-    _unknown("[agents]", agents, {"grid", "positions", "velocities"})
+        raise (_FILE / "gains").error(f"expected 'default' or 'low', got {v.describe(gains)}")
+    run = _run_options(doc.get("run", {}))
+    agents = v.table(_FILE / "agents", doc.get("agents", {}), ("grid", "positions", "velocities"))
     if ("grid" in agents) == ("positions" in agents):
-        raise ScenarioFileError("[agents]: expected exactly one of 'grid' or 'positions'")
-    if "grid" in agents:
-        positions = _grid_positions(agents["grid"])
-    else:
-        _numeric_tree("[agents] positions", agents["positions"], depth=2)
-        positions = agents["positions"]
-    if isinstance(positions, np.ndarray):  # from the grid
-        dim = positions.shape[1]
-    else:
-        rows = positions if isinstance(positions, list) and all(isinstance(r, list) for r in positions) else []
-        lengths = {len(r) for r in rows}
-        dim = lengths.pop() if len(lengths) == 1 else None
-    if dim not in (2, 3):
-        raise ScenarioFileError(
-            f"[agents] positions: expected a list of [x, y] or [x, y, z] rows, got {_show(positions)}"
-        )
+        raise (_FILE / "agents").error("expected exactly one of 'grid' or 'positions'")
+    described: dict[str, Any] = dict(scenarios.SEED_PARAMETERS)
+    if gains == "low":
+        described.update(scenarios.LOW_GAINS)
+    described.update(sc_table)
+    described["positions"] = _grid_positions(agents["grid"]) if "grid" in agents else agents["positions"]
     if "velocities" in agents:
-        _numeric_tree("[agents] velocities", agents["velocities"], depth=2)
-        params["velocities"] = agents["velocities"]
-
-    region_t = _table(doc, "region", "[region]")
-    _unknown("[region]", region_t, {"shapes", "motion"})
-    shapes = _shapes(region_t.get("shapes"), dim)
-    motion_t = _table(region_t, "motion", "[region.motion]")
-    _unknown("[region.motion]", motion_t, {"center", "scale", "angle"})
-    motion_parts = {name: _keyframes(name, motion_t[name], dim)
-                    for name in ("center", "scale", "angle") if name in motion_t}
-    try:
-        region = Region(shapes, Motion(**motion_parts))
-    except (TypeError, ValueError) as exc:
-        raise ScenarioFileError(f"[region]: {exc}") from None
-    try:
-        scenario = Scenario(positions, region, **params)
-    except (TypeError, ValueError) as exc:
-        name = str(exc).split(":", 1)[0]
-        if name in ("positions", "velocities"):
-            table = "[agents]"
-        else:
-            table = "[scenario]" if name in SCENARIO_KEYS else "[region]"
-        raise ScenarioFileError(f"{table} {exc}") from None
-    return scenario, run
+        described["velocities"] = agents["velocities"]
+    described["region"] = doc.get("region", {})
+    return Scenario.from_dict(described, _FILE), run
 
 
 def load_scenario(path: os.PathLike[str] | str) -> tuple[Scenario, dict[str, Any]]:
@@ -342,9 +205,7 @@ def load_scenario(path: os.PathLike[str] | str) -> tuple[Scenario, dict[str, Any
     doc = load(path)
     try:
         return scenario_from_dict(doc)
-    except ScenarioFileError as exc:
-        raise ScenarioFileError(f"{os.fspath(path)}: {exc}") from None
     except MemoryError as exc:
         raise MemoryError(f"{os.fspath(path)}: {exc}") from None
-    except (ValueError, TypeError) as exc:  # a check this reader lacks, caught by the constructors'
+    except (ValueError, TypeError) as exc:  # a DocumentError, or a check this reader lacks
         raise ScenarioFileError(f"{os.fspath(path)}: {exc}") from None

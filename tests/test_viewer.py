@@ -51,6 +51,21 @@ def _meta(page: str) -> dict:
 # Without a browser
 # ---------------------------------------------------------------------------------------------
 
+def test_the_page_is_the_packages_html_css_and_js_inlined(res2d, tmp_path):
+    import importlib.resources
+
+    assets = importlib.resources.files("regiontrack.viewer")
+    html, css, js = ((assets / name).read_text(encoding="utf-8") for name in ("page.html", "page.css", "page.js"))
+    page = _read(viewer.to_html(res2d, tmp_path / "v.html", max_frames=10))
+    # The style and the script stand whole in the page, inside their elements; nothing is fetched.
+    assert f"<style>\n{css.rstrip()}\n</style>" in page and f"<script>\n{js.rstrip()}\n</script>" in page
+    assert "%STYLE%" in html and "%SCRIPT%" in html and not re.search(r"%[A-Z]+%", page)
+    assert not re.search(r"""(src|href)=["']""", page)  # no external resource
+    # The template's text around the places is the page's.
+    for part in re.split(r"%[A-Z]+%", html):
+        assert part.strip() in page
+
+
 def test_embedded_data_is_the_run_thinned(res2d, tmp_path):
     path = viewer.to_html(res2d, tmp_path / "v.html", max_frames=100, max_agents=20)
     page = _read(path)

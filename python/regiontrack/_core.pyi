@@ -49,10 +49,10 @@ __version__: str
 #: k_g, k_s, k_theta, k_beta, k_delta, alpha, sigma_theta, sigma_beta, delta_min, mass, damping,
 #: disturbance_amplitude, disturbance_frequency.
 AGENT_PARAM_NAMES: list[str]
-#: The per-agent fields a run can record: x, v, tau, zeta, theta_hat, beta_hat, delta.
+#: The per-agent fields a run can record (`regiontrack._fields.RECORDED` gives each one's shape and unit).
 FIELDS: list[str]
-#: The diagnostics every run records at each recorded step: lyapunov, nearest_distance,
-#: inside_fraction, max_violation (docs/theory.md section 14).
+#: The diagnostics every run records at each recorded step (docs/theory.md section 14; shapes and units
+#: in `regiontrack._fields.RECORDED`).
 DIAGNOSTICS: list[str]
 #: Each shape kind's flat parameter layout, kind -> [(name, width)], width 0 meaning "the dimension n".
 SHAPE_LAYOUTS: dict[str, list[tuple[str, int]]]
@@ -210,8 +210,8 @@ class Core:
     def advance(self, max_steps: int) -> int:
         """Takes up to `max_steps` steps without the GIL; returns how many it took."""
     def take_recording(self) -> dict[str, NDArray[np.float64] | NDArray[np.int64]]:
-        """What has been recorded since the last call, moved (not copied) into arrays: step (K,) int64,
-        t (K,), the recorded fields (K, N, n), (K, N, 2) or (K, N) and the `DIAGNOSTICS` (K,). The
+        """What has been recorded since the last call, moved (not copied) into arrays: step, t, the
+        recorded `FIELDS` and the `DIAGNOSTICS`, each shaped as `regiontrack._fields.RECORDED` says. The
         simulation records on into empty buffers."""
     def run_info(self) -> dict[str, _InfoValue]:
         """The run's extremes over every step and its evaluation counts: peak_tau (N),

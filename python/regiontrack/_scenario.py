@@ -252,7 +252,7 @@ class Scenario:
             if d.get(name) is not None:
                 args[name] = v.numeric(place / name, d[name], depth=2)
         try:
-            rows = np.shape(args["positions"])
+            rows = np.shape(args.get("positions"))
         except ValueError:  # ragged
             rows = ()
         if len(rows) != 2 or rows[1] not in (2, 3):

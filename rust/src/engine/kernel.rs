@@ -1,0 +1,271 @@
+//! The lane kernel: the law's inputs for [`BLOCK`] agents at once, one per SIMD lane, shared by the
+//! evaluation and the fused RK4 pass, and the dispatch of a chunk's work to the code compiled for
+//! the CPU path ([`on_path`]).
+//!
+//! For each lane (agent i): the region terms xi_i, xi_i' = H_G T_i' and max_l f_l(T_i)
+//! ([`law::region_terms`]), the pair sums rho_i = sum_j g(q_ij) (T_i - T_j) and rho_i' over the
+//! listed neighbours with q_ij = |T_i - T_j|^2 < R^2, each lane's row in its own order
+//! ([`ClosedLoop::lane_pair_sums`]), then [`law::closed_loop`]. A lane does exactly the scalar law's
+//! operations in the same order, so each agent's result is the scalar path's bit for bit.
+
+use super::{ClosedLoop, Workspace};
+use crate::lanes::{self, CpuPath, Lanes, Real};
+use crate::law::{self, Gains, LawInputs, LawOutputs};
+use crate::motion::Frame;
+use crate::plant::PlantParams;
+use crate::potentials::RegionTerms;
+use crate::state::AgentState;
+use nalgebra::SVector;
+use std::ops::Range;
+
+/// Agents per block of the RK4 buffers: agent i is lane i % BLOCK of block i / BLOCK, so that W = BLOCK
+/// agents' values load and store as whole SIMD registers.
+pub const BLOCK: usize = 8;
+
+/// BLOCK agents' states, one per lane.
+pub type Block<const D: usize> = AgentState<D, Lanes<BLOCK>>;
+
+/// [`PairSums`] of W agents, one per lane (the energy is 0 unless summed).
+pub(super) struct LanePairSums<const D: usize, const W: usize> {
+    pub(super) rho: SVector<Lanes<W>, D>,
+    pub(super) rho_rate: SVector<Lanes<W>, D>,
+    pub(super) energy: Lanes<W>,
+    pub(super) nearest_squared: Lanes<W>,
+    pub(super) nearest_index: [usize; W],
+}
+
+/// BLOCK lane values.
+type L = Lanes<BLOCK>;
+
+/// The gains and plant of BLOCK agents in lanes, referenced (not copied: they are 13 lane values).
+pub(super) type LaneParams<'a> = (&'a Gains<L>, &'a PlantParams<L>);
+
+/// The forces on BLOCK agents at their T, T': what [`ClosedLoop::lane_law`] needs besides the
+/// agents' state, frame and disturbance.
+pub(super) struct LaneForces<'a, const D: usize> {
+    pub(super) gains: &'a Gains<L>,
+    pub(super) plant: &'a PlantParams<L>,
+    /// T_i'
+    pub(super) position_rate: &'a SVector<L, D>,
+    /// xi_i, xi_i' and the region energy
+    pub(super) region: RegionTerms<D, L>,
+    /// max_l f_l(T_i)
+    pub(super) violation: L,
+    pub(super) pairs: LanePairSums<D, BLOCK>,
+}
+
+/// A chunk's work, written once over the CPU path's properties and compiled per path by
+/// [`on_path`].
+pub(super) trait PathKernel {
+    /// What the chunk reports.
+    type Output;
+    /// The work: whole blocks in lanes with `LANES` (one agent at a time without); `AVX`: compiled
+    /// for a path with AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]);
+    /// `AVX512`: compiled for the AVX-512 path, whose pair loops read the neighbours one value at a
+    /// time ([`lanes::load_alone`]).
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(self) -> Self::Output;
+}
+
+/// Runs `kernel` compiled for `path`'s instructions; every path gives bitwise the same result.
+#[inline(always)]
+pub(super) fn on_path<K: PathKernel>(path: CpuPath, kernel: K) -> K::Output {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn avx2<K: PathKernel>(kernel: K) -> K::Output {
+            kernel.run::<true, true, false>()
+        }
+        #[target_feature(enable = "avx512f")]
+        fn avx512<K: PathKernel>(kernel: K) -> K::Output {
+            kernel.run::<true, true, true>()
+        }
+        match path {
+            // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
+            CpuPath::Avx2 => return unsafe { avx2(kernel) },
+            CpuPath::Avx512 => return unsafe { avx512(kernel) },
+            _ => {}
+        }
+    }
+    match path {
+        CpuPath::Scalar => kernel.run::<false, false, false>(),
+        _ => kernel.run::<true, false, false>(),
+    }
+}
+
+impl<const D: usize> ClosedLoop<D> {
+    /// The gains and plant of the agents `agents` in lanes: the splatted `uniform` ones when every
+    /// agent has the same, else gathered into `gathered`.
+    #[inline(always)]
+    pub(super) fn lane_params<'a>(
+        &self,
+        uniform: &'a Option<(Gains<L>, PlantParams<L>)>,
+        agents: &[usize; BLOCK],
+        gathered: &'a mut Option<(Gains<L>, PlantParams<L>)>,
+    ) -> LaneParams<'a> {
+        match uniform {
+            Some((gains, plant)) => (gains, plant),
+            None => {
+                let rows: [(Gains, PlantParams); BLOCK] = std::array::from_fn(|l| self.params.agent(agents[l]));
+                let (gains, plant) =
+                    gathered.insert((Gains::gather(|l| rows[l].0), PlantParams::gather(|l| rows[l].1)));
+                (gains, plant)
+            }
+        }
+    }
+
+    /// The region terms and the pair sums ([`ClosedLoop::lane_pair_sums`], with `NEAREST` and
+    /// `ENERGY` as there) of BLOCK agents at T = `position`, T' = `position_rate`, whose list rows
+    /// are `rows`. None when a pair has collided.
+    #[inline(always)]
+    pub(super) fn lane_forces<'a, const NEAREST: bool, const ENERGY: bool, const AVX512: bool>(
+        &self,
+        ws: &Workspace<D>,
+        (gains, plant): LaneParams<'a>,
+        rows: [Range<usize>; BLOCK],
+        position: &SVector<L, D>,
+        position_rate: &'a SVector<L, D>,
+    ) -> Option<LaneForces<'a, D>> {
+        let (region, violation) =
+            law::region_terms(self.region.shapes(), self.potential, gains.k_g, position, position_rate);
+        let pairs = self.lane_pair_sums::<BLOCK, NEAREST, ENERGY, AVX512>(ws, rows, position, position_rate)?;
+        Some(LaneForces { gains, plant, position_rate, region, violation, pairs })
+    }
+
+    /// The law ([`law::closed_loop`]) for the agents `agents` in lanes at the stage state `agent`
+    /// under `frame`, with their forces and the disturbance d_i(t). None when a rate is not finite.
+    #[inline(always)]
+    pub(super) fn lane_law(
+        &self,
+        frame: &Frame<D, L>,
+        agent: &Block<D>,
+        agents: &[usize; BLOCK],
+        forces: &LaneForces<'_, D>,
+        disturbance: L,
+    ) -> Option<LawOutputs<L, D>> {
+        let inputs = LawInputs {
+            gains: forces.gains,
+            plant: forces.plant,
+            region_force: forces.region.force,
+            region_force_rate: forces.region.force_rate,
+            rho: forces.pairs.rho,
+            rho_rate: forces.pairs.rho_rate,
+            position_rate: *forces.position_rate,
+            disturbance,
+            theta_hat0: if self.theta_anchor.is_empty() {
+                lanes::zeros()
+            } else {
+                lanes::gather(|l| self.theta_anchor[agents[l]])
+            },
+        };
+        let out = law::closed_loop(frame, agent, &inputs);
+        out.rate.all_finite().then_some(out)
+    }
+    /// [`ClosedLoop::pair_sums`] of the W agents whose list rows are the entries `rows` of
+    /// [`NeighbourList::rows`], in lanes:
+    /// entry m of every lane's row at once (lanes whose row is shorter sit out), in each row's order,
+    /// so each lane's sums are the scalar ones bit for bit. None when a pair has collided (the scalar
+    /// path then names it). The pair energy is summed only with `ENERGY` (a fused pass does not report
+    /// it), the nearest neighbour only with `NEAREST` (of the fused passes, only the observed one
+    /// reports it).
+    #[inline(always)]
+    pub(super) fn lane_pair_sums<const W: usize, const NEAREST: bool, const ENERGY: bool, const AVX512: bool>(
+        &self,
+        ws: &Workspace<D>,
+        rows: [Range<usize>; W],
+        position: &SVector<Lanes<W>, D>,
+        position_rate: &SVector<Lanes<W>, D>,
+    ) -> Option<LanePairSums<D, W>> {
+        let longest = rows.iter().map(|row| row.len()).max().unwrap_or(0);
+        let list = ws.neighbours.rows().1;
+        let (t, t_rate) = (&ws.transformed, &ws.transformed_rate);
+        // Entry m < longest of each lane's row start is in the list, which goes on past its last
+        // row by the longest row's length (`NeighbourList::rows`): a lane past its row's end reads
+        // the next row's entries or the padding, and is masked out. Every entry, padding included,
+        // is below the list's point count, so every j below is within T and T'.
+        let last_start = rows.iter().map(|row| row.start).max().unwrap_or(0);
+        assert!(last_start + longest <= list.len());
+        assert!(ws.neighbours.point_count() <= t.len().min(t_rate.len()));
+        let range2 = Lanes::splat(self.collision.range_squared());
+        let min2 = Lanes::splat(self.collision.min_distance_squared());
+        let mut rho: SVector<Lanes<W>, D> = lanes::zeros();
+        let mut rho_rate: SVector<Lanes<W>, D> = lanes::zeros();
+        let mut nearest = Lanes::splat(f64::INFINITY);
+        // The row entry of each lane's nearest neighbour (-1: none yet); its j is looked up at the end.
+        let mut nearest_entry = Lanes::splat(-1.0);
+        let mut collided = Lanes::splat(0.0);
+        let mut energy = Lanes::splat(0.0);
+        // The rows' lengths in lanes: entry m is listed where m < length, one vector comparison (a
+        // mask written lane by lane is stored piecewise and reloaded whole, which stalls). Through
+        // u32 (the list's offsets are u32), which converts to f64 in whole registers; from usize the
+        // conversion went one lane at a time.
+        let lengths = Lanes::<W>::from_fn(|l| (rows[l].end - rows[l].start) as u32 as f64);
+        for m in 0..longest {
+            let mut other: SVector<Lanes<W>, D> = lanes::zeros();
+            let listed = Lanes::splat(m as f64).lt(lengths);
+            let mut j = [0usize; W];
+            for l in 0..W {
+                // SAFETY: rows[l].start + m < list.len() and j[l] < t.len(), asserted above.
+                // Checked, the row's bound and the index cost a compare and a branch or a select per
+                // lane and entry: 4 % (2-D) to 6 % (3-D) of the pass's instructions.
+                j[l] = unsafe { *list.get_unchecked(rows[l].start + m) } as usize;
+                let p = unsafe { t.get_unchecked(j[l]) };
+                for r in 0..D {
+                    other[r].0[l] = if AVX512 { lanes::load_alone(&p[r]) } else { p[r] };
+                }
+            }
+            let offset = position - other;
+            let q = lanes::dot(&offset, &offset);
+            if NEAREST {
+                let closer = listed * q.lt(nearest);
+                nearest = closer.select_nonzero(q, nearest);
+                nearest_entry = closer.select_nonzero(Lanes::splat(m as f64), nearest_entry);
+            }
+            let interacting = listed * q.lt(range2);
+            collided += interacting * q.le(min2);
+            if !interacting.any_nonzero() {
+                continue;
+            }
+            // T' only for a slot with a pair in range (rows nearest first make later slots skip).
+            // SAFETY: j[l] < t_rate.len(), asserted above.
+            let relative_rate = position_rate
+                - lanes::gather::<W, D>(|l| {
+                    let p = unsafe { t_rate.get_unchecked(j[l]) };
+                    if AVX512 {
+                        SVector::from_fn(|r, _| lanes::load_alone(&p[r]))
+                    } else {
+                        *p
+                    }
+                });
+            // The force factors are zeroed outside the interacting lanes (where they may be anything,
+            // q being out of range or the entry not listed), and the sums then add the pair in every
+            // lane: there it adds +-0 (0 times finite values), which leaves a sum's bits as they were
+            // because a sum that starts at +0 is never -0 (x + y is -0 only if both are). That is
+            // the scalar path's skipping bit for bit, with two selects instead of one per component.
+            // A non-finite T or T' read by a lane that sits out makes a NaN instead, which the
+            // block's finiteness check sends to the scalar path.
+            let (g, g_prime) = self.collision.force_factors(q);
+            let zero = Lanes::splat(0.0);
+            let factors = (interacting.select_nonzero(g, zero), interacting.select_nonzero(g_prime, zero));
+            let (force, jacobian_rate) = law::pair_force(factors, &offset, &relative_rate);
+            if ENERGY {
+                energy = interacting.select_nonzero(energy + self.collision.energy(q), energy);
+            }
+            rho += force;
+            rho_rate += jacobian_rate;
+        }
+        if collided.any_nonzero() {
+            return None;
+        }
+        // Looked up only where tracked, in a loop (`array::from_fn` compiled to an out-of-line call).
+        let mut nearest_index = [usize::MAX; W];
+        if NEAREST {
+            for (l, index) in nearest_index.iter_mut().enumerate() {
+                let entry = nearest_entry.lane(l);
+                if entry >= 0.0 {
+                    *index = ws.agent(list[rows[l].start + entry as usize] as usize);
+                }
+            }
+        }
+        Some(LanePairSums { rho, rho_rate, energy, nearest_squared: nearest, nearest_index })
+    }
+}

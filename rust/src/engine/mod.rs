@@ -1,0 +1,144 @@
+//! The closed-loop engine: a swarm's region, potentials and per-agent parameters, and the parallel
+//! evaluation of the control law ([`law`]) for every agent. This is the only module that knows
+//! about chunks, threads and lanes. Theory: docs/theory.md, sections 5-7 and 17 (lanes).
+//!
+//! For agent i, with T_i = A (x_i - x_o) and T_i' = A' (x_i - x_o) + A (x_i' - x_o'), the law reads
+//! the region terms xi_i = dP_G/dT (T_i) and xi_i' = H_G T_i', and the pair sums over its listed
+//! neighbours j, rho_i = sum_j g(|T_i - T_j|^2) (T_i - T_j) and rho_i' (their rate), then
+//! computes tau_i and the closed-loop rate of its state ([`law::closed_loop`]).
+//!
+//! One room per job:
+//! - `pool`: the thread pool kept awake across the parallel passes of a run of steps;
+//! - `params`: every agent's gains and plant, one named column each;
+//! - `workspace`: T, T' by slot, the neighbour list, and the renumbering of slots into the
+//!   list's cell order;
+//! - `kernel`: the law's inputs for BLOCK agents in SIMD lanes, shared by the evaluation and the
+//!   fused pass, and the dispatch of a chunk to the code compiled for the CPU path;
+//! - `evaluate`: every agent's terms at one (t, state);
+//! - `pass`: the RK4 step as four fused parallel passes;
+//! - `outcome`: what a chunk of a parallel pass reports (extremes, first failure, drift).
+//!
+//! Determinism: every agent gathers over its own neighbours in the list's fixed order, agents are split
+//! into fixed chunks, and a lane does exactly the scalar law's operations, so results are bitwise the
+//! same for any number of threads and any CPU path.
+
+mod evaluate;
+mod kernel;
+mod outcome;
+mod params;
+mod pass;
+mod pool;
+mod workspace;
+
+pub use kernel::{Block, BLOCK};
+pub use outcome::Extremes;
+pub use params::{AgentParams, PerAgent};
+pub use pass::Rk4Buffers;
+pub use pool::run_on_busy_pool;
+pub(crate) use pool::AGENT_CHUNK;
+pub use workspace::Workspace;
+
+use crate::error::{Error, Result};
+use crate::law::{self, AgentTerms, Gains};
+use crate::plant::PlantParams;
+use crate::potentials::{CollisionPotential, RegionPotential};
+use crate::region::Region;
+use crate::state::AgentState;
+use nalgebra::Vector2;
+
+/// The closed loop of N agents: region, potentials and every agent's gains and plant.
+#[derive(Debug, Clone)]
+pub struct ClosedLoop<const D: usize> {
+    region: Region<D>,
+    potential: RegionPotential,
+    collision: CollisionPotential,
+    params: AgentParams,
+    n: usize,
+    /// theta_hat(0) of each agent, the anchor of the sigma-modification (empty while no agent uses it)
+    theta_anchor: Vec<Vector2<f64>>,
+}
+
+impl<const D: usize> ClosedLoop<D> {
+    /// A closed loop of `params`'s agents (validated by [`AgentParams::new`]).
+    pub fn new(
+        region: Region<D>,
+        potential: RegionPotential,
+        collision: CollisionPotential,
+        params: AgentParams,
+        n: usize,
+    ) -> Result<Self> {
+        if let Some(name) = params.name_of_other_count(n) {
+            return Err(Error::invalid(name, format!("{n} values, one per agent"), "another count"));
+        }
+        Ok(Self { region, potential, collision, params, n, theta_anchor: vec![] })
+    }
+
+    /// A closed loop from one [`Gains`] and one [`PlantParams`] per agent.
+    pub fn from_rows(
+        region: Region<D>,
+        potential: RegionPotential,
+        collision: CollisionPotential,
+        gains: &[Gains],
+        plant: &[PlantParams],
+    ) -> Result<Self> {
+        let params = AgentParams::from_rows(gains, plant)?;
+        Self::new(region, potential, collision, params, gains.len())
+    }
+
+    /// Number of agents.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether there are no agents.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The region.
+    pub fn region(&self) -> &Region<D> {
+        &self.region
+    }
+
+    /// The region potential's form.
+    pub fn potential(&self) -> RegionPotential {
+        self.potential
+    }
+
+    /// The collision potential.
+    pub fn collision(&self) -> &CollisionPotential {
+        &self.collision
+    }
+
+    /// The per-agent parameters.
+    pub fn params(&self) -> &AgentParams {
+        &self.params
+    }
+
+    /// Sets theta_hat(0) of every agent, the anchor of the sigma-modification; kept only when some
+    /// agent has sigma_theta > 0.
+    pub fn anchor_estimates(&mut self, initial: &[AgentState<D>]) -> Result<()> {
+        let used = match self.params.column("sigma_theta") {
+            Some(PerAgent::Uniform(s)) => *s != 0.0,
+            _ => true,
+        };
+        self.theta_anchor.clear();
+        if used {
+            crate::error::reserve("theta_hat(0)", &mut self.theta_anchor, initial.len())?;
+            self.theta_anchor.extend(initial.iter().map(|a| a.theta_hat));
+        }
+        Ok(())
+    }
+
+    /// theta_hat_i(0) (zero while no agent uses the sigma-modification).
+    #[inline(always)]
+    fn anchor(&self, i: usize) -> Vector2<f64> {
+        self.theta_anchor.get(i).copied().unwrap_or_else(Vector2::zeros)
+    }
+
+    /// Agent i's part of the Lyapunov function (B5), see [`law::lyapunov_part`].
+    pub fn lyapunov_part(&self, i: usize, agent: &AgentState<D>, terms: &AgentTerms<D>) -> f64 {
+        let (gains, plant) = self.params.agent(i);
+        law::lyapunov_part(&gains, &plant, agent, terms)
+    }
+}

@@ -3,8 +3,8 @@
 //! The closed loop of docs/theory.md, one module per concept: the region's [`motion`] and [`shapes`]
 //! ([`region`]), the [`potentials`], the [`neighbours`] search, the [`plant`], the control [`law`] of
 //! one agent (written over the scalar of [`lanes`]: one agent, or eight in SIMD lanes) and the
-//! parallel [`engine`] that evaluates it for a swarm, the RK4 [`integrator`] and the
-//! error-controlled [`dopri5`] over each agent's [`state`],
+//! parallel [`engine`] that evaluates it for a swarm, the [`integrator`]s that advance every agent's
+//! [`state`] (RK4, Dormand-Prince 5(4), the sampled-data loop of the [`live`] controllers' rule),
 //! and the [`simulation`] with its [`recording`]; one [`error`] type throughout, and the seed's
 //! experiments in [`presets`]. Maths modules know nothing of Python; the bindings (feature `python`)
 //! only convert.
@@ -14,7 +14,6 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod cells;
-pub mod dopri5;
 pub mod engine;
 pub mod error;
 pub mod integrator;
@@ -45,6 +44,7 @@ mod input_checks_tests;
 
 pub use engine::{AgentParams, ClosedLoop, PerAgent};
 pub use error::{Error, Result};
+pub use integrator::{Method, RunExtremes};
 pub use law::{AgentTerms, Gains};
 pub use motion::{Frame, Keyframes, Motion};
 pub use plant::PlantParams;
@@ -52,5 +52,5 @@ pub use potentials::{CollisionPotential, RegionPotential};
 pub use recording::{Fields, Recording};
 pub use region::Region;
 pub use shapes::Shape;
-pub use simulation::{Method, Plan, RunExtremes, Simulation};
+pub use simulation::{Plan, Simulation};
 pub use state::AgentState;

@@ -1,79 +1,15 @@
-//! A closed loop with its state: runs of steps (RK4, Dormand-Prince 5(4) with dense output, or the
-//! sampled-data loop of [`live`](crate::live)) with recording and running extremes, resumable after an error or an interrupt
-//! from the last good state. Theory: docs/theory.md, sections 11-13.
+//! A closed loop with its state: runs of grid steps t_k = k dt by one of the [`integrator`]s, with
+//! recording and running extremes, resumable after an error or an interrupt from the last good
+//! state. Theory: docs/theory.md, sections 11-13.
+//!
+//! [`integrator`]: crate::integrator
 
-use crate::dopri5::{Dopri5, System};
-use crate::engine::{ClosedLoop, Extremes, Rk4Buffers, Workspace};
-use crate::error::{check_non_negative, check_positive, Error, Result};
-use crate::integrator::Rk4;
+use crate::engine::{ClosedLoop, Extremes, Workspace};
+use crate::error::{check_positive, Error, Result};
+use crate::integrator::{GridStep, Integrator, Method, RunExtremes};
 use crate::law::AgentTerms;
-use crate::live::SampledData;
 use crate::recording::{Fields, Recording, Snapshot};
-use crate::state::{self, AgentState};
-
-/// How a run advances the closed loop.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Method {
-    /// classical RK4 with the fixed step dt
-    Rk4,
-    /// Dormand-Prince 5(4) with error control; dt is the recording grid and the first step's guess
-    Dopri5 {
-        /// relative tolerance
-        rtol: f64,
-        /// absolute tolerance
-        atol: f64,
-    },
-    /// the sampled-data loop: the controller runs every `period_steps` steps of dt on measured
-    /// states and holds its input (zero-order hold) while RK4 integrates the plant
-    Sampled {
-        /// control period h / dt, a whole number >= 1
-        period_steps: usize,
-        /// standard deviation of the Gaussian noise on the x and v the controller sees
-        measurement_noise: f64,
-        /// whole control periods between a measurement and its input's actuation
-        latency: usize,
-        /// seed of the measurement noise
-        seed: u64,
-    },
-}
-
-impl Method {
-    /// The sampled-data loop with control period h, a whole multiple of dt (to within rounding).
-    pub fn sampled(control_period: f64, dt: f64, measurement_noise: f64, latency: usize, seed: u64) -> Result<Self> {
-        check_positive("control_period", control_period)?;
-        let ratio = control_period / dt;
-        let period_steps = ratio.round();
-        if !(period_steps >= 1.0 && (ratio - period_steps).abs() <= 1e-9 * period_steps && period_steps <= 1e12) {
-            return Err(Error::invalid(
-                "control_period",
-                format!("a whole multiple of dt = {dt}"),
-                format!("{control_period} = {ratio} dt"),
-            ));
-        }
-        Method::Sampled { period_steps: period_steps as usize, measurement_noise, latency, seed }.checked()
-    }
-
-    /// Validates a method's parameters.
-    pub fn checked(self) -> Result<Self> {
-        match self {
-            Method::Rk4 => {}
-            Method::Dopri5 { rtol, atol } => {
-                check_non_negative("rtol", rtol)?;
-                check_non_negative("atol", atol)?;
-                if rtol == 0.0 && atol == 0.0 {
-                    return Err(Error::invalid("rtol", "rtol > 0 or atol > 0", "both 0"));
-                }
-            }
-            Method::Sampled { period_steps, measurement_noise, .. } => {
-                if period_steps == 0 {
-                    return Err(Error::invalid("control_period", "a whole multiple >= 1 of dt", 0));
-                }
-                check_non_negative("measurement_noise", measurement_noise)?;
-            }
-        }
-        Ok(self)
-    }
-}
+use crate::state::AgentState;
 
 /// What one run is asked for: round(t_end / dt) steps of size dt (step k at time k dt), recording
 /// every `record_every`, by `method`.
@@ -142,51 +78,6 @@ impl Plan {
     }
 }
 
-/// Extremes over every step of a run (every accepted step for dopri5), with when and who; the first
-/// occurrence wins ties.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RunExtremes {
-    /// max over agents and steps of |tau_i|, its time and agent
-    pub peak_tau: (f64, f64, usize),
-    /// min over steps of the smallest pairwise T-distance, its time and pair
-    pub closest: (f64, f64, (usize, usize)),
-    /// max over agents and steps of max_l f_l(T_i), and its time
-    pub worst_violation: (f64, f64),
-}
-
-impl RunExtremes {
-    /// Nothing observed yet.
-    pub fn none() -> Self {
-        Self {
-            peak_tau: (f64::NEG_INFINITY, f64::NAN, usize::MAX),
-            closest: (f64::INFINITY, f64::NAN, (usize::MAX, usize::MAX)),
-            worst_violation: (f64::NEG_INFINITY, f64::NAN),
-        }
-    }
-
-    /// Folds in one evaluation's extremes at time t.
-    pub fn fold(&mut self, t: f64, e: &Extremes) {
-        if e.peak_tau.0 > self.peak_tau.0 {
-            self.peak_tau = (e.peak_tau.0, t, e.peak_tau.1);
-        }
-        let distance = e.closest_squared.0.sqrt();
-        if distance < self.closest.0 {
-            self.closest = (distance, t, e.closest_squared.1);
-        }
-        if e.worst_violation.0 > self.worst_violation.0 {
-            self.worst_violation = (e.worst_violation.0, t);
-        }
-    }
-}
-
-/// The Dormand-Prince run in progress: the integrator and the flat buffers its right-hand side uses.
-#[derive(Debug, Clone)]
-struct Adaptive {
-    integrator: Dopri5,
-    /// the state at the next record time, interpolated
-    dense: Vec<f64>,
-}
-
 /// A closed loop, its current state and its recording.
 #[derive(Debug, Clone)]
 pub struct Simulation<const D: usize> {
@@ -196,11 +87,8 @@ pub struct Simulation<const D: usize> {
     step: usize,
     plan: Option<Plan>,
     recording: Recording<D>,
-    rk4: Rk4<D>,
-    adaptive: Option<Adaptive>,
-    sampled: Option<SampledData<D>>,
-    /// dopri5's accepted step beyond t_end, observed once a continuation reaches it
-    deferred: Option<(f64, Extremes)>,
+    /// what the current (or last) run advances with
+    integrator: Option<Integrator<D>>,
     ws: Workspace<D>,
     snapshots: Vec<Snapshot<D>>,
     /// the extremes of the initial state at t = 0 while `snapshots` still holds its terms (from the
@@ -253,10 +141,7 @@ impl<const D: usize> Simulation<D> {
             step: 0,
             plan: None,
             recording: Recording::default(),
-            rk4: Rk4::new(),
-            adaptive: None,
-            sampled: None,
-            deferred: None,
+            integrator: None,
             ws,
             snapshots: vec![],
             initial_snapshots: None,
@@ -335,7 +220,7 @@ impl<const D: usize> Simulation<D> {
 
     /// Dormand-Prince steps accepted and rejected so far.
     pub fn adaptive_steps(&self) -> (usize, usize) {
-        self.adaptive.as_ref().map_or((0, 0), |d| (d.integrator.accepted_steps(), d.integrator.rejected_steps()))
+        self.integrator.as_ref().map_or((0, 0), Integrator::adaptive_steps)
     }
 
     /// How many times the neighbour list was built from scratch.
@@ -369,9 +254,7 @@ impl<const D: usize> Simulation<D> {
         self.step = 0;
         self.plan = None;
         self.recording = Recording::default();
-        self.adaptive = None;
-        self.sampled = None;
-        self.deferred = None;
+        self.integrator = None;
         self.extremes = RunExtremes::none();
         self.evaluations = 0;
         self.last_recorded = None;
@@ -415,17 +298,9 @@ impl<const D: usize> Simulation<D> {
     fn budget(&self, plan: &Plan, records: usize) -> Vec<(&'static str, usize)> {
         let n = self.state.len();
         let state_bytes = n * std::mem::size_of::<AgentState<D>>();
-        let integrator = match plan.method {
-            Method::Rk4 => n * Rk4Buffers::<D>::bytes_per_agent(),
-            // 12 state-length buffers inside the integrator, its interpolation buffer.
-            Method::Dopri5 { .. } => 13 * state_bytes,
-            Method::Sampled { latency, .. } => {
-                n * (Rk4Buffers::<D>::bytes_per_agent() + (latency + 3) * 8 * D + 8 * 4) + 2 * state_bytes
-            }
-        };
         vec![
             ("the state and initial state", 2 * state_bytes),
-            ("the integrator's buffers", integrator),
+            ("the integrator's buffers", Integrator::<D>::bytes(plan.method, n)),
             ("T, T' and the neighbour list", n * (Workspace::<D>::bytes_per_agent() + 20 * 8)),
             ("the recording", Recording::<D>::bytes_for(records, n, plan.fields)),
         ]
@@ -444,9 +319,8 @@ impl<const D: usize> Simulation<D> {
                     plan.dt,
                 ));
             }
-            if old.method != plan.method
-                && !(old.method == Method::Rk4 && self.adaptive.is_none() && self.sampled.is_none())
-            {
+            // An RK4 run's integrator holds nothing of the loop's state: another method may go on.
+            if old.method != plan.method && old.method != Method::Rk4 {
                 return Err(Error::invalid(
                     "method",
                     format!("the method of the run being continued ({:?}); call reset() to start over", old.method),
@@ -465,6 +339,20 @@ impl<const D: usize> Simulation<D> {
             self.plan.is_some_and(|old| old.fields == plan.fields && old.record_every == plan.record_every);
         let records = (plan.total_steps - self.step.min(plan.total_steps)) / plan.record_every + 2;
         crate::memory::check_budget(&self.budget(&plan, records))?;
+        let n = self.state.len();
+        // The integrator goes on with a continued run of its method; any other run gets a new one.
+        let same = continuing && self.plan.is_some_and(|old| old.method == plan.method);
+        let integrator = match self.integrator.take() {
+            Some(Integrator::Rk4(mut rk4)) if plan.method == Method::Rk4 => {
+                rk4.reserve(n)?;
+                Integrator::Rk4(rk4)
+            }
+            Some(integrator) if same => integrator,
+            old => {
+                self.integrator = old;
+                Integrator::new(plan.method, n, self.step)?
+            }
+        };
         // Reserve into a fresh recording when the layout changes, so the old one survives a refusal.
         if keep_recording {
             self.recording.reserve(records, self.state.len(), plan.fields)?;
@@ -474,23 +362,7 @@ impl<const D: usize> Simulation<D> {
             self.recording = fresh;
             self.last_recorded = None;
         }
-        let n = self.state.len();
-        match plan.method {
-            Method::Rk4 => self.rk4.reserve(n)?,
-            Method::Dopri5 { .. } => {}
-            Method::Sampled { period_steps, measurement_noise, latency, seed } => {
-                if self.sampled.is_none() {
-                    if !self.step.is_multiple_of(period_steps) {
-                        return Err(Error::invalid(
-                            "control_period",
-                            format!("a period whose ticks include the current step {}", self.step),
-                            period_steps,
-                        ));
-                    }
-                    self.sampled = Some(SampledData::new(period_steps, measurement_noise, latency, seed, n)?);
-                }
-            }
-        }
+        self.integrator = Some(integrator);
         self.ws.reserve_for_steps(n)?;
         self.plan = Some(plan);
         // A new recording starts with the current state; a continued one records it only if it is a
@@ -521,32 +393,17 @@ impl<const D: usize> Simulation<D> {
     fn advance_here(&mut self, max_steps: usize) -> Result<usize> {
         let plan = self.plan.ok_or_else(|| Error::invalid("plan", "start() before advance()", "no plan"))?;
         let mut taken = 0;
+        let t_end = plan.total_steps as f64 * plan.dt;
         while taken < max_steps && self.step < plan.total_steps {
-            let (t, t_next) = (self.step as f64 * plan.dt, (self.step + 1) as f64 * plan.dt);
-            match plan.method {
-                Method::Rk4 => {
-                    let extremes = self.rk4.step(&self.closed_loop, &mut self.ws, t, t_next, &mut self.state)?;
-                    self.evaluations += 4;
-                    self.extremes.fold(t, &extremes);
-                }
-                Method::Dopri5 { rtol, atol } => self.adaptive_to(t_next, plan, rtol, atol)?,
-                Method::Sampled { .. } => {
-                    let sampled = self.sampled.as_mut().expect("start() sets up the sampled loop");
-                    if let Some(extremes) =
-                        sampled.step(&self.closed_loop, &mut self.ws, self.step, plan.dt, &mut self.state)?
-                    {
-                        self.evaluations += 1;
-                        self.extremes.fold(t, &extremes);
-                    }
-                }
-            }
+            let grid = GridStep { step: self.step, dt: plan.dt, t_end };
+            let integrator = self.integrator.as_mut().expect("start() sets up the integrator");
+            self.evaluations +=
+                integrator.advance(&self.closed_loop, &mut self.ws, grid, &mut self.state, &mut self.extremes)?;
             self.step += 1;
             taken += 1;
             let last = self.step == plan.total_steps;
             if self.step.is_multiple_of(plan.record_every) || last {
-                // The last state of an RK4 or sampled run is no step's start: observe it here.
-                // (The sampled loop observes at its ticks only: its input is held in between.)
-                self.record(last && plan.method == Method::Rk4)?;
+                self.record(last && self.integrator.as_ref().is_some_and(Integrator::observes_end))?;
             }
         }
         Ok(taken)
@@ -557,53 +414,6 @@ impl<const D: usize> Simulation<D> {
         self.start(plan)?;
         self.advance(usize::MAX)?;
         Ok(&self.recording)
-    }
-
-    /// Dormand-Prince steps until the integrator has passed `t_target`, then the state there from the
-    /// dense output. No step is forced onto a record time, t_end included: a run continued to a later
-    /// t_end takes exactly the steps one longer run would. An accepted step that ends beyond t_end is
-    /// observed for the run's extremes only once a continuation reaches its time.
-    fn adaptive_to(&mut self, t_target: f64, plan: Plan, rtol: f64, atol: f64) -> Result<()> {
-        let t_end = plan.total_steps as f64 * plan.dt;
-        let n_flat = self.state.len() * state::width(D);
-        if let Some((t, extremes)) = self.deferred.take_if(|(t, _)| *t <= t_end) {
-            self.extremes.fold(t, &extremes);
-        }
-        let mut system = LoopSystem {
-            closed_loop: &self.closed_loop,
-            ws: &mut self.ws,
-            pending: (f64::NAN, Extremes::none()),
-            extremes: &mut self.extremes,
-            t_end,
-            deferred: &mut self.deferred,
-        };
-        if self.adaptive.is_none() {
-            let mut integrator = Dopri5::new(rtol, atol)?;
-            let t0 = self.step as f64 * plan.dt;
-            integrator.start(&mut system, t0, state::as_flat(&self.state), plan.dt).map_err(memory_named)?;
-            let dense = crate::error::filled("the dense-output state", n_flat, 0.0)?;
-            self.adaptive = Some(Adaptive { integrator, dense });
-        }
-        let adaptive = self.adaptive.as_mut().expect("set above");
-        while adaptive.integrator.t() < t_target {
-            if let Err(e) = adaptive.integrator.step(&mut system, f64::INFINITY) {
-                return Err(match e {
-                    Error::InvalidArgument { name, .. } if name == "rtol" => Error::NonFinite {
-                        what: "step size (the tolerance cannot be met: the solution is stiff or singular here)",
-                        agent: 0,
-                        time: adaptive.integrator.t(),
-                    },
-                    other => other,
-                });
-            }
-        }
-        adaptive.integrator.dense(t_target, &mut adaptive.dense);
-        if t_target == adaptive.integrator.t() {
-            adaptive.dense.copy_from_slice(adaptive.integrator.y());
-        }
-        self.evaluations = adaptive.integrator.evaluations();
-        self.state.copy_from_slice(state::from_flat(&adaptive.dense));
-        Ok(())
     }
 
     /// Evaluates the current state at t into `snapshots`; returns the extremes over agents.
@@ -635,53 +445,13 @@ impl<const D: usize> Simulation<D> {
             self.extremes.fold(t, &extremes);
         }
         // The sampled loop's input is the held one, not the law at the true state.
-        if let Some(sampled) = &self.sampled {
-            for (snapshot, tau) in self.snapshots.iter_mut().zip(sampled.applied()) {
+        if let Some(held) = self.integrator.as_ref().and_then(Integrator::held_input) {
+            for (snapshot, tau) in self.snapshots.iter_mut().zip(held) {
                 snapshot.tau = *tau;
             }
         }
         self.recording.push(self.step, t, plan.fields, &self.state, &self.snapshots);
         self.last_recorded = Some(self.step);
         Ok(())
-    }
-}
-
-/// A failed allocation inside the integrator's start is an out-of-memory error.
-fn memory_named(e: Error) -> Error {
-    match e {
-        Error::InvalidArgument { name, got, .. } if name == "y0" => {
-            Error::OutOfMemory { what: format!("the Dormand-Prince buffers ({got})"), bytes: 0 }
-        }
-        other => other,
-    }
-}
-
-/// The closed loop as Dormand-Prince's right-hand side over the flat state.
-struct LoopSystem<'a, const D: usize> {
-    closed_loop: &'a ClosedLoop<D>,
-    ws: &'a mut Workspace<D>,
-    /// the extremes of the last observed evaluation, with its time, until its step is accepted
-    pending: (f64, Extremes),
-    extremes: &'a mut RunExtremes,
-    /// the run's end: an accepted step beyond it is deferred
-    t_end: f64,
-    deferred: &'a mut Option<(f64, Extremes)>,
-}
-
-impl<const D: usize> System for LoopSystem<'_, D> {
-    fn rates(&mut self, t: f64, y: &[f64], rate: &mut [f64], observe: bool) -> Result<()> {
-        let extremes = self.closed_loop.rates(self.ws, t, state::from_flat(y), state::from_flat_mut(rate))?;
-        if observe {
-            self.pending = (t, extremes);
-        }
-        Ok(())
-    }
-
-    fn accept(&mut self) {
-        if self.pending.0 <= self.t_end {
-            self.extremes.fold(self.pending.0, &self.pending.1);
-        } else {
-            *self.deferred = Some(self.pending);
-        }
     }
 }

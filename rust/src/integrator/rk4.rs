@@ -1,5 +1,7 @@
-//! The classical RK4 step of the whole closed-loop state (its fused parallel passes live in the
-//! engine, [`ClosedLoop::rk4_step`]). Theory: docs/theory.md, section 11 (rk4).
+//! The classical RK4 step of the whole closed-loop state, k1 = f(t, y), k2 = f(t + dt/2, y + dt/2 k1),
+//! k3 = f(t + dt/2, y + dt/2 k2), k4 = f(t + dt, y + dt k3), y <- y + dt/6 (((k1 + 2 k2) + 2 k3) + k4),
+//! in the engine's four fused parallel passes ([`ClosedLoop::rk4_step`]); this keeps their buffers
+//! between steps. Theory: docs/theory.md, section 11 (rk4).
 
 use crate::engine::{ClosedLoop, Extremes, Rk4Buffers, Workspace};
 use crate::error::Result;

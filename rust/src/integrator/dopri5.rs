@@ -82,41 +82,29 @@ pub const CHUNK: usize = 4096;
 
 /// c_i, the stage times as fractions of the step.
 const C: [f64; 7] = [0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0];
-const A21: f64 = 1.0 / 5.0;
-const A31: f64 = 3.0 / 40.0;
-const A32: f64 = 9.0 / 40.0;
-const A41: f64 = 44.0 / 45.0;
-const A42: f64 = -56.0 / 15.0;
-const A43: f64 = 32.0 / 9.0;
-const A51: f64 = 19372.0 / 6561.0;
-const A52: f64 = -25360.0 / 2187.0;
-const A53: f64 = 64448.0 / 6561.0;
-const A54: f64 = -212.0 / 729.0;
-const A61: f64 = 9017.0 / 3168.0;
-const A62: f64 = -355.0 / 33.0;
-const A63: f64 = 46732.0 / 5247.0;
-const A64: f64 = 49.0 / 176.0;
-const A65: f64 = -5103.0 / 18656.0;
-/// b_i = a_7i, the 5th-order weights (b_2 = b_7 = 0).
-const B1: f64 = 35.0 / 384.0;
-const B3: f64 = 500.0 / 1113.0;
-const B4: f64 = 125.0 / 192.0;
-const B5: f64 = -2187.0 / 6784.0;
-const B6: f64 = 11.0 / 84.0;
+/// a_ij of the stages i = 2..7, row i - 2 holding a_i1 .. a_i(i-1); the last row is b_i = a_7i,
+/// the 5th-order weights (b_2 = 0, b_7 = 0 left out).
+const A: [&[f64]; 6] = [
+    &[1.0 / 5.0],
+    &[3.0 / 40.0, 9.0 / 40.0],
+    &[44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0],
+    &[19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0],
+    &[9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0],
+    &[35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
+];
 /// e_i = b_i - b^_i, the error estimate's weights (e_2 = 0).
-const E1: f64 = 71.0 / 57600.0;
-const E3: f64 = -71.0 / 16695.0;
-const E4: f64 = 71.0 / 1920.0;
-const E5: f64 = -17253.0 / 339200.0;
-const E6: f64 = 22.0 / 525.0;
-const E7: f64 = -1.0 / 40.0;
+const E: [f64; 7] =
+    [71.0 / 57600.0, 0.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0];
 /// d_i, the continuous extension's weights (d_2 = 0).
-const D1: f64 = -12715105075.0 / 11282082432.0;
-const D3: f64 = 87487479700.0 / 32700410799.0;
-const D4: f64 = -10690763975.0 / 1880347072.0;
-const D5: f64 = 701980252875.0 / 199316789632.0;
-const D6: f64 = -1453857185.0 / 822651844.0;
-const D7: f64 = 69997945.0 / 29380423.0;
+const DENSE: [f64; 7] = [
+    -12715105075.0 / 11282082432.0,
+    0.0,
+    87487479700.0 / 32700410799.0,
+    -10690763975.0 / 1880347072.0,
+    701980252875.0 / 199316789632.0,
+    -1453857185.0 / 822651844.0,
+    69997945.0 / 29380423.0,
+];
 
 /// beta of the PI law.
 const BETA: f64 = 0.04;
@@ -328,40 +316,26 @@ impl Dopri5 {
     /// 5th-order solution and k[6] = f(t_new, y_new). Returns the max-norm scaled error (NaN when y_new or the
     /// error estimate is not finite).
     fn trial<S: System>(&mut self, sys: &mut S, t: f64, h: f64, t_new: f64) -> Result<f64> {
-        let [k1, k2, k3, k4, k5, k6, k7] = &mut self.k;
         let y = &self.y[..];
-        let y_new = &mut self.y_new[..];
         // Stage times: t + c_i h, except that the stages with c_i = 1 are at t_new exactly.
         let stage_t = |i: usize| if C[i] == 1.0 { t_new } else { t + C[i] * h };
-
-        combine(y_new, y, h, &[(A21, &k1[..])]);
-        self.evaluations += 1;
-        sys.rates(stage_t(1), y_new, k2, false)?;
-        combine(y_new, y, h, &[(A31, &k1[..]), (A32, &k2[..])]);
-        self.evaluations += 1;
-        sys.rates(stage_t(2), y_new, k3, false)?;
-        combine(y_new, y, h, &[(A41, &k1[..]), (A42, &k2[..]), (A43, &k3[..])]);
-        self.evaluations += 1;
-        sys.rates(stage_t(3), y_new, k4, false)?;
-        combine(y_new, y, h, &[(A51, &k1[..]), (A52, &k2[..]), (A53, &k3[..]), (A54, &k4[..])]);
-        self.evaluations += 1;
-        sys.rates(stage_t(4), y_new, k5, false)?;
-        combine(y_new, y, h, &[(A61, &k1[..]), (A62, &k2[..]), (A63, &k3[..]), (A64, &k4[..]), (A65, &k5[..])]);
-        self.evaluations += 1;
-        sys.rates(stage_t(5), y_new, k6, false)?;
-        combine(y_new, y, h, &[(B1, &k1[..]), (B3, &k3[..]), (B4, &k4[..]), (B5, &k5[..]), (B6, &k6[..])]);
-        self.evaluations += 1;
-        sys.rates(stage_t(6), y_new, k7, true)?;
+        for (stage, weights) in A.iter().enumerate().map(|(row, weights)| (row + 1, weights)) {
+            let (done, next) = self.k.split_at_mut(stage);
+            combine(&mut self.y_new, y, h, weights, done);
+            self.evaluations += 1;
+            // The last stage's state is y_new, a step point.
+            sys.rates(stage_t(stage), &self.y_new, &mut next[0], stage == 6)?;
+        }
 
         let (rtol, atol) = (self.rtol, self.atol);
-        let (k1, k3, k4, k5, k6, k7) = (&k1[..], &k3[..], &k4[..], &k5[..], &k6[..], &k7[..]);
+        let [k1, _, k3, k4, k5, k6, k7] = &self.k;
         let y_new = &self.y_new[..];
         let chunk_sum = |c: usize, sum: &mut f64| {
             let range = c * CHUNK..((c + 1) * CHUNK).min(y.len());
             let mut acc = 0.0;
             let mut finite = true;
             for i in range {
-                let err = h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
+                let err = h * (E[0] * k1[i] + E[2] * k3[i] + E[3] * k4[i] + E[4] * k5[i] + E[5] * k6[i] + E[6] * k7[i]);
                 let scale = atol + rtol * y[i].abs().max(y_new[i].abs());
                 // An exactly met component (err = 0) counts 0 even at scale 0 (atol = 0, y = 0).
                 let scaled = if err == 0.0 { 0.0 } else { err / scale };
@@ -400,7 +374,9 @@ impl Dopri5 {
             let [k1, _, k3, k4, k5, k6, k7] = &self.k;
             for_chunks(&mut self.r5, |range, r5| {
                 for (j, i) in range.enumerate() {
-                    r5[j] = h * (D1 * k1[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * k7[i]);
+                    let d = &DENSE;
+                    r5[j] =
+                        h * (d[0] * k1[i] + d[2] * k3[i] + d[3] * k4[i] + d[4] * k5[i] + d[5] * k6[i] + d[6] * k7[i]);
                 }
             });
         }
@@ -497,14 +473,16 @@ fn for_chunks(out: &mut [f64], body: impl Fn(std::ops::Range<usize>, &mut [f64])
     }
 }
 
-/// out = y + h (sum_j a_j k_j), the sum taken left to right.
-fn combine(out: &mut [f64], y: &[f64], h: f64, terms: &[(f64, &[f64])]) {
+/// out = y + h (sum_j a_j k_j) over the weights a_j != 0 (a zero weight is left out, not added as
+/// 0), the sum taken left to right.
+fn combine(out: &mut [f64], y: &[f64], h: f64, weights: &[f64], k: &[Vec<f64>]) {
     for_chunks(out, |range, out| {
-        let (a, k) = terms[0];
+        let mut terms = weights.iter().zip(k).filter(|(a, _)| **a != 0.0);
+        let (&a, k) = terms.next().expect("a nonzero weight");
         for (o, &k) in out.iter_mut().zip(&k[range.clone()]) {
             *o = a * k;
         }
-        for &(a, k) in &terms[1..] {
+        for (&a, k) in terms {
             for (o, &k) in out.iter_mut().zip(&k[range.clone()]) {
                 *o += a * k;
             }
@@ -587,20 +565,12 @@ mod tests {
 
     #[test]
     fn tableau_satisfies_the_order_conditions() {
-        let a: [&[f64]; 7] = [
-            &[],
-            &[A21],
-            &[A31, A32],
-            &[A41, A42, A43],
-            &[A51, A52, A53, A54],
-            &[A61, A62, A63, A64, A65],
-            &[B1, 0.0, B3, B4, B5, B6],
-        ];
+        let a: Vec<&[f64]> = std::iter::once(&[][..]).chain(A).collect();
         for (i, row) in a.iter().enumerate() {
             assert!((row.iter().sum::<f64>() - C[i]).abs() < 1e-14, "row {i} does not sum to c_{i}");
         }
-        let b = [B1, 0.0, B3, B4, B5, B6, 0.0];
-        let b_hat: Vec<f64> = b.iter().zip([E1, 0.0, E3, E4, E5, E6, E7]).map(|(b, e)| b - e).collect();
+        let b: Vec<f64> = A[5].iter().copied().chain([0.0]).collect();
+        let b_hat: Vec<f64> = b.iter().zip(E).map(|(b, e)| b - e).collect();
         // sum_i w_i c_i^(q-1) = 1/q: order 5 for b, 4 for the embedded b^.
         for (weights, order) in [(&b[..], 5), (&b_hat[..], 4)] {
             for q in 1..=order {
@@ -612,7 +582,7 @@ mod tests {
             assert!((ac - 1.0 / 6.0).abs() < 1e-14);
         }
         // The dense output's r5 weights sum to 0 (r5 vanishes on a constant rate).
-        assert!((D1 + D3 + D4 + D5 + D6 + D7).abs() < 1e-14);
+        assert!(DENSE.iter().sum::<f64>().abs() < 1e-14);
     }
 
     #[test]

@@ -62,14 +62,8 @@ fn swarm_with<const D: usize>(
             ..Gains::SEED
         })
         .collect();
-    let mut plant: Vec<PlantParams> = (0..n)
-        .map(|k| PlantParams {
-            mass: 1.0 + 0.05 * k as f64,
-            damping: 0.5,
-            disturbance_amplitude: 0.1,
-            disturbance_frequency: 1.0,
-        })
-        .collect();
+    let mut plant: Vec<PlantParams> =
+        (0..n).map(|k| PlantParams { mass: 1.0 + 0.05 * k as f64, ..PlantParams::SEED }).collect();
     let mut shapes = vec![Shape::ring(0.5, 1.5, SVector::zeros()).unwrap()];
     let mut k_p = 0.5;
     tweak(&mut gains, &mut plant, &mut shapes, &mut k_p);
@@ -298,7 +292,7 @@ fn a_recording_that_cannot_fit_is_refused_before_the_run() {
     assert_eq!(sim.recording().len(), 6);
 }
 
-/// Runs `run` once on every CPU path this machine has and asserts that all give bitwise the same
+/// Runs `run` once on every CPU path this CPU has and asserts that all give bitwise the same
 /// result as the scalar path (no other test changes the path).
 fn on_every_cpu_path<T: PartialEq + std::fmt::Debug>(run: impl Fn() -> T) {
     use crate::lanes::{cpu_path, set_cpu_path, CpuPath};

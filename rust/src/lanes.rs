@@ -290,9 +290,8 @@ impl<const W: usize> Lanes<W> {
 /// 0, 1 and a diagonal on the rest, as every frame matrix is (A, A', A'', A^-1, and A A_ref^-1; see
 /// [`Frame`](crate::motion::Frame)). (M v)_r = M_r0 v_0 + M_r1 v_1 for r < 2 and M_rr v_r beyond: in
 /// 3-D 5 products and 2 sums, not 9 and 6. The entries left out are exact zeros, so this is the full
-/// product (up to the sign of a zero result). In 2-D it is the full product, written as before: the
-/// block form there, the same operations, made the compiler lay out the 2-D pass of the Python
-/// extension differently and slower (about 1.15x its time).
+/// product (up to the sign of a zero result). In 2-D it is the full product written out: the
+/// block form there, the same operations, made the compiler lay out the 2-D pass less well.
 #[inline(always)]
 pub fn plane_block_mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
     if D == 2 {
@@ -374,7 +373,7 @@ pub fn add_scaled<R: Real, const ROWS: usize, const COLS: usize>(
 
 /// The zero matrix, built as an array: nalgebra's `zeros()` fills it through an iterator over a
 /// repeated element, which for a lane type stores and reloads that element at an unaligned address
-/// (a store-forwarding stall per construction, once 15 % of a pass).
+/// (a store-forwarding stall per construction).
 #[inline(always)]
 pub fn zeros<R: Real, const ROWS: usize, const COLS: usize>() -> SMatrix<R, ROWS, COLS> {
     SMatrix::from_array_storage(nalgebra::ArrayStorage([[R::zero(); ROWS]; COLS]))
@@ -390,8 +389,8 @@ pub fn gather<const W: usize, const D: usize>(column: impl Fn(usize) -> SVector<
 /// The vector whose lane l is `records[l]`: a run of W records (a block's own T or T', which sit side
 /// by side) turned into lane form. With `AVX` (only where the engine runs an AVX2 or AVX-512 path) the
 /// 2-D and 3-D runs of eight are transposed in whole registers ([`x86::transposed_run`]); elsewhere, and
-/// without it, value by value (which the compiler had loaded one value at a time, parked on the stack
-/// and copied again: 20 instructions per agent-evaluation of the 3-D pass). The same values either way.
+/// without it, value by value (which the compiler loads one value at a time, parks on the stack and
+/// copies again). The same values either way.
 #[inline(always)]
 pub fn gather_run<const AVX: bool, const W: usize, const D: usize>(
     records: &[SVector<f64, D>; W],
@@ -407,9 +406,8 @@ pub fn gather_run<const AVX: bool, const W: usize, const D: usize>(
 /// Writes lane l of `v` to `records[l]`: the inverse of [`gather_run`], for a block's next T and T',
 /// which the next stage's pair loops read as records. With `AVX` (the AVX2 and AVX-512 paths) the 2-D
 /// and 3-D runs of eight are transposed back in whole registers and stored 256 bits at a time
-/// ([`x86::store_transposed_run`]); elsewhere value by value (which the compiler had done as one 64-bit
-/// load and store per value: 12 instructions per agent-evaluation of the 3-D pass). The same bits
-/// either way.
+/// ([`x86::store_transposed_run`]); elsewhere value by value (which the compiler does as one 64-bit
+/// load and store per value). The same bits either way.
 #[inline(always)]
 pub fn scatter_run<const AVX: bool, const W: usize, const D: usize>(
     v: &SVector<Lanes<W>, D>,
@@ -426,11 +424,10 @@ pub fn scatter_run<const AVX: bool, const W: usize, const D: usize>(
 }
 
 /// `*value`, read by a load of its own, which the compiler may not merge with the loads beside it.
-/// The pair loops read the neighbours' T, T' this way on the AVX-512 path: there the compiler turned
-/// the eight lanes' loads of a component into one `vgatherqpd`, and on the AMD EPYC this was measured
-/// on the 3-D pass took 1/0.87 of the time it takes with one load per value (`farm-bench`, median
-/// pair ratio 0.87 at 2e4 and 3.2e5 robots; 0.95 in 2-D). On AVX2 the compiler's own loads were
-/// faster (these took 1.15x the time), so only the AVX-512 path uses them. The same value either way.
+/// The pair loops read the neighbours' T, T' this way on the AVX-512 path: there the compiler turns
+/// the eight lanes' loads of a component into one `vgatherqpd`, which on CPUs with slow gathers
+/// (AMD's) costs more than eight plain loads. On AVX2 the compiler's own loads are the better ones, so
+/// only the AVX-512 path uses these. The same value either way.
 #[inline(always)]
 pub fn load_alone(value: &f64) -> f64 {
     // SAFETY: `value` is a valid, aligned reference; a volatile read of it is a plain load.

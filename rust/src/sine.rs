@@ -15,8 +15,8 @@
 //!
 //! The kernels are fdlibm's minimax polynomials (error below one ulp of the result on |r| <= pi/4);
 //! the reduction's rounding is at most a few 1e-16 in absolute terms for |x| up to 2^26 pi/2 (about
-//! 1.05e8); measured over 2e5 arguments from 1e-3 to 1e8 and near multiples of pi/2, every value is
-//! within one ulp of libm's (the test says so). Beyond that limit (and for infinities and NaN) a lane
+//! 1.05e8); the test checks 2e5 arguments from 1e-3 to 1e8 and near multiples of pi/2, each within
+//! one ulp of libm's. Beyond that limit (and for infinities and NaN) a lane
 //! falls back to libm's `sin`.
 //!
 //! [`Lanes<W>`]: crate::lanes::Lanes

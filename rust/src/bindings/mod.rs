@@ -141,20 +141,9 @@ pub(crate) fn values<'a>(
     Ok(flat)
 }
 
-/// The agents' states from arrays x, v (N, D), theta_hat (N, 2), beta_hat, delta (N,).
+/// The agents' states from arrays x, v (N, D), theta_hat (N, 2), beta_hat, delta (N,); `names` are
+/// those of the position and velocity arrays in the caller's signature.
 pub(crate) fn states<const D: usize>(
-    n: usize,
-    x: &PyReadonlyArrayDyn<'_, f64>,
-    v: &PyReadonlyArrayDyn<'_, f64>,
-    theta_hat: &PyReadonlyArrayDyn<'_, f64>,
-    beta_hat: &PyReadonlyArrayDyn<'_, f64>,
-    delta: &PyReadonlyArrayDyn<'_, f64>,
-) -> crate::Result<Vec<AgentState<D>>> {
-    states_named::<D>(["x", "v"], n, x, v, theta_hat, beta_hat, delta)
-}
-
-/// [`states`] with the names the position and velocity arrays have in the caller's signature.
-pub(crate) fn states_named<const D: usize>(
     names: [&str; 2],
     n: usize,
     x: &PyReadonlyArrayDyn<'_, f64>,
@@ -218,7 +207,7 @@ pub(crate) fn build_closed_loop<const D: usize>(
     let collision = CollisionPotential::new(k_p, range, min_distance)?;
     let params = AgentParams::new(spec.params.clone(), n)?;
     let closed_loop = ClosedLoop::new(region, RegionPotential::from_name(&spec.potential)?, collision, params, n)?;
-    let initial = states_named::<D>(
+    let initial = states::<D>(
         ["positions", "velocities"],
         n,
         &spec.positions,
@@ -359,7 +348,7 @@ fn mission_scales(n: usize, dim: usize) -> (f64, f64) {
     (crate::presets::mission_radius(n, dim), crate::presets::mission_time_scale(n, dim))
 }
 
-/// `cpu_paths()`: the CPU paths this machine can run, slowest first ("scalar", "baseline", "avx2",
+/// `cpu_paths()`: the CPU paths this CPU can run, slowest first ("scalar", "baseline", "avx2",
 /// "avx512"); every one gives bitwise the same results.
 #[pyfunction]
 fn cpu_paths() -> Vec<&'static str> {

@@ -230,7 +230,7 @@ impl Core {
         delta: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
         with_sim!(&mut self.inner, sim, D => {
-            let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
+            let state = states::<D>(["x", "v"], sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             let t = real("t", t)?;
             let terms = py.detach(|| sim.evaluate(t, &state)).py()?;
             terms_dict(py, &terms)
@@ -250,7 +250,7 @@ impl Core {
         delta: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<f64> {
         with_sim!(&mut self.inner, sim, D => {
-            let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
+            let state = states::<D>(["x", "v"], sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             let t = real("t", t)?;
             py.detach(|| sim.lyapunov(t, &state)).py()
         })
@@ -353,7 +353,7 @@ impl Core {
         delta: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<()> {
         with_sim!(&mut self.inner, sim, D => {
-            let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
+            let state = states::<D>(["x", "v"], sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             sim.restore(real("dt", dt)?, count("step", step)?, state).py()
         })
     }

@@ -205,8 +205,8 @@ impl<const D: usize> ClosedLoop<D> {
             let mut j = [0usize; W];
             for l in 0..W {
                 // SAFETY: rows[l].start + m < list.len() and j[l] < t.len(), asserted above.
-                // Checked, the row's bound and the index cost a compare and a branch or a select per
-                // lane and entry: 4 % (2-D) to 6 % (3-D) of the pass's instructions.
+                // Checked, the row's bound and the index would cost a compare and a branch or a select
+                // per lane and entry, in the pass's innermost loop.
                 j[l] = unsafe { *list.get_unchecked(rows[l].start + m) } as usize;
                 let p = unsafe { t.get_unchecked(j[l]) };
                 for r in 0..D {

@@ -56,7 +56,7 @@ impl<const D: usize> Rk4Buffers<D> {
 enum StageUpdate {
     /// sum = k, and T, T' of y + h k (the first stage, evaluated at y). The stage state y + h k
     /// itself is not stored: the second pass rebuilds it from the sum with the same bits, which saves
-    /// the first pass a write stream of a whole state per robot (out of cache at 3.2e5 robots).
+    /// the first pass a write stream of a whole state per robot (out of cache in a large swarm).
     First { h: f64 },
     /// evaluated at y + h sum (= y + h k1, rebuilt), then sum += 2 k, stage = y + h k (the second stage)
     Second { h: f64 },

@@ -15,8 +15,7 @@ const KEPT_SPINS: u32 = 16;
 /// Why: between two passes (and at a pass's end, waiting for the last chunk) an idle rayon worker
 /// yields 32 times and then sleeps on a futex, and the next pass wakes it again. On a virtual
 /// machine a sleeping vCPU is one the host may give away, so each wake-up costs the host's scheduling
-/// latency: `perf` put 5-10 % of a 2-D run at 2e4 agents in `try_to_wake_up`, and two threads ran
-/// the passes only 1.0-1.4x faster than one. Kept awake, a worker spins between passes and runs any
+/// latency, several times a step, and a second thread gains little over one. Kept awake, a worker spins between passes and runs any
 /// job that is offered (`rayon::yield_now` steals like an idle worker), so the passes are split
 /// exactly as before. Which worker runs which chunk never changes a result. A run of one chunk per
 /// pass (up to 512 robots, the seed's experiments) gives the other workers nothing to do, so they are

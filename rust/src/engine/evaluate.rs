@@ -51,9 +51,8 @@ impl<const D: usize> ClosedLoop<D> {
         out.par_chunks_mut(AGENT_CHUNK)
             .enumerate()
             .map(|(c, out)| {
-                let chunk =
-                    EvaluateChunk { cl: self, evaluation: &evaluation, first: c * AGENT_CHUNK, out, keep: &keep };
-                on_path(path, chunk)
+                let shared = ChunkOfEvaluation { evaluation: &evaluation, first: c * AGENT_CHUNK, keep: &keep };
+                on_path::<D, EvaluateKernel<'_, D, T, _>>(path, self, &shared, out)
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged)
             .result()
@@ -140,16 +139,22 @@ impl<const D: usize> ClosedLoop<D> {
         let offsets = ws.neighbours.rows().0;
         let rows: [Range<usize>; W] =
             std::array::from_fn(|l| offsets[slots[l]] as usize..offsets[slots[l] + 1] as usize);
-        let forces = self.lane_forces::<true, true, AVX512>(ws, params, rows, &own.0, &own.1)?;
+        let (position, position_rate) = (&own.0, &own.1);
+        let (region, violation) =
+            law::region_terms(self.region.shapes(), self.potential, params.0.k_g, position, position_rate);
+        let pairs = self.lane_pair_sums::<W, true, true, AVX512>(ws, rows, position, position_rate)?;
         let disturbance = if ws.disturbance_cached(t, state.len()) {
             Lanes::from_fn(|l| ws.disturbance[slots[l]])
         } else {
-            plant::disturbance(forces.plant, Lanes::from_fn(|l| plant::number(i0 + l)), t)
+            plant::disturbance(params.1, Lanes::from_fn(|l| plant::number(i0 + l)), t)
         };
         let block: &[AgentState<D>; W] = state[i0..i0 + W].try_into().expect("a whole block");
         let agent = Block::<D>::gather(|l| block[l]);
-        let out = self.lane_law(frame, &agent, &agents, &forces, disturbance)?;
-        let (region, violation, pairs) = (&forces.region, forces.violation, &forces.pairs);
+        let inputs = self.lane_inputs(params, &region, &pairs, position_rate, disturbance, &agents);
+        let out = law::closed_loop(frame, &agent, &inputs);
+        if !out.rate.all_finite() {
+            return None;
+        }
         Some(std::array::from_fn(|l| AgentTerms {
             zeta: lanes::lane_of(&out.zeta, l),
             reference_velocity: lanes::lane_of(&out.reference_velocity, l),
@@ -269,20 +274,27 @@ impl<const D: usize> ClosedLoop<D> {
     }
 }
 
-/// One chunk of an evaluation, for [`on_path`].
-struct EvaluateChunk<'a, const D: usize, T, F> {
-    cl: &'a ClosedLoop<D>,
+/// What one chunk of an evaluation reads: the evaluation, its first agent and what it keeps.
+struct ChunkOfEvaluation<'a, const D: usize, F> {
     evaluation: &'a Evaluation<'a, D>,
     first: usize,
-    out: &'a mut [T],
     keep: &'a F,
 }
 
-impl<const D: usize, T, F: Fn(usize, &AgentTerms<D>) -> T> PathKernel for EvaluateChunk<'_, D, T, F> {
+/// A chunk of an evaluation, for [`on_path`]: its outputs are its own.
+struct EvaluateKernel<'a, const D: usize, T, F>(std::marker::PhantomData<(&'a (), T, F)>);
+
+impl<'a, const D: usize, T, F: Fn(usize, &AgentTerms<D>) -> T + 'a> PathKernel<D> for EvaluateKernel<'a, D, T, F> {
+    type Shared = ChunkOfEvaluation<'a, D, F>;
+    type Own = [T];
     type Output = ChunkOutcome<D>;
 
     #[inline(always)]
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(self) -> ChunkOutcome<D> {
-        self.cl.evaluate_chunk::<LANES, AVX, AVX512, T, F>(self.evaluation, self.first, self.out, self.keep)
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
+        cl: &ClosedLoop<D>,
+        shared: &ChunkOfEvaluation<'a, D, F>,
+        out: &mut [T],
+    ) -> ChunkOutcome<D> {
+        cl.evaluate_chunk::<LANES, AVX, AVX512, T, F>(shared.evaluation, shared.first, out, shared.keep)
     }
 }

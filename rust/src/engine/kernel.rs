@@ -2,16 +2,16 @@
 //! evaluation and the fused RK4 pass, and the dispatch of a chunk's work to the code compiled for
 //! the CPU path ([`on_path`]).
 //!
-//! For each lane (agent i): the region terms xi_i, xi_i' = H_G T_i' and max_l f_l(T_i)
-//! ([`law::region_terms`]), the pair sums rho_i = sum_j g(q_ij) (T_i - T_j) and rho_i' over the
-//! listed neighbours with q_ij = |T_i - T_j|^2 < R^2, each lane's row in its own order
-//! ([`ClosedLoop::lane_pair_sums`]), then [`law::closed_loop`]. A lane does exactly the scalar law's
+//! For each lane (agent i): its gains and plant ([`ClosedLoop::lane_params`]), the pair sums
+//! rho_i = sum_j g(q_ij) (T_i - T_j) and rho_i' over the listed neighbours with
+//! q_ij = |T_i - T_j|^2 < R^2, each lane's row in its own order ([`ClosedLoop::lane_pair_sums`]),
+//! and with the region terms xi_i, xi_i' = H_G T_i' ([`crate::law::region_terms`]) the inputs of
+//! [`crate::law::closed_loop`] ([`ClosedLoop::lane_inputs`]). A lane does exactly the scalar law's
 //! operations in the same order, so each agent's result is the scalar path's bit for bit.
 
 use super::{ClosedLoop, Workspace};
 use crate::lanes::{self, CpuPath, Lanes, Real};
-use crate::law::{self, Gains, LawInputs, LawOutputs};
-use crate::motion::Frame;
+use crate::law::{self, Gains, LawInputs};
 use crate::plant::PlantParams;
 use crate::potentials::RegionTerms;
 use crate::state::AgentState;
@@ -40,55 +40,63 @@ type L = Lanes<BLOCK>;
 /// The gains and plant of BLOCK agents in lanes, referenced (not copied: they are 13 lane values).
 pub(super) type LaneParams<'a> = (&'a Gains<L>, &'a PlantParams<L>);
 
-/// The forces on BLOCK agents at their T, T': what [`ClosedLoop::lane_law`] needs besides the
-/// agents' state, frame and disturbance.
-pub(super) struct LaneForces<'a, const D: usize> {
-    pub(super) gains: &'a Gains<L>,
-    pub(super) plant: &'a PlantParams<L>,
-    /// T_i'
-    pub(super) position_rate: &'a SVector<L, D>,
-    /// xi_i, xi_i' and the region energy
-    pub(super) region: RegionTerms<D, L>,
-    /// max_l f_l(T_i)
-    pub(super) violation: L,
-    pub(super) pairs: LanePairSums<D, BLOCK>,
-}
-
 /// A chunk's work, written once over the CPU path's properties and compiled per path by
-/// [`on_path`].
-pub(super) trait PathKernel {
+/// [`on_path`]. Its parts come as plain references (what every chunk reads, and the chunk's own
+/// part, which it writes), so that the compiler knows the chunk's part is aliased by nothing else.
+pub(super) trait PathKernel<const D: usize> {
+    /// What every chunk reads.
+    type Shared;
+    /// The chunk's own part, which it writes.
+    type Own: ?Sized;
     /// What the chunk reports.
     type Output;
     /// The work: whole blocks in lanes with `LANES` (one agent at a time without); `AVX`: compiled
     /// for a path with AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]);
     /// `AVX512`: compiled for the AVX-512 path, whose pair loops read the neighbours one value at a
     /// time ([`lanes::load_alone`]).
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(self) -> Self::Output;
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
+        cl: &ClosedLoop<D>,
+        shared: &Self::Shared,
+        own: &mut Self::Own,
+    ) -> Self::Output;
 }
 
-/// Runs `kernel` compiled for `path`'s instructions; every path gives bitwise the same result.
+/// Runs the kernel `K` compiled for `path`'s instructions; every path gives bitwise the same result.
 #[inline(always)]
-pub(super) fn on_path<K: PathKernel>(path: CpuPath, kernel: K) -> K::Output {
+pub(super) fn on_path<const D: usize, K: PathKernel<D>>(
+    path: CpuPath,
+    cl: &ClosedLoop<D>,
+    shared: &K::Shared,
+    own: &mut K::Own,
+) -> K::Output {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2")]
-        fn avx2<K: PathKernel>(kernel: K) -> K::Output {
-            kernel.run::<true, true, false>()
+        fn avx2<const D: usize, K: PathKernel<D>>(
+            cl: &ClosedLoop<D>,
+            shared: &K::Shared,
+            own: &mut K::Own,
+        ) -> K::Output {
+            K::run::<true, true, false>(cl, shared, own)
         }
         #[target_feature(enable = "avx512f")]
-        fn avx512<K: PathKernel>(kernel: K) -> K::Output {
-            kernel.run::<true, true, true>()
+        fn avx512<const D: usize, K: PathKernel<D>>(
+            cl: &ClosedLoop<D>,
+            shared: &K::Shared,
+            own: &mut K::Own,
+        ) -> K::Output {
+            K::run::<true, true, true>(cl, shared, own)
         }
         match path {
             // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
-            CpuPath::Avx2 => return unsafe { avx2(kernel) },
-            CpuPath::Avx512 => return unsafe { avx512(kernel) },
+            CpuPath::Avx2 => return unsafe { avx2::<D, K>(cl, shared, own) },
+            CpuPath::Avx512 => return unsafe { avx512::<D, K>(cl, shared, own) },
             _ => {}
         }
     }
     match path {
-        CpuPath::Scalar => kernel.run::<false, false, false>(),
-        _ => kernel.run::<true, false, false>(),
+        CpuPath::Scalar => K::run::<false, false, false>(cl, shared, own),
+        _ => K::run::<true, false, false>(cl, shared, own),
     }
 }
 
@@ -113,53 +121,36 @@ impl<const D: usize> ClosedLoop<D> {
         }
     }
 
-    /// The region terms and the pair sums ([`ClosedLoop::lane_pair_sums`], with `NEAREST` and
-    /// `ENERGY` as there) of BLOCK agents at T = `position`, T' = `position_rate`, whose list rows
-    /// are `rows`. None when a pair has collided.
+    /// The law's inputs ([`law::closed_loop`]) for the agents `agents` in lanes: their gains and
+    /// plant, region terms xi, xi', pair sums rho, rho', T' and disturbance d_i(t), and their anchors
+    /// theta_hat_i(0).
     #[inline(always)]
-    pub(super) fn lane_forces<'a, const NEAREST: bool, const ENERGY: bool, const AVX512: bool>(
+    pub(super) fn lane_inputs<'a>(
         &self,
-        ws: &Workspace<D>,
         (gains, plant): LaneParams<'a>,
-        rows: [Range<usize>; BLOCK],
-        position: &SVector<L, D>,
-        position_rate: &'a SVector<L, D>,
-    ) -> Option<LaneForces<'a, D>> {
-        let (region, violation) =
-            law::region_terms(self.region.shapes(), self.potential, gains.k_g, position, position_rate);
-        let pairs = self.lane_pair_sums::<BLOCK, NEAREST, ENERGY, AVX512>(ws, rows, position, position_rate)?;
-        Some(LaneForces { gains, plant, position_rate, region, violation, pairs })
-    }
-
-    /// The law ([`law::closed_loop`]) for the agents `agents` in lanes at the stage state `agent`
-    /// under `frame`, with their forces and the disturbance d_i(t). None when a rate is not finite.
-    #[inline(always)]
-    pub(super) fn lane_law(
-        &self,
-        frame: &Frame<D, L>,
-        agent: &Block<D>,
-        agents: &[usize; BLOCK],
-        forces: &LaneForces<'_, D>,
+        region: &RegionTerms<D, L>,
+        pairs: &LanePairSums<D, BLOCK>,
+        position_rate: &SVector<L, D>,
         disturbance: L,
-    ) -> Option<LawOutputs<L, D>> {
-        let inputs = LawInputs {
-            gains: forces.gains,
-            plant: forces.plant,
-            region_force: forces.region.force,
-            region_force_rate: forces.region.force_rate,
-            rho: forces.pairs.rho,
-            rho_rate: forces.pairs.rho_rate,
-            position_rate: *forces.position_rate,
+        agents: &[usize; BLOCK],
+    ) -> LawInputs<'a, L, D> {
+        LawInputs {
+            gains,
+            plant,
+            region_force: region.force,
+            region_force_rate: region.force_rate,
+            rho: pairs.rho,
+            rho_rate: pairs.rho_rate,
+            position_rate: *position_rate,
             disturbance,
             theta_hat0: if self.theta_anchor.is_empty() {
                 lanes::zeros()
             } else {
                 lanes::gather(|l| self.theta_anchor[agents[l]])
             },
-        };
-        let out = law::closed_loop(frame, agent, &inputs);
-        out.rate.all_finite().then_some(out)
+        }
     }
+
     /// [`ClosedLoop::pair_sums`] of the W agents whose list rows are the entries `rows` of
     /// [`NeighbourList::rows`], in lanes:
     /// entry m of every lane's row at once (lanes whose row is shorter sit out), in each row's order,

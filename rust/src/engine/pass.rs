@@ -12,7 +12,7 @@ use super::workspace::Workspace;
 use super::{Block, ClosedLoop, Extremes, AGENT_CHUNK, BLOCK};
 use crate::error::{Error, Result};
 use crate::lanes::{self, Lanes, Real};
-use crate::law::Gains;
+use crate::law::{self, Gains};
 use crate::motion::Frame;
 use crate::neighbours::Drift;
 use crate::plant::{self, PlantParams};
@@ -295,7 +295,7 @@ impl<const D: usize> ClosedLoop<D> {
             .map(|(c, (sum, stage, start, own_y, next_t, next_t_rate, dist))| {
                 let first = c * AGENT_CHUNK;
                 let mut chunk = Chunk { first, sum, stage, start, own_y, next_t, next_t_rate, dist };
-                on_path(path, PassChunk { cl: self, pass: &pass, chunk: &mut chunk })
+                on_path::<D, PassKernel<'_, '_, D>>(path, self, &pass, &mut chunk)
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged);
         if in_place && outcome.failure.is_some() {
@@ -487,6 +487,8 @@ impl<const D: usize> ClosedLoop<D> {
         let (position, position_rate) = (&own.0, &own.1);
         let mut gathered = None;
         let params = self.lane_params(&lanes.uniform, &agent_of, &mut gathered);
+        let (region, violation) =
+            law::region_terms(self.region.shapes(), self.potential, params.0.k_g, position, position_rate);
         // The block's rows from one slice of the offsets: one bounds check, not one per lane. A loop,
         // not `array::from_fn`, which compiled to an out-of-line call per block.
         let offsets = &ws.neighbours.rows().0[s0..s0 + W + 1];
@@ -494,19 +496,19 @@ impl<const D: usize> ClosedLoop<D> {
         for (l, row) in rows.iter_mut().enumerate() {
             *row = offsets[l] as usize..offsets[l + 1] as usize;
         }
-        let forces = if pass.observe {
-            self.lane_forces::<true, false, AVX512>(ws, params, rows, position, position_rate)
+        let pairs = if pass.observe {
+            self.lane_pair_sums::<W, true, false, AVX512>(ws, rows, position, position_rate)
         } else {
-            self.lane_forces::<false, false, AVX512>(ws, params, rows, position, position_rate)
+            self.lane_pair_sums::<W, false, false, AVX512>(ws, rows, position, position_rate)
         };
-        let Some(forces) = forces else {
+        let Some(pairs) = pairs else {
             return false;
         };
         let disturbance = if pass.cached {
             let dist: &[f64; W] = chunk.dist[k..k + W].try_into().expect("a whole block");
             Lanes(*dist)
         } else {
-            let d = plant::disturbance(forces.plant, Lanes::from_fn(|l| plant::number(agent_of[l])), pass.t);
+            let d = plant::disturbance(params.1, Lanes::from_fn(|l| plant::number(agent_of[l])), pass.t);
             chunk.dist[k..k + W].copy_from_slice(&d.0);
             d
         };
@@ -532,10 +534,12 @@ impl<const D: usize> ClosedLoop<D> {
             StageUpdate::Second { h } => y.advanced(Lanes::splat(h), &chunk.sum[b]),
             StageUpdate::Mid { .. } | StageUpdate::Last { .. } => chunk.stage[b],
         };
-        let Some(out) = self.lane_law(&lanes.frame, &agent, &agent_of, &forces, disturbance) else {
-            return false;
-        };
+        let inputs = self.lane_inputs(params, &region, &pairs, position_rate, disturbance, &agent_of);
+        let out = law::closed_loop(&lanes.frame, &agent, &inputs);
         let rate = &out.rate;
+        if !rate.all_finite() {
+            return false;
+        }
         let next = match pass.update {
             StageUpdate::First { h } | StageUpdate::Second { h } | StageUpdate::Mid { h } => {
                 y.advanced(Lanes::splat(h), rate)
@@ -586,7 +590,6 @@ impl<const D: usize> ClosedLoop<D> {
         }
         if pass.observe {
             let tau_norm = lanes::dot(&out.tau, &out.tau).sqrt();
-            let (pairs, violation) = (&forces.pairs, forces.violation);
             for (l, &i) in agent_of.iter().enumerate() {
                 let nearest = (pairs.nearest_squared.lane(l), pairs.nearest_index[l]);
                 outcome.extremes.observe_norm(i, tau_norm.lane(l), nearest, violation.lane(l));
@@ -596,18 +599,20 @@ impl<const D: usize> ClosedLoop<D> {
     }
 }
 
-/// One chunk of a fused pass, for [`on_path`].
-struct PassChunk<'p, 'a, 'c, const D: usize> {
-    cl: &'p ClosedLoop<D>,
-    pass: &'p Pass<'a, D>,
-    chunk: &'p mut Chunk<'c, D>,
-}
+/// A chunk of a fused pass, for [`on_path`]: the pass is shared, the chunk its own.
+struct PassKernel<'a, 'c, const D: usize>(std::marker::PhantomData<(Pass<'a, D>, Chunk<'c, D>)>);
 
-impl<const D: usize> PathKernel for PassChunk<'_, '_, '_, D> {
+impl<'a, 'c, const D: usize> PathKernel<D> for PassKernel<'a, 'c, D> {
+    type Shared = Pass<'a, D>;
+    type Own = Chunk<'c, D>;
     type Output = ChunkOutcome<D>;
 
     #[inline(always)]
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(self) -> ChunkOutcome<D> {
-        self.cl.pass_chunk::<LANES, AVX, AVX512>(self.pass, self.chunk)
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
+        cl: &ClosedLoop<D>,
+        pass: &Pass<'a, D>,
+        chunk: &mut Chunk<'c, D>,
+    ) -> ChunkOutcome<D> {
+        cl.pass_chunk::<LANES, AVX, AVX512>(pass, chunk)
     }
 }

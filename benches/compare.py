@@ -16,12 +16,19 @@ slows a run down). Numba's compilation is done before any timing.
 Also printed: regiontrack's cost per agent-step at 16 N (3.2e5) and 1e6 relative to N, and the peak memory
 of a 1e6-agent 2-D run recording only the final x, above the interpreter and its imports, measured
 in a child process.
+
+Every run also writes what it printed, with the machine, the CPU path and the versions, as one JSON
+file in benches/results/ (--out; --no-save writes none). `python scripts/performance_doc.py` turns the
+newest full run into docs/performance.md.
 """
 from __future__ import annotations
 
 import argparse
+import datetime
+import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -31,6 +38,9 @@ import numpy as np
 import regiontrack as rt
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+RESULTS = os.path.join(HERE, "results")
+#: The layout of the JSON files in benches/results/ (scripts/performance_doc.py reads it).
+RESULTS_FORMAT = 1
 DT = 0.01
 #: The NumPy peer runs steps // NUMPY_STEP_DIVISOR steps (at least 2): its cost per step is flat.
 NUMPY_STEP_DIVISOR = 20
@@ -84,8 +94,9 @@ def relative_difference(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
 
-def side_by_side(n: int, dim: int, steps: int, repeats: int) -> None:
-    """The table at N = n: best of `repeats` interleaved runs of each implementation."""
+def side_by_side(n: int, dim: int, steps: int, repeats: int) -> dict:
+    """The table at N = n: best of `repeats` interleaved runs of each implementation; returns what it
+    printed (rates in agent-steps/s)."""
     from peers.numba_peer import NumbaPeer
 
     sc = mission(n, dim)
@@ -119,13 +130,18 @@ def side_by_side(n: int, dim: int, steps: int, repeats: int) -> None:
     print(f"\nfinal x against regiontrack's: Numba peer {numba_agreement:.1e}, NumPy peer {numpy_agreement:.1e} "
           f"(max |difference| / max |x|); Verlet list builds in {steps} steps: regiontrack {sim.neighbour_builds}, "
           f"Numba peer {numba.builds}; Numba compilation {compile_seconds:.0f} s (not timed)")
+    return {"n": n, "dim": dim, "steps": steps, "numpy_steps": numpy_steps, "repeats": repeats,
+            "rates": best, "agreement": {"Numba peer": numba_agreement, "NumPy peer": numpy_agreement},
+            "neighbour_builds": {"regiontrack": sim.neighbour_builds, "Numba peer": numba.builds},
+            "numba_compile_seconds": compile_seconds}
 
 
-def scaling(dim: int, sizes, steps: int, repeats: int) -> None:
-    """A row of regiontrack's cost per agent-step at each size (the same number of steps at each)."""
+def scaling(dim: int, sizes, steps: int, repeats: int) -> list[float]:
+    """A row of regiontrack's cost per agent-step at each size (the same number of steps at each), in ns."""
     costs = [1e9 / max(regiontrack_run(mission(size, dim), steps)[0] for _ in range(repeats)) for size in sizes]
     print(f"| {dim}-D | " + " | ".join(f"{cost:.0f}" for cost in costs) + " | "
           + " | ".join(f"{cost / costs[0]:.2f}" for cost in costs[1:]) + " |")
+    return costs
 
 
 # VmHWM is the peak resident size of this process's own memory (ru_maxrss would carry the parent's
@@ -189,6 +205,74 @@ def check(n: int, dims) -> bool:
     return worst <= checking.TOLERANCE
 
 
+def cpu_model() -> str:
+    """The CPU's model name as the kernel reports it (platform.processor() is often empty on Linux)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def memory_gib() -> float | None:
+    try:
+        with open("/proc/meminfo") as fh:
+            kib = next(int(line.split()[1]) for line in fh if line.startswith("MemTotal:"))
+        return round(kib / 2**20, 1)
+    except (OSError, StopIteration):
+        return None
+
+
+def rustc_version() -> str:
+    """The rustc that compiled the imported extension (rustc writes its version into the library's
+    .comment section), else the one on PATH, marked as such."""
+    try:
+        with open(rt._core.__file__, "rb") as fh:
+            found = re.search(rb"rustc version ([^\x00]+)", fh.read())
+        if found:
+            return found.group(1).decode(errors="replace")
+    except OSError:
+        pass
+    try:
+        out = subprocess.run(["rustc", "--version"], check=True, capture_output=True, text=True).stdout.strip()
+        return f"{out.removeprefix('rustc ')} (on PATH; the extension's own not found)"
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def environment() -> dict:
+    """The machine, the CPU path and the versions a run is measured with."""
+    import numba
+
+    return {
+        "machine": {"cpu": cpu_model(), "arch": platform.machine(), "cores": os.cpu_count(),
+                    "memory_gib": memory_gib(), "os": platform.platform()},
+        "cpu_path": rt.cpu_path(),
+        "cpu_paths": list(rt.cpu_paths()),
+        "versions": {"python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
+                     "regiontrack": rt.__version__, "rustc": rustc_version()},
+        "threads": {"RAYON_NUM_THREADS": os.environ.get("RAYON_NUM_THREADS"),
+                    "numba": numba.config.NUMBA_NUM_THREADS},
+    }
+
+
+def save(record: dict, folder: str) -> str:
+    """Writes one run's JSON into `folder`, named by machine, CPU path and time; returns the path."""
+    slug = re.sub(r"[^a-z0-9]+", "-", record["machine"]["cpu"].lower()).strip("-") or "unknown-cpu"
+    stamp = record["date"].replace(":", "").replace("-", "")
+    name = f"{slug}_{record['cpu_path']}_{'quick_' if record['settings']['quick'] else ''}{stamp}.json"
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, name)
+    with open(path + ".tmp", "w") as fh:
+        json.dump(record, fh, indent=2)
+        fh.write("\n")
+    os.replace(path + ".tmp", path)
+    return path
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--check", action="store_true", help="cross-check the peers and exit")
@@ -197,6 +281,8 @@ def main() -> int:
     parser.add_argument("--steps", type=int, help="RK4 steps of the compiled runs (default 100)")
     parser.add_argument("--repeats", type=int, default=5, help="interleaved runs; the best of each is kept")
     parser.add_argument("--dims", default="2,3", help="dimensions, e.g. 2 or 2,3")
+    parser.add_argument("--out", default=RESULTS, help="folder of the run's JSON file (default benches/results)")
+    parser.add_argument("--no-save", action="store_true", help="print only; write no JSON file")
     args = parser.parse_args()
     dims = [int(d) for d in args.dims.split(",")]
     if any(d not in (2, 3) for d in dims):
@@ -207,16 +293,21 @@ def main() -> int:
     steps = args.steps or (20 if args.quick else 100)
     memory_n = 100_000 if args.quick else 1_000_000
 
-    import numba
-
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; Python "
-          f"{platform.python_version()}, NumPy {np.__version__}, Numba {numba.__version__} "
-          f"({numba.config.NUMBA_NUM_THREADS} threads), regiontrack {rt.__version__} (CPU path {rt.cpu_path()}) "
-          f"(RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'unset: all cores')})")
+    began = time.perf_counter()
+    record = {"format": RESULTS_FORMAT,
+              "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+              "command": " ".join(["python benches/compare.py", *sys.argv[1:]]),
+              **environment()}
+    versions, threads = record["versions"], record["threads"]
+    print(f"machine: {record['machine']['cpu']}, {os.cpu_count()} cores; Python "
+          f"{versions['python']}, NumPy {versions['numpy']}, Numba {versions['numba']} "
+          f"({threads['numba']} threads), regiontrack {versions['regiontrack']} (CPU path {rt.cpu_path()}) "
+          f"(RAYON_NUM_THREADS={threads['RAYON_NUM_THREADS'] or 'unset: all cores'})")
     print("scenario: `mission(N, dim)` of benches/compare.py (Ball of radius D = 0.75 N^(1/dim), the seed's motion "
           "slowed D/4-fold)")
-    for dim in dims:
-        side_by_side(n, dim, steps, args.repeats)
+    record["settings"] = {"n": n, "steps": steps, "repeats": args.repeats, "dims": dims, "dt": DT,
+                          "quick": args.quick}
+    record["side_by_side"] = [side_by_side(n, dim, steps, args.repeats) for dim in dims]
 
     scaling_steps = min(steps, 20)
     sizes = [n, 16 * n] + ([] if args.quick or 16 * n >= 1_000_000 else [1_000_000])
@@ -224,13 +315,20 @@ def main() -> int:
     print("| dim | " + " | ".join(f"N = {size:,}" for size in sizes) + " | "
           + " | ".join(f"{size:,} vs {n:,}" for size in sizes[1:]) + " |")
     print("|---" * (2 * len(sizes)) + "|")
-    for dim in dims:
-        scaling(dim, sizes, scaling_steps, args.repeats)
+    record["scaling"] = {"steps": scaling_steps, "repeats": args.repeats, "sizes": sizes,
+                         "ns_per_agent_step": {str(dim): scaling(dim, sizes, scaling_steps, args.repeats)
+                                               for dim in dims}}
 
-    per_agent, total = peak_memory(memory_n, 5)
-    print(f"\npeak memory, N = {memory_n:,}, 2-D, 5 steps recording only the final x: {per_agent:.0f} B/agent "
-          f"above the interpreter and its imports (scenario, simulation and run; {total:.0f} MiB for the whole "
-          "process)")
+    memory_steps = 5
+    per_agent, total = peak_memory(memory_n, memory_steps)
+    print(f"\npeak memory, N = {memory_n:,}, 2-D, {memory_steps} steps recording only the final x: {per_agent:.0f} "
+          f"B/agent above the interpreter and its imports (scenario, simulation and run; {total:.0f} MiB for the "
+          "whole process)")
+    record["memory"] = {"n": memory_n, "dim": 2, "steps": memory_steps, "bytes_per_agent": per_agent,
+                        "process_mib": total}
+    record["wall_seconds"] = time.perf_counter() - began
+    if not args.no_save:
+        print(f"\nwritten: {os.path.relpath(save(record, args.out))}")
     return 0
 
 

@@ -297,7 +297,9 @@ def main() -> int:
     record = {"format": RESULTS_FORMAT,
               "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
               "command": " ".join(["python benches/compare.py", *sys.argv[1:]]),
-              **environment()}
+              **environment(),
+              # The host's load (1, 5 and 15 minute averages) says how shared the cores were.
+              "load_average": {"start": list(os.getloadavg())}}
     versions, threads = record["versions"], record["threads"]
     print(f"machine: {record['machine']['cpu']}, {os.cpu_count()} cores; Python "
           f"{versions['python']}, NumPy {versions['numpy']}, Numba {versions['numba']} "
@@ -326,6 +328,7 @@ def main() -> int:
           "whole process)")
     record["memory"] = {"n": memory_n, "dim": 2, "steps": memory_steps, "bytes_per_agent": per_agent,
                         "process_mib": total}
+    record["load_average"]["end"] = list(os.getloadavg())
     record["wall_seconds"] = time.perf_counter() - began
     if not args.no_save:
         print(f"\nwritten: {os.path.relpath(save(record, args.out))}")

@@ -89,6 +89,12 @@ def targets(record: dict) -> list[tuple[str, str, str, bool | None]]:
     return rows
 
 
+def load_text(load: dict) -> str:
+    parts = [f"{when} of the run {', '.join(f'{v:.1f}' for v in load[when])}" for when in ("start", "end")
+             if when in load]
+    return "; ".join(parts)
+
+
 def verdict(met: bool | None) -> str:
     return {True: "met", False: "**not met**", None: "not measured at issue 9's size"}[met]
 
@@ -105,7 +111,9 @@ def render(record: dict, source: str, out_dir: str) -> str:
         "",
         f"The numbers on this page are one run of `{record['command']}`, read from",
         f"[`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}) by",
-        "`scripts/performance_doc.py`. How the engine reaches them is in [engine.md](engine.md).",
+        "`scripts/performance_doc.py`" + (f"; the command took {record['wall_seconds'] / 60:.1f} min"
+                                           if "wall_seconds" in record else "")
+        + ". How the engine reaches them is in [engine.md](engine.md).",
         "",
         "## The machine",
         "",
@@ -115,6 +123,8 @@ def render(record: dict, source: str, out_dir: str) -> str:
         f"| CPU path | `{record['cpu_path']}` (available: {', '.join(record['cpu_paths'])}) |",
         f"| operating system | {machine['os']} |",
         f"| threads | regiontrack: RAYON_NUM_THREADS {rayon}; Numba: {threads['numba']} |",
+        *([f"| host load average (1, 5, 15 min) | {load_text(record['load_average'])} |"]
+          if "load_average" in record else []),
         f"| Python, NumPy, Numba | {versions['python']}, {versions['numpy']}, {versions['numba']} |",
         f"| regiontrack, built with rustc | {versions['regiontrack']}, {versions['rustc']} |",
         "",

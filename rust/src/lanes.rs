@@ -312,7 +312,7 @@ pub fn plane_block_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &
 
 /// M^T v, in the order of [`full_mat_vec`].
 #[inline(always)]
-fn full_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+pub fn full_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
     from_fn(|r, _| {
         let mut sum = m[(0, r)] * v[0];
         for c in 1..D {
@@ -325,7 +325,7 @@ fn full_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, 
 /// M v, summed over columns in order: (M v)_r = ((M_r0 v_0 + M_r1 v_1) + ...). Written out because
 /// nalgebra's generic product calls an out-of-line kernel for a non-primitive scalar.
 #[inline(always)]
-fn full_mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+pub fn full_mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
     from_fn(|r, _| {
         let mut sum = m[(r, 0)] * v[0];
         for c in 1..D {

@@ -318,33 +318,58 @@ pub struct LawOutputs<R, const D: usize> {
 /// ```text
 /// zeta = alpha xi + rho,                 zeta' = alpha xi' + rho',  xi' = H_G T'
 /// w = A' dx + zeta,                      w' = A'' dx + A' dx' + zeta'
-/// xr' = x_o' - A^-1 w,                   xr'' = A^-1 (A' A^-1 w - w')
+/// xr' = x_o' - A^-1 w,                   xr'' = x_o'' + A^-1 (A' A^-1 w - w')
 /// s = x' - xr',                          v = -beta_hat^2 s / (beta_hat |s| + delta)
 /// tau = -k_s s - A^T zeta + Y theta_hat + v,   Y = [xr'', xr']
 /// theta_hat' = -k_theta (Y^T s + sigma_theta (theta_hat - theta_hat(0)))
 /// beta_hat'  = k_beta (|s| - sigma_beta beta_hat),   delta' = -k_delta (delta - delta_min)
 /// ```
 ///
-/// with dx = x - x_o. A term whose sigma is 0 is left out exactly (not added as 0).
+/// with dx = x - x_o. A term whose sigma is 0 is left out exactly (not added as 0), and so is x_o''
+/// unless the frame is `full` ([`Frame::full`]: x_o'' = 0 for piecewise-linear centre keyframes).
 #[inline(always)]
 pub fn closed_loop<R: Real, const D: usize>(
     frame: &Frame<D, R>,
     agent: &AgentState<D, R>,
     inputs: &LawInputs<'_, R, D>,
 ) -> LawOutputs<R, D> {
-    use crate::lanes::{dot, plane_block_mat_t_vec, plane_block_mat_vec};
+    // One branch per call: a frame that turns about z takes the plane-block products (in 3-D, 5
+    // products where the full ones take 9), a rotation vector's frame the full ones.
+    if D == 3 && frame.full {
+        closed_loop_with::<R, D, true>(frame, agent, inputs)
+    } else {
+        closed_loop_with::<R, D, false>(frame, agent, inputs)
+    }
+}
+
+/// [`closed_loop`] with the full matrix products (`FULL`) or the plane-block ones.
+#[inline(always)]
+fn closed_loop_with<R: Real, const D: usize, const FULL: bool>(
+    frame: &Frame<D, R>,
+    agent: &AgentState<D, R>,
+    inputs: &LawInputs<'_, R, D>,
+) -> LawOutputs<R, D> {
+    use crate::lanes::{dot, full_mat_t_vec, full_mat_vec, plane_block_mat_t_vec, plane_block_mat_vec};
+    let mat_vec = |m: &nalgebra::SMatrix<R, D, D>, v: &SVector<R, D>| {
+        if FULL {
+            full_mat_vec(m, v)
+        } else {
+            plane_block_mat_vec(m, v)
+        }
+    };
     let gains = inputs.gains;
     let zeta = inputs.region_force * gains.alpha + inputs.rho;
     let zeta_rate = inputs.region_force_rate * gains.alpha + inputs.rho_rate;
 
     let dx = agent.x - frame.center;
     let dx_rate = agent.v - frame.center_rate;
-    let w = plane_block_mat_vec(&frame.a_rate, &dx) + zeta;
-    let w_rate = plane_block_mat_vec(&frame.a_accel, &dx) + plane_block_mat_vec(&frame.a_rate, &dx_rate) + zeta_rate;
-    let a_inv_w = plane_block_mat_vec(&frame.a_inv, &w);
+    let w = mat_vec(&frame.a_rate, &dx) + zeta;
+    let w_rate = mat_vec(&frame.a_accel, &dx) + mat_vec(&frame.a_rate, &dx_rate) + zeta_rate;
+    let a_inv_w = mat_vec(&frame.a_inv, &w);
     let reference_velocity = frame.center_rate - a_inv_w;
+    let reference_acceleration = mat_vec(&frame.a_inv, &(mat_vec(&frame.a_rate, &a_inv_w) - w_rate));
     let reference_acceleration =
-        plane_block_mat_vec(&frame.a_inv, &(plane_block_mat_vec(&frame.a_rate, &a_inv_w) - w_rate));
+        if frame.full { frame.center_accel + reference_acceleration } else { reference_acceleration };
     let sliding_variable = agent.v - reference_velocity;
 
     // A zero denominator means beta_hat |s| = 0 and delta = 0: the robust term is then 0.
@@ -352,7 +377,8 @@ pub fn closed_loop<R: Real, const D: usize>(
     let denominator = agent.beta_hat * s_norm + agent.delta;
     let robust_factor = -agent.beta_hat * agent.beta_hat / denominator;
     let robust = sliding_variable.map(|s| denominator.select_nonzero(s * robust_factor, R::zero()));
-    let tau = -sliding_variable * gains.k_s - plane_block_mat_t_vec(&frame.a, &zeta)
+    let a_t_zeta = if FULL { full_mat_t_vec(&frame.a, &zeta) } else { plane_block_mat_t_vec(&frame.a, &zeta) };
+    let tau = -sliding_variable * gains.k_s - a_t_zeta
         + plant::regressor_product(&reference_acceleration, &reference_velocity, &agent.theta_hat)
         + robust;
 

@@ -12,7 +12,9 @@
 //!
 //! and the list is kept while that bound is >= R for M = I (agents that ride along with the region
 //! keep their T) or for M = A A_ref^-1 (agents that stay put in x while the region moves:
-//! e_i = A (dx_i - dx_ref,i)), with sigma_min(M) >= 1 / (1 + |A_ref A^-1 - I|_F). Taking the box
+//! e_i = A (dx_i - dx_ref,i)), with sigma_min(M) >= 1 / (1 + |A_ref A^-1 - I|_F). (In 3-D the boxes
+//! take M's plane block B, all of M for a region that turns about z, and the bound
+//! sigma_min(B) >= sigma_min(M) - |M - B|_F.) Taking the box
 //! diagonal rather than twice the largest |e_i| lets a common drift of the whole swarm cancel, as it
 //! does in every pair's separation. The exact q < R^2 test on the listed pairs then finds exactly the
 //! pairs a fresh search would.
@@ -130,7 +132,7 @@ impl<const D: usize> NeighbourList<D> {
         drift: &Drift<D>,
         numbering: Numbering<'_>,
     ) -> Result<bool> {
-        if !self.needs_rebuild(transformed.len(), a_inv, range, drift) {
+        if !self.needs_rebuild(transformed.len(), a, a_inv, range, drift) {
             return Ok(false);
         }
         let cutoff = self.cutoff_for(range);
@@ -167,15 +169,25 @@ impl<const D: usize> NeighbourList<D> {
     }
 
     /// Whether the bound of the module doc keeps every left-out pair beyond `range`.
-    fn holds(&self, a_inv: &SMatrix<f64, D, D>, range: f64, drift: &Drift<D>) -> bool {
+    fn holds(&self, a: &SMatrix<f64, D, D>, a_inv: &SMatrix<f64, D, D>, range: f64, drift: &Drift<D>) -> bool {
         let shrink = 1.0 / (1.0 + (self.reference_a * a_inv - SMatrix::<f64, D, D>::identity()).norm());
+        // [`Drift::grow`] measures the staying agents' e_i with the plane block B of M (M itself
+        // when the region turns about z): sigma_min(B) >= sigma_min(M) - |M - B|_F.
+        let shrink = if D == 3 { shrink - off_plane_norm(&(a * self.reference_a_inv)) } else { shrink };
         // Written so that a NaN anywhere means "rebuild".
         self.cutoff - drift.riding.diagonal() >= range || shrink * self.cutoff - drift.staying.diagonal() >= range
     }
 
     /// Whether [`NeighbourList::update_with_drift`] would rebuild for these arguments.
-    pub fn needs_rebuild(&self, len: usize, a_inv: &SMatrix<f64, D, D>, range: f64, drift: &Drift<D>) -> bool {
-        !(self.reference.len() == len && self.cutoff == self.cutoff_for(range) && self.holds(a_inv, range, drift))
+    pub fn needs_rebuild(
+        &self,
+        len: usize,
+        a: &SMatrix<f64, D, D>,
+        a_inv: &SMatrix<f64, D, D>,
+        range: f64,
+        drift: &Drift<D>,
+    ) -> bool {
+        !(self.reference.len() == len && self.cutoff == self.cutoff_for(range) && self.holds(a, a_inv, range, drift))
     }
 
     /// The cutoff c = range + skin a build for interaction `range` uses.
@@ -273,8 +285,23 @@ pub struct Numbering<'a> {
     pub numbers: &'a [u32],
 }
 
+/// |M - B|_F for the plane block B of M (a 2 x 2 block on axes 0, 1 and the diagonal beyond): 0 for
+/// every frame change of a region that turns about z, exactly.
+fn off_plane_norm<const D: usize>(m: &SMatrix<f64, D, D>) -> f64 {
+    let mut sum = 0.0;
+    for r in 0..D {
+        for c in 0..D {
+            if r != c && (r >= 2 || c >= 2) {
+                sum += m[(r, c)] * m[(r, c)];
+            }
+        }
+    }
+    sum.sqrt()
+}
+
 /// The boxes of the module doc around e_i = T_i - T_ref,i (agents riding along with the region) and
-/// e_i = T_i - M T_ref,i with M = A A_ref^-1 (agents staying put), grown agent by agent where T is
+/// e_i = T_i - B T_ref,i with B the plane block of M = A A_ref^-1 (agents staying put; B = M when the
+/// region turns about z), grown agent by agent where T is
 /// computed (the engine's passes), so that checking the list needs no pass of its own. Min and max
 /// are exact, so boxes grown in any order and merged are the same (up to the sign of a bound that is
 /// zero, which the diagonal, the only thing read from them, does not see). With `R` = [`Lanes<W>`] lane l
@@ -293,7 +320,7 @@ impl<const D: usize, R: Real> Drift<D, R> {
         Self { riding: Bounds::empty(), staying: Bounds::empty() }
     }
 
-    /// Adds an agent at T with reference position T_ref; `frame_change` = M.
+    /// Adds an agent at T with reference position T_ref; `frame_change` = M (its plane block is read).
     #[inline(always)]
     pub fn grow(&mut self, t: &SVector<R, D>, t_ref: &SVector<R, D>, frame_change: &SMatrix<R, D, D>) {
         self.riding.grow(&(t - t_ref));
@@ -451,6 +478,27 @@ mod tests {
         for (a, b) in [(folded.riding, one_by_one.riding), (folded.staying, one_by_one.staying)] {
             assert_eq!((a.min, a.max), (b.min, b.max));
         }
+    }
+
+    /// A still swarm in a region that tilts about x (full frame matrices): the list kept by the
+    /// staying bound on M's plane block gives the fresh pairs at every step, and is kept for some.
+    #[test]
+    fn verlet_list_gives_the_fresh_pairs_while_the_region_tilts() {
+        let points = cloud(300, 9, [8.0; 3]);
+        let mut list = NeighbourList::new(0.3);
+        let steps = 80;
+        for step in 0..steps {
+            let (sin, cos) = (2e-3 * step as f64).sin_cos();
+            let a = Matrix3::new(1.0, 0.0, 0.0, 0.0, cos, sin, 0.0, -sin, cos);
+            let t: Vec<_> = points.iter().map(|p| a * p).collect();
+            list.update(&t, &a, &a.transpose(), 1.0).unwrap();
+            assert_eq!(listed_in_range(&list, &t, 1.0), brute(&t, 1.0), "step {step}");
+        }
+        assert!(list.builds() > 1 && list.builds() < steps / 2, "{} builds", list.builds());
+        // The plane block's bound is the whole bound for a turn about z: |M - B|_F = 0 exactly.
+        let (sin, cos) = 0.3f64.sin_cos();
+        let about_z = Matrix3::new(cos, sin, 0.0, -sin, cos, 0.0, 0.0, 0.0, 1.0);
+        assert_eq!(off_plane_norm(&(about_z * Matrix3::from_diagonal(&Vector3::new(0.5, 2.0, 1.5)))), 0.0);
     }
 
     #[test]

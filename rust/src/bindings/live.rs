@@ -17,9 +17,6 @@ fn keyword<'py>(kwargs: &Bound<'py, PyDict>, name: &str) -> PyResult<Bound<'py, 
 fn spec_of<'py>(kwargs: Option<&Bound<'py, PyDict>>) -> PyResult<(Spec<'py>, usize, usize)> {
     let kwargs = kwargs.ok_or_else(|| PyTypeError::new_err("expected the keyword arguments of _core.Core"))?;
     let array = |name: &str| -> PyResult<PyReadonlyArrayDyn<'py, f64>> { Ok(keyword(kwargs, name)?.extract()?) };
-    let pair = |name: &str| -> PyResult<(PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>)> {
-        keyword(kwargs, name)?.extract()
-    };
     let positions = array("positions")?;
     let shape = positions.shape().to_vec();
     if shape.len() != 2 || !(shape[1] == 2 || shape[1] == 3) || shape[0] == 0 {
@@ -35,7 +32,12 @@ fn spec_of<'py>(kwargs: Option<&Bound<'py, PyDict>>) -> PyResult<(Spec<'py>, usi
         velocities: array("velocities")?,
         potential: keyword(kwargs, "potential")?.extract()?,
         shapes: shape_specs(&keyword(kwargs, "shapes")?)?,
-        motion: [pair("center")?, pair("scale")?, pair("angle")?],
+        motion: super::motion::motion_spec(
+            &keyword(kwargs, "center")?,
+            &keyword(kwargs, "scale")?,
+            kwargs.get_item("angle")?.as_ref(),
+            kwargs.get_item("rotation")?.as_ref(),
+        )?,
         collision: (
             real("k_p", &keyword(kwargs, "k_p")?)?,
             real("sensing_range", &keyword(kwargs, "sensing_range")?)?,

@@ -1,10 +1,12 @@
 //! Python bindings (feature `python`): conversion only; the value rules live in the maths modules and
 //! Python checks types and shapes. Errors are mapped to Python exception types in one place,
-//! [`to_py_err`]. [`simulation`] binds the simulator, [`live`] the live controllers.
+//! [`to_py_err`]. [`simulation`] binds the simulator, [`live`] the live controllers, [`motion`] the
+//! keyframes and the frames of a motion.
 //!
 //! Theory: docs/theory.md, section 1 (the Python names of the symbols).
 
 mod live;
+mod motion;
 mod simulation;
 
 use crate::{
@@ -186,7 +188,7 @@ pub(crate) struct Spec<'py> {
     pub(crate) velocities: PyReadonlyArrayDyn<'py, f64>,
     pub(crate) potential: String,
     pub(crate) shapes: Vec<(String, Vec<f64>)>,
-    pub(crate) motion: [(PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>); 3],
+    pub(crate) motion: motion::MotionSpec<'py>,
     pub(crate) collision: (f64, f64, f64),
     pub(crate) params: Vec<PerAgent>,
     pub(crate) theta_hat: PyReadonlyArrayDyn<'py, f64>,
@@ -199,18 +201,7 @@ pub(crate) fn build_closed_loop<const D: usize>(
     spec: &Spec<'_>,
     n: usize,
 ) -> crate::Result<(ClosedLoop<D>, Vec<AgentState<D>>)> {
-    let keyframes = |name: &str, pair: &(PyReadonlyArrayDyn<'_, f64>, PyReadonlyArrayDyn<'_, f64>), width: usize| {
-        let times = values(&format!("{name}.times"), &pair.0, &[None])?.into_owned();
-        let shape: Vec<Option<usize>> =
-            if width == 1 { vec![Some(times.len())] } else { vec![Some(times.len()), Some(width)] };
-        let vals = values(&format!("{name}.values"), &pair.1, &shape)?.into_owned();
-        Keyframes::new(name, times, vals, width)
-    };
-    let motion = Motion::<D>::new(
-        keyframes("motion.center", &spec.motion[0], D)?,
-        keyframes("motion.scale", &spec.motion[1], D)?,
-        keyframes("motion.angle", &spec.motion[2], 1)?,
-    )?;
+    let motion = motion::motion_of::<D>(&spec.motion)?;
     let shapes =
         spec.shapes.iter().map(|(kind, p)| Shape::<D>::from_parameters(kind, p)).collect::<crate::Result<Vec<_>>>()?;
     let region = Region::new(shapes, motion)?;
@@ -384,6 +375,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     simulation::register(m)?;
     live::register(m)?;
+    motion::register(m)?;
     m.add("SimulationError", py.get_type::<SimulationError>())?;
     m.add("CollisionError", py.get_type::<CollisionError>())?;
     m.add("AGENT_PARAM_NAMES", AgentParams::NAMES.to_vec())?;

@@ -135,16 +135,16 @@ fn run_info<'py, const D: usize>(py: Python<'py>, sim: &Simulation<D>) -> PyResu
 impl Core {
     #[new]
     #[pyo3(signature = (*, positions, velocities, potential, shapes, center, scale, angle, k_p, sensing_range,
-                        min_distance, params, theta_hat, beta_hat, delta))]
+                        min_distance, params, theta_hat, beta_hat, delta, rotation=None))]
     #[allow(clippy::too_many_arguments)]
     fn new<'py>(
         positions: PyReadonlyArrayDyn<'py, f64>,
         velocities: PyReadonlyArrayDyn<'py, f64>,
         potential: String,
         shapes: &Bound<'py, PyAny>,
-        center: (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>),
-        scale: (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>),
-        angle: (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>),
+        center: &Bound<'py, PyAny>,
+        scale: &Bound<'py, PyAny>,
+        angle: Option<&Bound<'py, PyAny>>,
         k_p: &Bound<'py, PyAny>,
         sensing_range: &Bound<'py, PyAny>,
         min_distance: &Bound<'py, PyAny>,
@@ -152,6 +152,7 @@ impl Core {
         theta_hat: PyReadonlyArrayDyn<'py, f64>,
         beta_hat: PyReadonlyArrayDyn<'py, f64>,
         delta: PyReadonlyArrayDyn<'py, f64>,
+        rotation: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Self> {
         let shape = positions.shape().to_vec();
         if shape.len() != 2 || !(shape[1] == 2 || shape[1] == 3) || shape[0] == 0 {
@@ -166,7 +167,7 @@ impl Core {
             velocities,
             potential,
             shapes: shape_specs(shapes)?,
-            motion: [center, scale, angle],
+            motion: super::motion::motion_spec(center, scale, angle, rotation)?,
             collision: (real("k_p", k_p)?, real("sensing_range", sensing_range)?, real("min_distance", min_distance)?),
             params: param_columns(params, shape[0])?,
             theta_hat,

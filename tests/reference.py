@@ -62,6 +62,51 @@ def keyframe_value_rate(kf, t):
     return value, rate
 
 
+def keyframe_derivatives(kf, t):
+    """(value, rate, second derivative) of keyframes at time t.
+
+    ``kf.interpolation`` "linear" (the default when absent): ``keyframe_value_rate``, second
+    derivative 0. "cubic": scipy's natural cubic spline (``CubicSpline(bc_type="natural")``) and its
+    first two derivatives on [t_0, t_{K-1}); the first value before t_0 and the last from t_{K-1} on,
+    with zero rates there (as for linear keyframes).
+    """
+    if getattr(kf, "interpolation", "linear") == "linear":
+        value, rate = keyframe_value_rate(kf, t)
+        return value, rate, np.zeros_like(np.asarray(value, float))
+    from scipy.interpolate import CubicSpline
+
+    times = np.asarray(kf.times, dtype=float)
+    values = np.asarray(kf.values, dtype=float)
+    t = float(t)
+    if times.shape[0] == 1 or not (times[0] <= t < times[-1]):
+        value = (values[0] if t < times[0] else values[-1]).copy()
+        return value, np.zeros_like(value), np.zeros_like(value)
+    spline = CubicSpline(times, values, bc_type="natural", axis=0)
+    return spline(t), spline(t, 1), spline(t, 2)
+
+
+def _cross(v):
+    """[v]x, the matrix of v x (.)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def rotation_and_derivs(r, r_dot, r_ddot):
+    """R = exp([r]x) and its first two time derivatives along r(t) with r' = r_dot, r'' = r_ddot.
+
+    R from scipy's ``Rotation.from_rotvec``; R' and R'' from scipy's ``expm`` of the block upper
+    triangular matrix [[X0, X1, X2], [0, X0, X1], [0, 0, X0]] with X(t + h) = X0 + X1 h + X2 h^2 + O(h^3),
+    X = [r]x: such matrices multiply as polynomials in h modulo h^3, so its exponential holds the
+    Taylor coefficients of exp(X(t + h)), R in the (0, 0) block, R' in (0, 1) and R''/2 in (0, 2).
+    """
+    from scipy.linalg import expm
+    from scipy.spatial.transform import Rotation
+
+    X0, X1, X2 = _cross(r), _cross(r_dot), 0.5 * _cross(r_ddot)
+    Z = np.zeros((3, 3))
+    E = expm(np.block([[X0, X1, X2], [Z, X0, X1], [Z, Z, X0]]))
+    return Rotation.from_rotvec(np.asarray(r, float)).as_matrix(), E[:3, 3:6], 2.0 * E[:3, 6:9]
+
+
 def _rot_T_and_derivs(phi, n):
     """R(phi)^T, d/dphi R^T, d^2/dphi^2 R^T (rotation about z; 2-D plane rotation)."""
     c, s = math.cos(phi), math.sin(phi)
@@ -75,34 +120,39 @@ def _rot_T_and_derivs(phi, n):
 
 
 def transform(motion, t, n):
-    """A(t) = S^-1 R(phi)^T and its exact derivatives, plus x_o and x_o'.
+    """A(t) = S^-1 R^T and its exact derivatives, plus x_o, x_o' and x_o''.
+
+    R turns by phi about z (``motion.angle``), or, when ``motion.rotation`` is given (3-D), is
+    exp([r]x) of the rotation vector r(t) (``rotation_and_derivs``). Each part's keyframes are linear
+    or cubic (``keyframe_derivatives``).
 
     Returns dict with A, A_dot, A_ddot, A_inv (n, n), x_o, x_o_dot, x_o_ddot (n,), and also
-    scale, scale_dot (n,), phi, phi_dot.
+    scale, scale_dot (n,), phi, phi_dot (0 with a rotation vector).
     """
-    x_o, x_o_dot = keyframe_value_rate(motion.center, t)
-    sc, sc_dot = keyframe_value_rate(motion.scale, t)
-    phi, phi_dot = keyframe_value_rate(motion.angle, t)
-    x_o = np.asarray(x_o, float).reshape(n)
-    x_o_dot = np.asarray(x_o_dot, float).reshape(n)
-    sc = np.asarray(sc, float).reshape(n)
-    sc_dot = np.asarray(sc_dot, float).reshape(n)
-    phi = float(np.asarray(phi).reshape(()))
-    phi_dot = float(np.asarray(phi_dot).reshape(()))
+    x_o, x_o_dot, x_o_ddot = (np.asarray(p, float).reshape(n) for p in keyframe_derivatives(motion.center, t))
+    sc, sc_dot, sc_ddot = (np.asarray(p, float).reshape(n) for p in keyframe_derivatives(motion.scale, t))
+    rotation = getattr(motion, "rotation", None)
+    if rotation is None:
+        phi, phi_dot, phi_ddot = (float(np.asarray(p).reshape(())) for p in keyframe_derivatives(motion.angle, t))
+        RT, dRT, d2RT = _rot_T_and_derivs(phi, n)
+        RT_d = phi_dot * dRT
+        RT_dd = phi_dot**2 * d2RT + phi_ddot * dRT
+    else:
+        phi = phi_dot = 0.0
+        R, R_d, R_dd = rotation_and_derivs(*(np.asarray(p, float).reshape(3) for p in
+                                             keyframe_derivatives(rotation, t)))
+        RT, RT_d, RT_dd = R.T, R_d.T, R_dd.T
 
-    RT, dRT, d2RT = _rot_T_and_derivs(phi, n)
     Sinv = np.diag(1.0 / sc)
     Sinv_d = np.diag(-sc_dot / sc**2)
-    Sinv_dd = np.diag(2.0 * sc_dot**2 / sc**3)
-    RT_d = phi_dot * dRT
-    RT_dd = phi_dot**2 * d2RT
+    Sinv_dd = np.diag(2.0 * sc_dot**2 / sc**3 - sc_ddot / sc**2)
 
     A = Sinv @ RT
     A_dot = Sinv_d @ RT + Sinv @ RT_d
     A_ddot = Sinv_dd @ RT + 2.0 * Sinv_d @ RT_d + Sinv @ RT_dd
     A_inv = RT.T @ np.diag(sc)  # R S
     return dict(A=A, A_dot=A_dot, A_ddot=A_ddot, A_inv=A_inv, x_o=x_o, x_o_dot=x_o_dot,
-                x_o_ddot=np.zeros(n), scale=sc, scale_dot=sc_dot, phi=phi, phi_dot=phi_dot)
+                x_o_ddot=x_o_ddot, scale=sc, scale_dot=sc_dot, phi=phi, phi_dot=phi_dot)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -551,8 +601,9 @@ def sampled_rk4(scenario, t_end, dt, control_period, record_every=1, pairs="dens
 # Tiny scenario builder (duck-typed stand-in for the real classes)
 # ----------------------------------------------------------------------------------------------
 
-def keyframes(times, values):
-    return SimpleNamespace(times=np.asarray(times, float), values=np.asarray(values, float))
+def keyframes(times, values, interpolation="linear"):
+    return SimpleNamespace(times=np.asarray(times, float), values=np.asarray(values, float),
+                           interpolation=interpolation)
 
 
 def Ball(radius, center=None):
@@ -604,9 +655,10 @@ _SCALARS = ("k_p", "sensing_range", "min_distance")
 
 
 def make_scenario(positions, shapes=None, motion=None, velocities=None, potential="logcosh",
-                  center=None, scale=None, angle=None, **params):
+                  center=None, scale=None, angle=None, rotation=None, **params):
     """Build a duck-typed scenario. ``motion`` may be given whole, or as keyframe tuples
-    center=(times, values), scale=(times, values), angle=(times, values) (missing parts static).
+    center=(times, values[, interpolation]), scale=..., angle=... or (3-D) rotation=(times, (K, 3)
+    rotation vectors[, interpolation]) (missing parts static).
     Remaining keyword arguments override SEED_PARAMS; per-agent ones are broadcast to (N,)."""
     positions = np.array(positions, dtype=float)
     N, n = positions.shape
@@ -620,6 +672,8 @@ def make_scenario(positions, shapes=None, motion=None, velocities=None, potentia
             motion.scale = keyframes(*scale)
         if angle is not None:
             motion.angle = keyframes(*angle)
+        if rotation is not None:
+            motion.rotation = keyframes(*rotation)
     unknown = set(params) - set(SEED_PARAMS)
     if unknown:
         raise TypeError(f"unknown parameters {sorted(unknown)}")

@@ -11,7 +11,7 @@ from typing import TypedDict, final
 
 import numpy as np
 from numpy.typing import NDArray
-from typing_extensions import Unpack
+from typing_extensions import NotRequired, Unpack
 
 __all__ = [
     "Core",
@@ -29,6 +29,9 @@ __all__ = [
     "SEED_KNOTS",
     "SKIN_FRACTION",
     "seed_keyframes",
+    "INTERPOLATIONS",
+    "motion_frames",
+    "keyframes_sample",
     "lattice",
     "mission_scales",
     "cpu_paths",
@@ -38,8 +41,10 @@ __all__ = [
 ]
 
 _Array = NDArray[np.float64]
-#: A keyframed signal as the core takes it: (times (K,), values (K,) or (K, m)).
-_Keyframes = tuple[_Array, _Array]
+#: A keyframed signal as the core takes it: (times (K,), values (K,) or (K, m)), joined linearly, or
+#: (times, values, interpolation) with interpolation one of INTERPOLATIONS.
+_Keyframes = tuple[_Array, _Array] | tuple[_Array, _Array, str]
+_LinearKeyframes = tuple[_Array, _Array]
 #: One value of `Core.run_info()`: a float, an agent index, a pair (i, j), a count, or None.
 _InfoValue = float | int | tuple[int, int] | None
 
@@ -71,10 +76,31 @@ class SimulationError(RuntimeError):
 class CollisionError(SimulationError):
     """Two agents came to or inside min_distance."""
 
-def seed_keyframes(dim: int, time_scale: float) -> tuple[_Keyframes, _Keyframes, _Keyframes]:
+def seed_keyframes(dim: int, time_scale: float) -> tuple[_LinearKeyframes, _LinearKeyframes, _LinearKeyframes]:
     """The seed's motion, its time axis stretched `time_scale`-fold (1 = the paper's): the keyframes
     (times, values) of the centre x_o (K, dim) in m, the scale s (K, dim) and the angle phi (K,) in
     rad. ValueError unless dim is 2 or 3 and time_scale > 0."""
+
+#: How keyframes may be joined: "linear" (straight segments) and "cubic" (the natural cubic spline).
+INTERPOLATIONS: list[str]
+
+def motion_frames(
+    dim: int,
+    t: _Array,
+    center: _Keyframes,
+    scale: _Keyframes,
+    angle: _Keyframes | None = None,
+    rotation: _Keyframes | None = None,
+) -> dict[str, _Array]:
+    """The motion's frame at the times t (K,), as the law uses it: "A", "A_dot", "A_ddot" (K, dim, dim)
+    (A = S^-1 R^T, dimensionless, and its time derivatives in 1/s and 1/s^2) and "center",
+    "center_dot", "center_ddot" (K, dim) (x_o in m, m/s, m/s^2). angle: phi(t) in rad about z;
+    rotation: the rotation vectors r(t) (K', 3) in rad (3-D only); not both (neither: angle 0).
+    ValueError naming the part for bad keyframes."""
+
+def keyframes_sample(keyframes: _Keyframes, t: _Array) -> tuple[_Array, _Array, _Array]:
+    """(value, rate, second derivative) of the keyframes at the times t (K,): each (K, m) for values
+    (K', m), (K,) for values (K',)."""
 
 def lattice(n: int, dim: int, seed: int) -> _Array:
     """n positions (n, dim) in m on a lattice of spacing 1 m centred at (-4, 0(, 0)), each coordinate
@@ -120,8 +146,11 @@ class _CoreArguments(TypedDict):
     potential: "logcosh" (the paper's (B1)) or "quadratic" ((C1)).
     shapes: [(kind, parameters)], each kind's flat parameters laid out as `SHAPE_LAYOUTS` says,
         lengths in m in T-space.
-    center, scale, angle: keyframes (times in s, values) of the region's centre x_o(t) (K, n) in m,
-        per-axis scale s(t) (K, n) > 0 (dimensionless) and angle phi(t) (K,) in rad.
+    center, scale, angle: keyframes (times in s, values[, interpolation]) of the region's centre
+        x_o(t) (K, n) in m, per-axis scale s(t) (K, n) > 0 (dimensionless) and angle phi(t) (K,) in rad
+        about z (None: 0).
+    rotation: optional, 3-D only, instead of the angle: keyframes of the rotation vector r(t) (K, 3) in
+        rad (axis times angle), R = exp([r]x).
     k_p, sensing_range, min_distance: the pair potential's gain k_p (m^2/s), sensing range R (m) and
         minimum distance r (m), 0 < r < R, one number each.
     params: every name of `AGENT_PARAM_NAMES` -> a float (shared by every agent) or an (N,) array;
@@ -136,7 +165,8 @@ class _CoreArguments(TypedDict):
     shapes: Sequence[tuple[str, Sequence[float]]]
     center: _Keyframes
     scale: _Keyframes
-    angle: _Keyframes
+    angle: _Keyframes | None
+    rotation: NotRequired[_Keyframes | None]
     k_p: float
     sensing_range: float
     min_distance: float

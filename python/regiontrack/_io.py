@@ -320,9 +320,10 @@ def _check_meta(meta: dict[str, Any]) -> int:
 def _keyframes_from_json(where: str, d: Any) -> Keyframes | None:
     if d is None:
         return None
-    if not isinstance(d, dict) or set(d) != {"times", "values"}:
-        raise _Malformed(f"{where}: expected {{'times': [...], 'values': [...]}} or null, got {_brief(d)}")
-    return Keyframes(d["times"], d["values"], name=where)
+    if not isinstance(d, dict) or not {"times", "values"} <= set(d) <= {"times", "values", "interpolation"}:
+        raise _Malformed(f"{where}: expected {{'times': [...], 'values': [...]}} (and an optional "
+                         f"'interpolation') or null, got {_brief(d)}")
+    return Keyframes(d["times"], d["values"], d.get("interpolation", "linear"), name=where)
 
 
 def _brief(value: Any) -> str:
@@ -350,13 +351,12 @@ def _region_from_json(d: Any) -> Region:
             shapes.append(cls(**{f: s[f] for f in cls._fields if f in s}))
         except (TypeError, ValueError) as exc:
             raise _Malformed(f"{where}: {exc}") from None
-    if not isinstance(motion_json, dict) or not set(motion_json) <= {"center", "scale", "angle"}:
-        raise _Malformed(
-            f"scenario.region.motion: expected an object with center, scale, angle, got {_brief(motion_json)}"
-        )
+    if not isinstance(motion_json, dict) or not set(motion_json) <= {"center", "scale", "angle", "rotation"}:
+        raise _Malformed("scenario.region.motion: expected an object with center, scale, angle or rotation, "
+                         f"got {_brief(motion_json)}")
     try:
         motion = Motion(**{k: _keyframes_from_json(f"scenario.region.motion.{k}", motion_json.get(k))
-                           for k in ("center", "scale", "angle")})
+                           for k in ("center", "scale", "angle", "rotation")})
         return Region(shapes, motion)
     except (TypeError, ValueError) as exc:
         raise _Malformed(str(exc)) from None

@@ -28,13 +28,24 @@ POTENTIALS = ("logcosh", "quadratic")
 
 
 class Keyframes:
-    """Piecewise-linear keyframes: `times` (K,) strictly increasing, `values` (K,) or (K, m).
+    """Keyframes: `times` (K,) strictly increasing, `values` (K,) or (K, m), joined by `interpolation`.
 
-    The first value holds before the first time and the last after the last; the rate is the
-    segment's slope on [t_k, t_k+1) and 0 from the last time on.
+    "linear" (the default): straight segments; the rate is the segment's slope on [t_k, t_k+1), so it
+    jumps at every keyframe time. "cubic": the natural cubic spline through the keyframes (second
+    derivative 0 at the first and last time; scipy's `CubicSpline(bc_type="natural")`), continuous
+    with its rate and second derivative on [t_0, t_K-1], so the region's A'' has no jumps inside.
+    Either way the first value holds before the first time and the last after the last, every rate 0
+    there (docs/motion.md).
     """
 
-    def __init__(self, times: Any, values: Any, *, name: str = "Keyframes"):
+    #: "linear" or "cubic" (a class default, so that objects pickled before it existed read as linear)
+    interpolation: str = "linear"
+
+    def __init__(self, times: Any, values: Any, interpolation: str = "linear", *, name: str = "Keyframes"):
+        if not isinstance(interpolation, str):
+            raise TypeError(f"{name}.interpolation: expected 'linear' or 'cubic', got {type(interpolation).__name__}")
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"{name}.interpolation: expected 'linear' or 'cubic', got {interpolation!r}")
         times = v.float_array(f"{name}.times", times, (None,))
         if times.size == 0:
             raise ValueError(f"{name}.times: expected at least one time, got none")
@@ -56,6 +67,7 @@ class Keyframes:
         shape = (times.size,) if nd == 1 else (times.size, None)
         self.times = times
         self.values = v.float_array(f"{name}.values", values, shape)
+        self.interpolation = interpolation
 
     @classmethod
     def constant(cls, value: Any) -> Keyframes:
@@ -69,26 +81,49 @@ class Keyframes:
     def width(self) -> int:
         return 1 if self.values.ndim == 1 else self.values.shape[1]
 
-    def __call__(self, t: Any) -> np.ndarray:
-        """The value at time(s) t, interpolated per component (held outside the keyframes)."""
+    def core(self) -> tuple[Any, ...]:
+        """(times, values) or (times, values, interpolation): the keyframes as the compiled core takes them."""
+        if self.interpolation == "linear":
+            return (self.times, self.values)
+        return (self.times, self.values, self.interpolation)
+
+    def __call__(self, t: Any, nu: int = 0) -> np.ndarray:
+        """The value (nu = 0), rate (1) or second derivative (2) at time(s) t, per component, of the
+        curve the core follows (held outside the keyframes, rates 0 there; a linear rate is the
+        right-continuous one, its second derivative 0)."""
+        if isinstance(nu, bool) or nu not in (0, 1, 2):
+            raise ValueError(f"Keyframes: nu: expected 0, 1 or 2 (the derivative's order), got {nu!r}")
         t = np.asarray(t, dtype=float)
-        if self.values.ndim == 1:
-            return np.interp(t, self.times, self.values)
-        return np.stack([np.interp(t, self.times, self.values[:, c]) for c in range(self.width)], axis=-1)
+        if self.interpolation == "linear" and nu == 0:
+            if self.values.ndim == 1:
+                return np.interp(t, self.times, self.values)
+            return np.stack([np.interp(t, self.times, self.values[:, c]) for c in range(self.width)], axis=-1)
+        flat = np.ascontiguousarray(t.reshape(-1))
+        out = _core.keyframes_sample(self.core(), flat)[nu]
+        return out.reshape(t.shape + out.shape[1:])
 
     def to_dict(self) -> dict[str, Any]:
-        return {"times": self.times.tolist(), "values": self.values.tolist()}
+        d: dict[str, Any] = {"times": self.times.tolist(), "values": self.values.tolist()}
+        if self.interpolation != "linear":
+            d["interpolation"] = self.interpolation
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Keyframes:
-        return cls(d["times"], d["values"])
+        return cls(d["times"], d["values"], d.get("interpolation", "linear"))
 
     def __eq__(self, other: Any) -> bool:
         return (isinstance(other, Keyframes) and np.array_equal(self.times, other.times)
-                and np.array_equal(self.values, other.values))
+                and np.array_equal(self.values, other.values) and self.interpolation == other.interpolation)
 
     def __repr__(self) -> str:
-        return f"Keyframes(times={self.times.tolist()}, values={self.values.tolist()})"
+        extra = "" if self.interpolation == "linear" else f", interpolation={self.interpolation!r}"
+        return f"Keyframes(times={self.times.tolist()}, values={self.values.tolist()}{extra})"
+
+
+#: How keyframes may be joined (defined in the compiled core).
+INTERPOLATIONS = tuple(_core.INTERPOLATIONS)
+_MOTION_PARTS = ("center", "scale", "angle", "rotation")
 
 
 def _keyframes(name: str, value: Any) -> Keyframes | None:
@@ -98,15 +133,27 @@ def _keyframes(name: str, value: Any) -> Keyframes | None:
 
 
 class Motion:
-    """The region's motion: centre x_o(t) (K, n), per-axis scale s(t) (K, n), angle phi(t) (K,) in
-    radians about z. A missing one is constant: centre 0, scale 1, angle 0."""
+    """The region's motion: centre x_o(t) (K, n) in m, per-axis scale s(t) (K, n), and its turn:
+    either `angle` phi(t) (K,) in radians about z, or in 3-D `rotation`, rotation vectors r(t) (K, 3)
+    in radians (axis times angle), R(t) = exp([r(t)]x), which turns about any axis. A missing part is
+    constant: centre 0, scale 1, no turn. A = S^-1 R^T (docs/motion.md)."""
 
-    def __init__(self, center: Keyframes | None = None, scale: Keyframes | None = None, angle: Keyframes | None = None):
+    #: r(t), or None (a class default, so that objects pickled before it existed read as None)
+    rotation: Keyframes | None = None
+
+    def __init__(self, center: Keyframes | None = None, scale: Keyframes | None = None, angle: Keyframes | None = None,
+                 rotation: Keyframes | None = None):
         self.center = _keyframes("center", center)
         self.scale = _keyframes("scale", scale)
         self.angle = _keyframes("angle", angle)
+        self.rotation = _keyframes("rotation", rotation)
+        if self.angle is not None and self.rotation is not None:
+            raise ValueError("Motion: expected angle (about z) or rotation (3-D rotation vectors), not both")
         if self.angle is not None and self.angle.values.ndim != 1:
             raise ValueError(f"Motion.angle: expected values of shape (K,), got {self.angle.values.shape}")
+        if self.rotation is not None and (self.rotation.values.ndim != 2 or self.rotation.width != 3):
+            raise ValueError("Motion.rotation: expected rotation vectors of shape (K, 3) (axis times angle, rad), "
+                             f"got {self.rotation.values.shape}")
         for label, kf in (("center", self.center), ("scale", self.scale)):
             if kf is not None and kf.values.ndim != 2:
                 raise ValueError(f"Motion.{label}: expected values of shape (K, n), got {kf.values.shape}")
@@ -115,10 +162,16 @@ class Motion:
         widths = {kf.width for kf in (self.center, self.scale) if kf is not None}
         if len(widths) > 1:
             raise ValueError(f"Motion: expected center and scale of one dimension, got dimensions {sorted(widths)}")
-        self.dim: int | None = widths.pop() if widths else None
+        if self.rotation is not None and widths - {3}:
+            raise ValueError(f"Motion.rotation: rotation vectors turn a 3-D region, but center and scale are "
+                             f"{widths.pop()}-D (a 2-D region turns by angle)")
+        self.dim: int | None = widths.pop() if widths else (3 if self.rotation is not None else None)
 
     def resolved(self, n: int) -> Motion:
         """This motion with every missing part filled in for dimension n."""
+        if self.rotation is not None and n != 3:
+            raise ValueError(f"region.motion.rotation: rotation vectors turn a 3-D region, the agents are {n}-D "
+                             "(a 2-D region turns by angle)")
         if self.dim is not None and self.dim != n:
             raise ValueError(
                 f"region.motion: expected a motion of dimension {n} (the agents'), got dimension {self.dim}"
@@ -126,57 +179,74 @@ class Motion:
         return Motion(
             self.center if self.center is not None else Keyframes.constant(np.zeros(n)),
             self.scale if self.scale is not None else Keyframes.constant(np.ones(n)),
-            self.angle if self.angle is not None else Keyframes.constant(0.0),
+            self.angle if self.angle is not None or self.rotation is not None else Keyframes.constant(0.0),
+            self.rotation,
         )
 
-    def frame(self, t: Any, n: int | None = None):
-        """(A(t), x_o(t)): the map into T-space, T = A (x - x_o), with A = S^-1 R(phi)^T, S = diag(s(t))
-        and R(phi) the rotation by phi about z (the plane rotation in 2-D). For a scalar t, A is (n, n)
-        and x_o (n,); for times of shape (K...), (K..., n, n) and (K..., n). `n` is needed only when
-        neither center nor scale fixes the dimension; a missing part is centre 0, scale 1 or angle 0."""
+    def core_keyframes(self) -> dict[str, Any]:
+        """center, scale, angle and rotation as the compiled core's keyword arguments take them
+        (`Keyframes.core`; a missing part None, a missing centre and scale those of `resolved`)."""
+        full = self.resolved(self.dim) if self.dim is not None else self
+        return {k: (getattr(full, k).core() if getattr(full, k) is not None else None) for k in _MOTION_PARTS}
+
+    def _frames(self, where: str, t: Any, n: int | None) -> tuple[dict[str, np.ndarray], tuple[int, ...]]:
         if n is not None and (self.dim not in (None, n) or n not in (2, 3)):
-            raise ValueError(f"Motion.frame: n: expected {self.dim or '2 or 3'} (the motion's dimension), got {n!r}")
+            raise ValueError(f"{where}: n: expected {self.dim or '2 or 3'} (the motion's dimension), got {n!r}")
         dim = self.dim if self.dim is not None else n
         if dim is None:
-            raise ValueError("Motion.frame: n: expected the dimension (2 or 3) of a motion without center or scale")
+            raise ValueError(f"{where}: n: expected the dimension (2 or 3) of a motion without center or scale")
         try:
             nd = np.ndim(t)
         except (ValueError, TypeError) as exc:
-            raise ValueError("Motion.frame: t: expected a time or an array of times, got a ragged sequence") from exc
-        times = v.float_array("Motion.frame: t", t, (None,) * nd).reshape(np.shape(t))  # keeps a scalar 0-d
-        full = self.resolved(dim)
-        center, scale, angle = full.center, full.scale, full.angle
-        assert center is not None and scale is not None and angle is not None  # resolved() fills every part
-        x_o, s, phi = center(times), scale(times), angle(times)
-        cos, sin = np.cos(phi), np.sin(phi)
-        # R(phi)^T = [[c, s, 0], [-s, c, 0], [0, 0, 1]]; row i of A = S^-1 R^T is row i of R^T over s_i.
-        r_t = np.zeros(times.shape + (dim, dim))
-        r_t[..., 0, 0], r_t[..., 0, 1] = cos, sin
-        r_t[..., 1, 0], r_t[..., 1, 1] = -sin, cos
-        if dim == 3:
-            r_t[..., 2, 2] = 1.0
-        return r_t / s[..., :, None], x_o
+            raise ValueError(f"{where}: t: expected a time or an array of times, got a ragged sequence") from exc
+        times = v.float_array(f"{where}: t", t, (None,) * nd)
+        parts = self.resolved(dim).core_keyframes()
+        frames = _core.motion_frames(dim, np.ascontiguousarray(times.reshape(-1)), **parts)
+        return frames, np.shape(t)  # a scalar t keeps a 0-d shape: its frame is (n, n) and (n,)
+
+    def frame(self, t: Any, n: int | None = None):
+        """(A(t), x_o(t)): the map into T-space, T = A (x - x_o), with A = S^-1 R^T, S = diag(s(t)) and R
+        the rotation by phi about z (the plane rotation in 2-D) or exp([r]x). For a scalar t, A is (n, n)
+        and x_o (n,); for times of shape (K...), (K..., n, n) and (K..., n). `n` is needed only when
+        neither center nor scale fixes the dimension; a missing part is centre 0, scale 1 or no turn.
+        The values are the compiled core's, the ones the law uses."""
+        frames, shape = self._frames("Motion.frame", t, n)
+        A, x_o = frames["A"], frames["center"]
+        return A.reshape(shape + A.shape[1:]), x_o.reshape(shape + x_o.shape[1:])
+
+    def derivatives(self, t: Any, n: int | None = None) -> dict[str, np.ndarray]:
+        """What the law uses of the motion at time(s) t: {"A", "A_dot", "A_ddot", "center",
+        "center_dot", "center_ddot"}, A = S^-1 R^T with its exact first and second time derivatives,
+        and x_o with its. Shapes as `frame`: (n, n) and (n,) for a scalar t, (K..., n, n) and (K..., n)
+        for times (K...). Outside the keyframes' span every part holds, its rates 0; a linear part's
+        rate is the right-continuous one and its second derivative 0."""
+        frames, shape = self._frames("Motion.derivatives", t, n)
+        return {k: a.reshape(shape + a.shape[1:]) for k, a in frames.items()}
 
     def knots(self) -> np.ndarray:
-        """Every keyframe time, where the rates may jump."""
-        parts = [kf.times for kf in (self.center, self.scale, self.angle) if kf is not None]
+        """The times where the rates may jump: every keyframe time of a linear part, the first and last
+        of a cubic one (where the held ends meet the spline)."""
+        parts = [kf.times if kf.interpolation == "linear" else kf.times[[0, -1]]
+                 for kf in (getattr(self, k) for k in _MOTION_PARTS) if kf is not None]
         return np.unique(np.concatenate(parts)) if parts else np.zeros(0)
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: (getattr(self, k).to_dict() if getattr(self, k) is not None else None)
-                for k in ("center", "scale", "angle")}
+        d = {k: (getattr(self, k).to_dict() if getattr(self, k) is not None else None)
+             for k in ("center", "scale", "angle")}
+        if self.rotation is not None:
+            d["rotation"] = self.rotation.to_dict()
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Motion:
-        return cls(**{k: (Keyframes.from_dict(d[k]) if d.get(k) is not None else None)
-                      for k in ("center", "scale", "angle")})
+        return cls(**{k: (Keyframes.from_dict(d[k]) if d.get(k) is not None else None) for k in _MOTION_PARTS})
 
     def __eq__(self, other: Any) -> bool:
-        return isinstance(other, Motion) and all(
-            getattr(self, k) == getattr(other, k) for k in ("center", "scale", "angle"))
+        return isinstance(other, Motion) and all(getattr(self, k) == getattr(other, k) for k in _MOTION_PARTS)
 
     def __repr__(self) -> str:
-        return f"Motion(center={self.center!r}, scale={self.scale!r}, angle={self.angle!r})"
+        turn = f"angle={self.angle!r}" if self.rotation is None else f"rotation={self.rotation!r}"
+        return f"Motion(center={self.center!r}, scale={self.scale!r}, {turn})"
 
 
 def _unit_circle(points: int) -> np.ndarray:

@@ -134,19 +134,18 @@ def core_arguments(scenario: Scenario) -> dict[str, Any]:
     """The keyword arguments of `_core.Core` for a scenario (tests use them to reach the Rust checks
     directly)."""
     sc = scenario
-    motion = sc.region.motion
-    center, scale, angle = motion.center, motion.scale, motion.angle
     # Scenario resolves its region (Region.resolved fills every missing part of the motion).
-    assert center is not None and scale is not None and angle is not None
+    motion = sc.region.motion.core_keyframes()
     params = sc.core_values(_core.AGENT_PARAM_NAMES)
     return dict(
         positions=sc.positions,
         velocities=sc.velocities,
         potential=sc.potential,
         shapes=[(s.kind, s.parameters(sc.dim)) for s in sc.region.shapes],
-        center=(center.times, center.values),
-        scale=(scale.times, scale.values),
-        angle=(angle.times, angle.values),
+        center=motion["center"],
+        scale=motion["scale"],
+        angle=motion["angle"],
+        rotation=motion["rotation"],
         k_p=sc.k_p,
         sensing_range=sc.sensing_range,
         min_distance=sc.min_distance,

@@ -19,16 +19,20 @@ Schema (every table but [agents] and [[region.shapes]] is optional):
     kind = "ball"                 # ball: radius, center | ellipsoid: semi_axes, center
     radius = 4.0                  # ring: inner, outer, center | halfspace: normal, offset
 
-    [region.motion.center]        # piecewise-linear keyframes; each part optional
+    [region.motion.center]        # keyframes; each part optional
     times = [0, 40]
     values = [[-4, 0], [36, 0]]
+    # interpolation = "cubic"     # "linear" (default) or "cubic" (natural spline), in any part
     [region.motion.scale]
     times = [0, 15]
     values = [[1, 1], [2, 0.5]]
-    [region.motion.angle]         # radians, or degrees = true
+    [region.motion.angle]         # about z; radians, or degrees = true
     times = [15, 30]
     values = [0, 90]
     degrees = true
+    # [region.motion.rotation]    # 3-D only, instead of angle: rotation vectors (axis times angle)
+    # times = [0, 10]             # in radians, or degrees = true
+    # values = [[0, 0, 0], [0.3, 0, 0]]
 
     [run]
     t_end = 40.0                  # s
@@ -203,27 +207,33 @@ def _keyframes(name: str, d: Any, dim: int) -> Keyframes:
     where = f"[region.motion.{name}]"
     if not isinstance(d, dict):
         raise ScenarioFileError(f"{where}: expected a table with times and values, got {_show(d)}")
-    _unknown(where, d, {"times", "values"} | ({"degrees"} if name == "angle" else set()))
+    turns = name in ("angle", "rotation")
+    _unknown(where, d, {"times", "values", "interpolation"} | ({"degrees"} if turns else set()))
     for key in ("times", "values"):
         if key not in d:
             raise ScenarioFileError(f"{where}: missing '{key}'")
+    interpolation = d.get("interpolation", "linear")
+    if interpolation not in ("linear", "cubic"):
+        raise ScenarioFileError(f"{where} interpolation: expected \"linear\" or \"cubic\", got {_show(interpolation)}")
     times = _numbers(f"{where} times", d["times"])
+    width = 3 if name == "rotation" else dim
     if name == "angle":
         values: Any = _numbers(f"{where} values", d["values"], length=len(times))
-        degrees = d.get("degrees", False)
-        if not isinstance(degrees, bool):
-            raise ScenarioFileError(f"{where} degrees: expected true or false, got {_show(degrees)}")
-        if degrees:
-            values = [a * (math.pi / 180.0) for a in values]
     else:
         rows = d["values"]
         if not isinstance(rows, list):
             raise ScenarioFileError(
-                f"{where} values: expected a list of [{', '.join(['x'] * dim)}] rows, got {_show(rows)}"
+                f"{where} values: expected a list of [{', '.join(['x'] * width)}] rows, got {_show(rows)}"
             )
-        values = [_numbers(f"{where} values[{k}]", row, length=dim) for k, row in enumerate(rows)]
+        values = [_numbers(f"{where} values[{k}]", row, length=width) for k, row in enumerate(rows)]
+    if turns:
+        degrees = d.get("degrees", False)
+        if not isinstance(degrees, bool):
+            raise ScenarioFileError(f"{where} degrees: expected true or false, got {_show(degrees)}")
+        if degrees:
+            values = np.multiply(values, math.pi / 180.0).tolist()
     try:
-        return Keyframes(times, values, name=f"region.motion.{name}")
+        return Keyframes(times, values, interpolation, name=f"region.motion.{name}")
     except (TypeError, ValueError) as exc:
         raise ScenarioFileError(f"{where}: {exc}") from None
 
@@ -325,9 +335,16 @@ def scenario_from_dict(doc: dict[str, Any]) -> tuple[Scenario, dict[str, Any]]:
     _unknown("[region]", region_t, {"shapes", "motion"})
     shapes = _shapes(region_t.get("shapes"), dim)
     motion_t = _table(region_t, "motion", "[region.motion]")
-    _unknown("[region.motion]", motion_t, {"center", "scale", "angle"})
+    _unknown("[region.motion]", motion_t, {"center", "scale", "angle", "rotation"})
+    if "rotation" in motion_t:
+        if "angle" in motion_t:
+            raise ScenarioFileError("[region.motion]: expected angle (about z) or rotation (3-D rotation vectors), "
+                                    "not both")
+        if dim != 3:
+            raise ScenarioFileError(f"[region.motion.rotation]: rotation vectors turn a 3-D region, the agents are "
+                                    f"{dim}-D (a 2-D region turns by [region.motion.angle])")
     motion_parts = {name: _keyframes(name, motion_t[name], dim)
-                    for name in ("center", "scale", "angle") if name in motion_t}
+                    for name in ("center", "scale", "angle", "rotation") if name in motion_t}
     try:
         region = Region(shapes, Motion(**motion_parts))
     except (TypeError, ValueError) as exc:

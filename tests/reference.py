@@ -1,6 +1,8 @@
 """Independent plain-NumPy reference implementation of the closed loop in docs/theory.md.
 
-Written from docs/theory.md only (no dependency on the ``regiontrack`` package). Every per-agent term is
+Written from docs/theory.md and docs/motion.md only (no dependency on the ``regiontrack`` package); cubic
+keyframes and rotation vectors come from scipy (``CubicSpline``, ``Rotation``, ``expm``), not from the
+closed forms the core uses. Every per-agent term is
 vectorised over agents; pair terms are vectorised either densely (all N^2 pairs) or sparsely
 (``scipy.spatial.cKDTree.query_pairs`` + ``np.bincount`` scatter).
 

@@ -659,3 +659,89 @@ def test_integrated_dissipation_inequality_on_a_run():
     slack = V[0] + constants["epsilon"] * out["t"] - (V + integral)
     assert slack.min() >= -1e-6 * V[0], slack.min()
     assert V[-1] < 0.5 * V[0]  # the run does something: the swarm is pulled in
+
+
+# ----------------------------------------------------------------------------------------------
+# Cubic keyframes and rotation vectors (docs/motion.md)
+# ----------------------------------------------------------------------------------------------
+
+def _tilting_motion(interpolation="cubic"):
+    """Every part cubic (or linear), turning by rotation vectors about a changing axis."""
+    times = [0.0, 0.8, 1.6, 3.0]
+    return ref.SimpleNamespace(
+        center=ref.keyframes(times, [[0.0, 0.0, 0.0], [0.5, -0.3, 0.2], [1.0, 0.4, -0.1], [1.2, 0.0, 0.3]],
+                             interpolation),
+        scale=ref.keyframes(times, [[1.0, 1.0, 1.0], [1.3, 0.8, 1.1], [1.1, 0.9, 1.2], [1.0, 1.0, 1.0]],
+                            interpolation),
+        angle=None,
+        rotation=ref.keyframes(times, [[0.0, 0.0, 0.0], [0.4, -0.3, 0.2], [1.5, 0.6, -0.9], [0.2, 2.0, 0.5]],
+                               interpolation))
+
+
+def test_cubic_keyframe_derivatives_are_time_derivatives_and_hold_outside():
+    kf = ref.keyframes([0.0, 1.0, 2.5, 3.0], [[0.0, 1.0], [2.0, -1.0], [1.0, 0.5], [0.5, 0.0]], "cubic")
+    h = 1e-6
+    for t in (0.3, 1.7, 2.9):
+        v, r, a = ref.keyframe_derivatives(kf, t)
+        vp, rp, _ = ref.keyframe_derivatives(kf, t + h)
+        vm, rm, _ = ref.keyframe_derivatives(kf, t - h)
+        np.testing.assert_allclose(r, (vp - vm) / (2 * h), atol=1e-8)
+        np.testing.assert_allclose(a, (rp - rm) / (2 * h), atol=1e-7)
+    # interpolates, natural ends, held outside with zero rates; continuous second derivative at a knot
+    np.testing.assert_allclose(ref.keyframe_derivatives(kf, 1.0)[0], [2.0, -1.0], atol=1e-14)
+    assert np.abs(ref.keyframe_derivatives(kf, 0.0)[2]).max() < 1e-14
+    for t, row in ((-1.0, 0), (3.0, 3), (7.0, 3)):
+        v, r, a = ref.keyframe_derivatives(kf, t)
+        np.testing.assert_array_equal(v, kf.values[row])
+        assert np.all(r == 0.0) and np.all(a == 0.0)
+    below, above = ref.keyframe_derivatives(kf, 1.0 - 1e-9), ref.keyframe_derivatives(kf, 1.0 + 1e-9)
+    np.testing.assert_allclose(below[2], above[2], atol=1e-7)
+    # linear keyframes: the old value and rate, second derivative 0
+    lin = ref.keyframes([1.0, 2.0], [0.0, 4.0])
+    assert ref.keyframe_derivatives(lin, 1.5)[:2] == ref.keyframe_value_rate(lin, 1.5)
+    assert ref.keyframe_derivatives(lin, 1.5)[2] == 0.0
+
+
+def test_rotation_and_derivs_are_rodrigues_and_time_derivatives():
+    r0, r1, r2 = np.array([0.7, -0.4, 1.1]), np.array([0.3, 0.5, -0.2]), np.array([-0.4, 0.2, 0.6])
+    path = lambda t: ref.rotation_and_derivs(r0 + r1 * t + r2 * t * t, r1 + 2 * r2 * t, 2 * r2)  # noqa: E731
+    R, R_d, R_dd = path(0.0)
+    theta = np.linalg.norm(r0)
+    K = ref._cross(r0 / theta)
+    np.testing.assert_allclose(R, np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * K @ K, atol=1e-15)
+    h = 1e-5
+    np.testing.assert_allclose(R_d, (path(h)[0] - path(-h)[0]) / (2 * h), atol=1e-9)
+    np.testing.assert_allclose(R_dd, (path(h)[1] - path(-h)[1]) / (2 * h), atol=1e-9)
+    # R' = [omega]x R with the spatial angular velocity omega: R' R^T is skew-symmetric
+    W = R_d @ R.T
+    np.testing.assert_allclose(W, -W.T, atol=1e-15)
+    # at r = 0: R' = [r']x and R'' = [r'']x + [r']x^2
+    _, Z_d, Z_dd = ref.rotation_and_derivs(np.zeros(3), r1, r2)
+    np.testing.assert_allclose(Z_d, ref._cross(r1), atol=1e-16)
+    np.testing.assert_allclose(Z_dd, ref._cross(r2) + ref._cross(r1) @ ref._cross(r1), atol=1e-16)
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "cubic"])
+def test_transform_derivatives_with_a_rotation_vector(interpolation):
+    motion = _tilting_motion(interpolation)
+    h = 1e-5
+    for t in (0.5, 1.1, 2.2):
+        tr, tp, tm = (ref.transform(motion, t + dt, 3) for dt in (0.0, h, -h))
+        np.testing.assert_allclose(tr["A_dot"], (tp["A"] - tm["A"]) / (2 * h), atol=1e-8)
+        np.testing.assert_allclose(tr["A_ddot"], (tp["A_dot"] - tm["A_dot"]) / (2 * h), atol=1e-7)
+        np.testing.assert_allclose(tr["x_o_ddot"], (tp["x_o_dot"] - tm["x_o_dot"]) / (2 * h), atol=1e-7)
+        np.testing.assert_allclose(tr["A_inv"] @ tr["A"], np.eye(3), atol=1e-14)
+
+
+def test_xr_ddot_is_time_derivative_of_xr_dot_with_cubic_keyframes_and_a_rotation_vector():
+    rng = np.random.default_rng(29)
+    sc = _moving_scenario(3, 27, rng)
+    sc.region.motion = _tilting_motion()
+    x, v, th, bh, de = _state(sc)
+    t, h = 1.2, 1e-6
+    e = ref.evaluate(sc, t, x, v, th, bh, de)
+    ep = ref.evaluate(sc, t + h, x + h * v, v + h * e["v_dot"], th, bh, de)
+    em = ref.evaluate(sc, t - h, x - h * v, v - h * e["v_dot"], th, bh, de)
+    fd = (ep["xr_dot"] - em["xr_dot"]) / (2 * h)
+    np.testing.assert_allclose(e["xr_ddot"], fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+    assert np.abs(e["transform"]["x_o_ddot"]).max() > 0.1  # x_o'' is in it

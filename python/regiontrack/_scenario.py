@@ -526,6 +526,8 @@ class Region:
         return dims.pop() if dims else None
 
     def resolved(self, n: int) -> Region:
+        if self.motion.rotation is not None and n != 3:
+            self.motion.resolved(n)  # refuses it, naming the rotation
         d = self.dim()
         if d is not None and d != n:
             raise ValueError(f"region: expected shapes and motion of dimension {n} (the agents'), got dimension {d}")

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
-from ._scenario import DEFAULTS, Ball, Keyframes, Motion, Region, Scenario
+from ._scenario import DEFAULTS, INTERPOLATIONS, Ball, Keyframes, Motion, Region, Scenario
 
 __all__ = ["LONG_HORIZON", "LOW_GAINS", "SEED_PARAMETERS", "T1", "T2", "grid", "mission_time", "paper_2d", "paper_3d",
            "paper_motion", "seed_motion", "swarm"]
@@ -29,13 +29,25 @@ LONG_HORIZON = dict(sigma_theta=0.01, sigma_beta=0.1, delta_min=1e-5)
 T1, T2 = _core.SEED_KNOTS
 
 
-def seed_motion(dim: int = 2, time_scale: float = 1.0) -> Motion:
+def seed_motion(dim: int = 2, time_scale: float = 1.0, interpolation: str = "linear") -> Motion:
     """The seed's motion (defined once, in the compiled core): x_o = [t/c - 4, 0(, 0)];
     s_x = 1 + t/(15c), s_y = 1 - t/(30c) on [0, 15c], then (2, 0.5) (s_z = 1); phi = 0 until 15c, linear
-    to pi/2 at 30c, then held, with c = `time_scale` (1: the paper's)."""
+    to pi/2 at 30c, then held, with c = `time_scale` (1: the paper's).
+
+    interpolation="cubic": the same waypoints joined by natural cubic splines, so nothing jumps at
+    15c and 30c: scale and angle keyed at 0, 15c, 30c and once more, held, at 45c (after the seed's
+    40 s run: a last keyframe inside a run is where the rates jump to the hold); the centre keeps the
+    seed's straight line (docs/motion.md section 5)."""
+    v.choice("interpolation", interpolation, INTERPOLATIONS)
     (ct, cv), (st, sv), (at, av) = _core.seed_keyframes(v.count("dim", dim, minimum=2),
                                                         v.scalar("time_scale", time_scale))
-    return Motion(center=Keyframes(ct, cv), scale=Keyframes(st, sv), angle=Keyframes(at, av))
+    linear = Motion(center=Keyframes(ct, cv), scale=Keyframes(st, sv), angle=Keyframes(at, av))
+    if interpolation == "linear":
+        return linear
+    assert linear.scale is not None and linear.angle is not None
+    times = np.array([0.0, T1, T2, 1.5 * T2]) * time_scale
+    return Motion(center=linear.center, scale=Keyframes(times, linear.scale(times), "cubic"),
+                  angle=Keyframes(times, linear.angle(times), "cubic"))
 
 
 #: The name `seed_motion` had before 0.2 ("seed" names the paper's experiments in Rust and Python alike).

@@ -19,16 +19,20 @@ Schema (every table but [agents] and [[region.shapes]] is optional):
     kind = "ball"                 # ball: radius, center | ellipsoid: semi_axes, center
     radius = 4.0                  # ring: inner, outer, center | halfspace: normal, offset
 
-    [region.motion.center]        # piecewise-linear keyframes; each part optional
+    [region.motion.center]        # keyframes; each part optional
     times = [0, 40]
     values = [[-4, 0], [36, 0]]
+    # interpolation = "cubic"     # "linear" (default) or "cubic" (natural spline), in any part
     [region.motion.scale]
     times = [0, 15]
     values = [[1, 1], [2, 0.5]]
-    [region.motion.angle]         # radians, or degrees = true
+    [region.motion.angle]         # about z; radians, or degrees = true
     times = [15, 30]
     values = [0, 90]
     degrees = true
+    # [region.motion.rotation]    # 3-D only, instead of angle: rotation vectors (axis times angle)
+    # times = [0, 10]             # in radians, or degrees = true
+    # values = [[0, 0, 0], [0.3, 0, 0]]
 
     [run]
     t_end = 40.0                  # s

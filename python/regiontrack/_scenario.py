@@ -81,7 +81,7 @@ class Keyframes:
     def width(self) -> int:
         return 1 if self.values.ndim == 1 else self.values.shape[1]
 
-    def core(self) -> tuple[Any, ...]:
+    def core_tuple(self) -> tuple[Any, ...]:
         """(times, values) or (times, values, interpolation): the keyframes as the compiled core takes them."""
         if self.interpolation == "linear":
             return (self.times, self.values)
@@ -99,7 +99,7 @@ class Keyframes:
                 return np.interp(t, self.times, self.values)
             return np.stack([np.interp(t, self.times, self.values[:, c]) for c in range(self.width)], axis=-1)
         flat = np.ascontiguousarray(t.reshape(-1))
-        out = _core.keyframes_sample(self.core(), flat)[nu]
+        out = _core.keyframes_sample(self.core_tuple(), flat)[nu]
         return out.reshape(t.shape + out.shape[1:])
 
     def to_dict(self) -> dict[str, Any]:
@@ -185,9 +185,9 @@ class Motion:
 
     def core_keyframes(self) -> dict[str, Any]:
         """center, scale, angle and rotation as the compiled core's keyword arguments take them
-        (`Keyframes.core`; a missing part None, a missing centre and scale those of `resolved`)."""
+        (`Keyframes.core_tuple`; a missing part None, a missing centre and scale those of `resolved`)."""
         full = self.resolved(self.dim) if self.dim is not None else self
-        return {k: (getattr(full, k).core() if getattr(full, k) is not None else None) for k in _MOTION_PARTS}
+        return {k: (getattr(full, k).core_tuple() if getattr(full, k) is not None else None) for k in _MOTION_PARTS}
 
     def _frames(self, where: str, t: Any, n: int | None) -> tuple[dict[str, np.ndarray], tuple[int, ...]]:
         if n is not None and (self.dim not in (None, n) or n not in (2, 3)):

@@ -287,8 +287,8 @@ impl<const W: usize> Lanes<W> {
 }
 
 /// M v for a matrix M that is block-diagonal in the region's plane of rotation: a 2 x 2 block on axes
-/// 0, 1 and a diagonal on the rest, as every frame matrix is (A, A', A'', A^-1, and A A_ref^-1; see
-/// [`Frame`](crate::motion::Frame)). (M v)_r = M_r0 v_0 + M_r1 v_1 for r < 2 and M_rr v_r beyond: in
+/// 0, 1 and a diagonal on the rest, as every frame matrix of a region turning about z is (A, A', A'',
+/// A^-1, and A A_ref^-1; see [`Frame`](crate::motion::Frame), whose `full` frames take [`full_mat_vec`]). (M v)_r = M_r0 v_0 + M_r1 v_1 for r < 2 and M_rr v_r beyond: in
 /// 3-D 5 products and 2 sums, not 9 and 6. The entries left out are exact zeros, so this is the full
 /// product (up to the sign of a zero result). In 2-D it is the full product, written as before: the
 /// block form there, the same operations, made the compiler lay out the 2-D pass of the Python

@@ -1,6 +1,6 @@
 //! The region's motion: keyframes (piecewise-linear, or the natural cubic spline through them) of the
 //! centre x_o(t), the per-axis scale s(t) and either the angle phi(t) about z or, in 3-D, the rotation
-//! vector r(t) with R = exp([r]x); and the transformation A(t) = S(t)^-1 R(t)^T with its exact first and
+//! vector r(t) with R = `exp([r]x)`; and the transformation A(t) = S(t)^-1 R(t)^T with its exact first and
 //! second time derivatives.
 //!
 //! Theory: docs/theory.md, section 2 (motion); docs/motion.md (cubic keyframes, rotation vectors).
@@ -357,26 +357,6 @@ pub struct Frame<const D: usize, R = f64> {
 }
 
 impl<const D: usize, R: crate::lanes::Real> Frame<D, R> {
-    /// M v for a matrix M of this frame: the plane-block product unless the frame is `full`.
-    #[inline(always)]
-    pub fn mat_vec(&self, m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
-        if D == 3 && self.full {
-            crate::lanes::full_mat_vec(m, v)
-        } else {
-            crate::lanes::plane_block_mat_vec(m, v)
-        }
-    }
-
-    /// M^T v for a matrix M of this frame, as [`Frame::mat_vec`].
-    #[inline(always)]
-    pub fn mat_t_vec(&self, m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
-        if D == 3 && self.full {
-            crate::lanes::full_mat_t_vec(m, v)
-        } else {
-            crate::lanes::plane_block_mat_t_vec(m, v)
-        }
-    }
-
     /// T = A (x - x_o) and T' = A' (x - x_o) + A (x' - x_o') of a point at x moving at x'.
     #[inline(always)]
     pub fn transform(&self, x: &SVector<R, D>, v: &SVector<R, D>) -> (SVector<R, D>, SVector<R, D>) {
@@ -425,7 +405,7 @@ impl<const D: usize> Motion<D> {
         Self { center, scale, angle, rotation: None }.checked()
     }
 
-    /// A 3-D motion that turns by the rotation vectors r(t) (radians, axis times angle): R = exp([r]x).
+    /// A 3-D motion that turns by the rotation vectors r(t) (radians, axis times angle): R = `exp([r]x)`.
     /// An error in 2-D (a plane turns by an angle) or for rows of other than 3 components.
     pub fn with_rotation(center: Keyframes, scale: Keyframes, rotation: Keyframes) -> Result<Self> {
         if D != 3 {

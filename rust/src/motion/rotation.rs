@@ -1,7 +1,7 @@
-//! R = exp([r]x) of a rotation vector r (axis times angle, radians) and its exact first and second
+//! R = `exp([r]x)` of a rotation vector r (axis times angle, radians) and its exact first and second
 //! time derivatives along r(t), from r, r' and r''.
 //!
-//! With K = [r]x (so K v = r x v), u = r.r and theta = sqrt(u) (Rodrigues):
+//! With K = `[r]x` (so K v = r x v), u = r.r and theta = sqrt(u) (Rodrigues):
 //!
 //! ```text
 //! R   = I + a K + b K^2,        a(u) = sin(theta)/theta,  b(u) = (1 - cos(theta))/u,
@@ -32,7 +32,7 @@ const TERMS: usize = 16;
 /// u below which the series are used.
 const SERIES_BELOW: f64 = 4.0;
 
-/// [v]x: the matrix of v x (.).
+/// `[v]x`: the matrix of v x (.).
 #[inline]
 pub fn cross_matrix(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)

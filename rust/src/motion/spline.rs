@@ -16,7 +16,7 @@
 //!
 //! Theory: docs/motion.md, section 1 (cubic keyframes).
 
-/// S''(t_k) of the natural cubic spline through (times[k], values[k * width + c]) for every component
+/// S''(t_k) of the natural cubic spline through (`times[k]`, `values[k * width + c]`) for every component
 /// c, row-major (K, width) like `values`.
 pub fn second_derivatives(times: &[f64], values: &[f64], width: usize) -> Vec<f64> {
     let k_count = times.len();

@@ -287,8 +287,8 @@ impl<const W: usize> Lanes<W> {
 }
 
 /// M v for a matrix M that is block-diagonal in the region's plane of rotation: a 2 x 2 block on axes
-/// 0, 1 and a diagonal on the rest, as every frame matrix is (A, A', A'', A^-1, and A A_ref^-1; see
-/// [`Frame`](crate::motion::Frame)). (M v)_r = M_r0 v_0 + M_r1 v_1 for r < 2 and M_rr v_r beyond: in
+/// 0, 1 and a diagonal on the rest, as every frame matrix of a region turning about z is (A, A', A'',
+/// A^-1, and A A_ref^-1; see [`Frame`](crate::motion::Frame), whose `full` frames take [`full_mat_vec`]). (M v)_r = M_r0 v_0 + M_r1 v_1 for r < 2 and M_rr v_r beyond: in
 /// 3-D 5 products and 2 sums, not 9 and 6. The entries left out are exact zeros, so this is the full
 /// product (up to the sign of a zero result). In 2-D it is the full product written out: the
 /// block form there, the same operations, made the compiler lay out the 2-D pass less well.
@@ -311,7 +311,7 @@ pub fn plane_block_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &
 
 /// M^T v, in the order of [`full_mat_vec`].
 #[inline(always)]
-fn full_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+pub fn full_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
     from_fn(|r, _| {
         let mut sum = m[(0, r)] * v[0];
         for c in 1..D {
@@ -324,7 +324,7 @@ fn full_mat_t_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, 
 /// M v, summed over columns in order: (M v)_r = ((M_r0 v_0 + M_r1 v_1) + ...). Written out because
 /// nalgebra's generic product calls an out-of-line kernel for a non-primitive scalar.
 #[inline(always)]
-fn full_mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
+pub fn full_mat_vec<R: Real, const D: usize>(m: &SMatrix<R, D, D>, v: &SVector<R, D>) -> SVector<R, D> {
     from_fn(|r, _| {
         let mut sum = m[(r, 0)] * v[0];
         for c in 1..D {

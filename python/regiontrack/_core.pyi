@@ -7,7 +7,7 @@ meaning, unit, the paper's symbol and default. Checked against the built module 
 """
 
 from collections.abc import Mapping, Sequence
-from typing import TypedDict, final
+from typing import Any, TypedDict, final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -224,6 +224,15 @@ class Core:
         self, dt: float, step: int, x: _Array, v: _Array, theta_hat: _Array, beta_hat: _Array, delta: _Array
     ) -> None:
         """Puts the simulation at `step` of a run with step `dt`, in the given state (unpickling)."""
+    def write_checkpoint(self, out: Any) -> None:
+        """Writes the simulation's dynamic state (a checkpoint's engine part; rust/src/simulation/
+        checkpoint.rs has the layout) into `out`, a binary file object, one `out.write(bytes)` per
+        chunk of at most 1 MiB; an error of `out.write` is raised as it is."""
+    def read_checkpoint(self, input: Any) -> None:
+        """Reads a state `write_checkpoint` wrote from `input` (`input.read(n)` returns bytes) to its
+        end, for this closed loop: the next step is bitwise the saved one's. ValueError for anything
+        malformed (truncated, another layout version, agents or dimension, a bad value); a refused
+        call changes nothing."""
     def reset(self) -> None:
         """Back to the initial state, with nothing recorded."""
 

@@ -179,9 +179,29 @@ class Simulation:
         # Held around every call into the core: a second thread gets a clear error instead of
         # PyO3's borrow error, and never disturbs the run in progress.
         self._lock = threading.Lock()
+        # Called between two chunks of a run (the CLI's periodic checkpoints); None: nothing.
+        self._on_chunk: Any = None
 
     def _locked(self) -> _Held:
         return _Held(self._lock)
+
+    def save(self, path: os.PathLike[str] | str) -> str:
+        """Writes the whole simulation to one checkpoint file atomically (see
+        `regiontrack._checkpoint`): scenario, state, time, the integrator's own state, the run's
+        extremes and the records so far. `Simulation.load(path)` continues it bitwise; returns the path."""
+        from ._checkpoint import save
+
+        with self._locked():
+            return save(self, path)
+
+    @classmethod
+    def load(cls, path: os.PathLike[str] | str) -> Simulation:
+        """The Simulation a `save` wrote: its next `run(...)` (same dt and method) continues bitwise as
+        if never interrupted, its result holding the whole run from t = 0. A truncated, corrupted or
+        foreign file is a ValueError naming the file and what is wrong; nothing is unpickled."""
+        from ._checkpoint import load
+
+        return load(path).simulation
 
     def __reduce__(self):
         return (_restore, (self.scenario, self._dt, self._core.step, self.state()))
@@ -327,6 +347,8 @@ class Simulation:
                     bar.update(taken)
                 # Aim each chunk at ~0.1 s so Ctrl-C and the bar answer quickly, whatever N is.
                 chunk = max(1, min(4 * chunk, int(taken * _CHUNK_SECONDS / max(elapsed, 1e-9))))
+                if self._on_chunk is not None:
+                    self._on_chunk()
         except BaseException as exc:
             exc.result = self._result()  # type: ignore[attr-defined]
             raise

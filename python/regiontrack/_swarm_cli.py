@@ -498,7 +498,9 @@ def _named(exc: BaseException) -> str:
 
 
 def _cli_swarm(args: argparse.Namespace) -> int:
-    from . import Ball, Simulation, SimulationError, scenarios
+    from . import Ball, SimulationError, scenarios
+    from ._checkpoint import cli_checkpointer, cli_simulation, kept_state, note, restore_kept
+    from ._signals import describe, exit_status
     from .cli import _write_summary, want_progress
 
     began = time.perf_counter()
@@ -506,7 +508,6 @@ def _cli_swarm(args: argparse.Namespace) -> int:
         sc = scenarios.swarm(args.n, args.dim, args.seed)
         mission = scenarios.mission_time(args.n, args.dim)
         t_end = mission if args.t_end is None else args.t_end
-        sim = Simulation(sc)
     except (ValueError, TypeError, MemoryError) as exc:
         print(f"regiontrack swarm: error: {exc}", file=sys.stderr)
         return 2
@@ -535,6 +536,17 @@ def _cli_swarm(args: argparse.Namespace) -> int:
           f"{total:,} steps, record every {record_every} ({len(steps):,} records)", file=sys.stderr)
     os.makedirs(args.out, exist_ok=True)
     kept = _Kept(sample, steps[_evenly(len(steps), PANELS)])
+    identity = {"command": "swarm", "n": args.n, "dim": args.dim, "seed": args.seed, "t_end": t_end, "dt": args.dt,
+                "record_every": record_every, "sample": args.sample}
+    try:
+        sim, loaded = cli_simulation(args, "swarm", sc, args.out, identity)
+    except (ValueError, TypeError, MemoryError) as exc:
+        print(f"regiontrack swarm: error: {exc}", file=sys.stderr)
+        return 2
+    if loaded is not None:  # --resume: the statistics kept so far, and the segments still to run
+        restore_kept(kept, loaded.extra, loaded.arrays, args.out)
+        segment_steps = [s for s in segment_steps if s > sim.step] or [total]
+    checkpointer = cli_checkpointer(args, sim, args.out, identity, extra=lambda: kept_state(kept))
     bar = _progress(total, sc.n_agents) if want_progress(args) else None
     try:
         res, stopped, simulated = _run(sim, kept, segment_steps, args.dt, record_every, t_end, bar)
@@ -547,6 +559,9 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
+    if checkpointer is not None and (stopped is not None or checkpointer.written):
+        checkpointer.write()  # first: a scheduler's SIGKILL may follow
+        note("regiontrack swarm", checkpointer, True)
     stats = kept.arrays()
     row = summary_row(sc, stats, res)
     done = sim.step
@@ -578,10 +593,10 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     print(f"wrote {len(written)} figures, swarm.npz, summary.txt and summary.json to {args.out} "
           f"({meta['seconds']:g} s in all)", file=sys.stderr)
     if stopped is not None:
-        what = "interrupted" if isinstance(stopped, KeyboardInterrupt) else _named(stopped)
+        what = describe(stopped) if isinstance(stopped, KeyboardInterrupt) else _named(stopped)
         print(f"regiontrack swarm: {what}; wrote the partial result (to t = {row['t_end']:g} s) to {args.out}",
               file=sys.stderr)
-        return 130 if isinstance(stopped, KeyboardInterrupt) else 1
+        return exit_status(stopped) if isinstance(stopped, KeyboardInterrupt) else 1
     return 0
 
 
@@ -599,8 +614,8 @@ def register_cli(subparsers) -> None:
             "(with the run time and agent-steps/s), swarm.npz (the per-record statistics), density.png\n"
             "(robots per m^2 and the region at 6 times), zeta_tau.png and estimates.png (percentile bands\n"
             "over time) and safety.png (inside fraction, nearest distance). A run stopped by a collision or\n"
-            "a diverging integration writes what it computed up to there, says why in one line and exits 1\n"
-            "(130 for Ctrl-C)."))
+            "a diverging integration (or Ctrl-C, SIGTERM, SIGHUP) writes what it computed up to there and a\n"
+            "checkpoint, says why in one line and exits 1 (128 + the signal's number for a signal)."))
     p.add_argument("--n", type=positive_int, required=True, metavar="N", help="number of robots")
     p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="dimension of the space")
     p.add_argument("--t-end", type=positive_float, default=None, metavar="T",
@@ -613,5 +628,8 @@ def register_cli(subparsers) -> None:
     p.add_argument("--sample", type=nonnegative_int, default=20000, metavar="M",
                    help="robots (evenly spaced by index) whose positions at every record go into swarm.npz")
     p.add_argument("--dpi", type=positive_int, default=110, help="PNG resolution")
+    from ._checkpoint import add_cli_flags as add_checkpoint_flags
+
+    add_checkpoint_flags(p)
     add_progress_flags(p)
     p.set_defaults(run=_cli_swarm)

@@ -292,7 +292,8 @@ def _on_own_pools(items, args, workers: int, finish) -> None:
 
 def sweep(scenarios: Iterable[Any], *, t_end: float, dt: float, record_every: int = 10,
           executor: cf.Executor | None = None, metrics: Metrics = None, progress: bool = False,
-          record: Sequence[str] = SUMMARY_FIELDS, workers: int | None = None) -> list[dict[str, Any]]:
+          record: Sequence[str] = SUMMARY_FIELDS, workers: int | None = None,
+          checkpoint: os.PathLike[str] | str | None = None) -> list[dict[str, Any]]:
     """Runs every scenario to `t_end` with step `dt` on `executor` and returns one row per scenario,
     in input order.
 
@@ -310,6 +311,10 @@ def sweep(scenarios: Iterable[Any], *, t_end: float, dt: float, record_every: in
     to be sure) is a failed row whose error says the worker died. An executor you pass is left
     running; if it breaks, the runs it lost are failed rows saying so. `progress` shows a bar
     (tqdm when installed).
+
+    `checkpoint` (a file name) keeps every finished row in that file as it completes (JSON lines,
+    `regiontrack._checkpoint.RowJournal`); a rerun with the same file runs only the scenarios whose
+    rows are missing (same scenario, t_end, dt, record_every, record and metrics) and returns every row.
     """
     from . import _validate as v
     from ._scenario import Scenario
@@ -340,19 +345,33 @@ def sweep(scenarios: Iterable[Any], *, t_end: float, dt: float, record_every: in
                             "functions, or pass executor=concurrent.futures.ThreadPoolExecutor()") from exc
 
     rows: list[dict[str, Any] | None] = [None] * len(items)
-    bar = progress_bar(len(items), unit="run", desc="regiontrack sweep") if progress else None
+    journal = None
+    if checkpoint is not None:  # the rows a former run of this sweep finished
+        from ._checkpoint import RowJournal
 
-    def finish(i: int, row: dict[str, Any]) -> None:
+        journal = RowJournal(checkpoint, items, (t_end, dt, record_every, record), named)
+        for i, row in journal.done.items():
+            rows[i] = {"index": i, **row}
+    todo = [i for i in range(len(items)) if rows[i] is None]
+    bar = progress_bar(len(todo), unit="run", desc="regiontrack sweep") if progress and todo else None
+
+    def finish(k: int, row: dict[str, Any]) -> None:
+        i = todo[k]
         rows[i] = {"index": i, **row}
+        if journal is not None:
+            journal.add(i, rows[i])  # type: ignore[arg-type]
         if bar is not None:
             bar.update(1)
 
     args = (t_end, dt, record_every, named, record)
+    pending = [items[i] for i in todo]
     try:
-        if executor is None:
-            _on_own_pools(items, args, min(workers or os.cpu_count() or 1, len(items)), finish)
+        if not pending:
+            pass
+        elif executor is None:
+            _on_own_pools(pending, args, min(workers or os.cpu_count() or 1, len(pending)), finish)
         else:
-            _on_user_executor(executor, items, args, finish)
+            _on_user_executor(executor, pending, args, finish)
     finally:
         if bar is not None:
             bar.close()
@@ -474,8 +493,10 @@ def _cli_sweep(args: argparse.Namespace) -> int:
     os.makedirs(args.out, exist_ok=True)
     workers = min(args.workers or os.cpu_count() or 1, len(grid))
     began = time.perf_counter()
+    # Rows are kept in DIR/sweep-rows.jsonl as they finish: a rerun runs only what is missing.
     rows = sweep([sc for _, _, sc in grid], t_end=args.t_end, dt=args.dt, record_every=args.record_every,
-                 workers=workers, metrics=[metric], progress=want_progress(args))
+                 workers=workers, metrics=[metric], progress=want_progress(args),
+                 checkpoint=os.path.join(args.out, "sweep-rows.jsonl"))
     elapsed = time.perf_counter() - began
     rows = [{"k_s": a, "k_theta": b, **row} for (a, b, _), row in zip(grid, rows)]
     csv_path = os.path.join(args.out, "sweep.csv")

@@ -257,7 +257,9 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import SimulationError, simulate
+    from . import SimulationError
+    from ._checkpoint import cli_checkpointer, cli_simulation, note
+    from ._signals import describe, exit_status
     from ._toml import ScenarioFileError, load_scenario
     from .summary import report, summarize
 
@@ -275,10 +277,14 @@ def _run(args: argparse.Namespace) -> int:
           file=sys.stderr)
     stopped: BaseException | None = None
     res: Any
+    checkpointer = None
+    identity = {"command": "run", "scenario_file": os.path.basename(args.scenario), "dt": dt}
     try:
-        res = simulate(sc, t_end, dt, record_every=record_every, progress=want_progress(args))
+        sim, _ = cli_simulation(args, "run", sc, out, identity)
+        checkpointer = cli_checkpointer(args, sim, out, identity)
+        res = sim.run(t_end, dt, record_every=record_every, progress=want_progress(args))
     except (SimulationError, KeyboardInterrupt) as exc:
-        # A collision, a diverging run or Ctrl-C: keep what was recorded up to the last good step.
+        # A collision, a diverging run, Ctrl-C, SIGTERM: keep what was recorded up to the last good step.
         res = getattr(exc, "result", None)
         if res is None or len(res.t) == 0:
             raise
@@ -286,6 +292,11 @@ def _run(args: argparse.Namespace) -> int:
     except (ValueError, TypeError, MemoryError) as exc:  # e.g. a recording that cannot fit in memory
         print(f"regiontrack run: error: {exc}", file=sys.stderr)
         return 2
+    # A stopped run's checkpoint first (a scheduler's SIGKILL may follow); a finished one's when the
+    # run wrote any (--resume --t-end then extends it).
+    if checkpointer is not None and (stopped is not None or checkpointer.written):
+        checkpointer.write()
+        note("regiontrack run", checkpointer, True)
     os.makedirs(out, exist_ok=True)
     plot = _plot()
     written = plot.save_all(res, out, prefix=f"{name}_", dpi=args.dpi)
@@ -308,21 +319,23 @@ def _run(args: argparse.Namespace) -> int:
     print(text)
     print(f"wrote {len(written)} files and summary.txt, summary.json to {out}", file=sys.stderr)
     if stopped is not None:
-        what = "interrupted" if isinstance(stopped, KeyboardInterrupt) else _first_line(stopped)
+        what = describe(stopped) if isinstance(stopped, KeyboardInterrupt) else _first_line(stopped)
         print(f"regiontrack run: {what}; wrote the partial result (to t = {res.t[-1]:g} s) to {out}", file=sys.stderr)
-        return 130 if isinstance(stopped, KeyboardInterrupt) else 1
+        return exit_status(stopped) if isinstance(stopped, KeyboardInterrupt) else 1
     return 0
 
 
 def _add_run(sub) -> None:
+    from ._checkpoint import add_cli_flags as add_checkpoint_flags
     from ._toml import __doc__ as toml_doc
 
     schema = toml_doc[toml_doc.index("Schema"):]
     run = sub.add_parser("run", help="run a scenario described in a TOML file; write its figures and summary",
                          description="Runs the scenario in SCENARIO.toml and writes every figure (PNG) and "
                                      "summary.txt / summary.json into --out. A run that stops early (a collision, "
-                                     "a diverging integration, Ctrl-C) writes what it recorded up to there, says "
-                                     "why in one line and exits 1 (130 for Ctrl-C).\n\n" + schema)
+                                     "a diverging integration, Ctrl-C, SIGTERM, SIGHUP) writes what it recorded up "
+                                     "to there and a checkpoint, says why in one line and exits 1 (128 + the "
+                                     "signal's number for Ctrl-C: 130, SIGTERM: 143, SIGHUP: 129).\n\n" + schema)
     run.add_argument("scenario", metavar="SCENARIO.toml", help="the scenario file")
     run.add_argument("--out", metavar="DIR", help="output folder (default: ./<SCENARIO>-results)")
     run.add_argument("--t-end", type=nonnegative_float, help="override [run] t_end (s) (default: the file's)")
@@ -331,6 +344,7 @@ def _add_run(sub) -> None:
     run.add_argument("--animation", action="store_true", help="also write a GIF of the run (default: off)")
     run.add_argument("--save-result", action="store_true",
                      help="also save the recorded run as <SCENARIO>.npz; rt.load reads it (default: off)")
+    add_checkpoint_flags(run)
     add_progress_flags(run)
     run.set_defaults(run=_run)
 
@@ -381,7 +395,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
-    return args.run(args)
+    from ._signals import run_command
+
+    return run_command(args.run, args)  # SIGTERM and SIGHUP stop a command as Ctrl-C does
 
 
 if __name__ == "__main__":

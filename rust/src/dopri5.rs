@@ -483,6 +483,68 @@ impl Dopri5 {
     }
 }
 
+/// A started integrator between two steps, as a checkpoint holds it: everything the next step and
+/// the dense output read (the step-size controller's h, h_last and err_prev, the FSAL stage k_1 =
+/// f(t, y), f_prev and r5 of the dense output) and the counters; a trial's stage buffers are not
+/// state. Vectors: [y, y_prev, k_1, f_prev, r5].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dopri5State {
+    /// rtol, atol, t, t_prev, h, h_last, err_prev
+    pub scalars: [f64; 7],
+    /// accepted, rejected, evaluations
+    pub counts: [usize; 3],
+    /// y, y_prev, k_1, f_prev, r5
+    pub vectors: [Vec<f64>; 5],
+}
+
+impl Dopri5 {
+    /// The state a checkpoint keeps (None before a successful [`Dopri5::start`]), vectors borrowed.
+    pub fn saved(&self) -> Option<([f64; 7], [usize; 3], [&[f64]; 5])> {
+        self.started.then(|| {
+            (
+                [self.rtol, self.atol, self.t, self.t_prev, self.h, self.h_last, self.err_prev],
+                [self.accepted, self.rejected, self.evaluations],
+                [&self.y[..], &self.y_prev, &self.k[0], &self.f_prev, &self.r5],
+            )
+        })
+    }
+
+    /// A started integrator continuing from a checkpoint's state: the next step is bitwise the one
+    /// the saved integrator would have taken. Checks the tolerances as [`Dopri5::new`] does, equal
+    /// non-empty finite vectors, finite times with t_prev <= t, h > 0 finite and h_last, err_prev
+    /// >= 0; allocates the trial's buffers fallibly.
+    pub fn resumed(state: Dopri5State) -> Result<Self> {
+        let [rtol, atol, t, t_prev, h, h_last, err_prev] = state.scalars;
+        let mut d = Self::new(rtol, atol)?;
+        let n = state.vectors[0].len();
+        let bad = |what: &str, got: String| Error::invalid("the Dormand-Prince state", what.to_string(), got);
+        if n == 0 || state.vectors.iter().any(|v| v.len() != n) {
+            return Err(bad("five vectors of one non-zero length", format!("lengths {:?}", state.vectors.each_ref().map(Vec::len))));
+        }
+        if let Some(k) = state.vectors.iter().position(|v| v.iter().any(|x| !x.is_finite())) {
+            return Err(bad("finite vectors", format!("a non-finite value in vector {k}")));
+        }
+        if !(t.is_finite() && t_prev.is_finite() && t_prev <= t && h.is_finite() && h > 0.0 && h_last >= 0.0
+            && h_last.is_finite() && err_prev >= 0.0 && err_prev.is_finite())
+        {
+            return Err(bad(
+                "finite t_prev <= t, h > 0, h_last >= 0, err_prev >= 0",
+                format!("t_prev {t_prev}, t {t}, h {h}, h_last {h_last}, err_prev {err_prev}"),
+            ));
+        }
+        let [y, y_prev, k1, f_prev, r5] = state.vectors;
+        for buffer in [&mut d.y_new].into_iter().chain(d.k[1..].iter_mut()) {
+            *buffer = crate::error::filled("the Dormand-Prince buffers", n, 0.0)?;
+        }
+        d.chunk_sums = crate::error::filled("the Dormand-Prince buffers", n.div_ceil(CHUNK), 0.0)?;
+        (d.y, d.y_prev, d.k[0], d.f_prev, d.r5) = (y, y_prev, k1, f_prev, r5);
+        (d.t, d.t_prev, d.h, d.h_last, d.err_prev) = (t, t_prev, h, h_last, err_prev);
+        [d.accepted, d.rejected, d.evaluations] = state.counts;
+        d.started = true;
+        Ok(d)
+    }
+}
+
 /// Runs `body(range, chunk)` on each fixed chunk of `out` (`range` its indices in the whole slice), in
 /// parallel when there is more than one chunk.
 fn for_chunks(out: &mut [f64], body: impl Fn(std::ops::Range<usize>, &mut [f64]) + Sync) {

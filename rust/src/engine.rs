@@ -622,6 +622,33 @@ impl<const D: usize> Workspace<D> {
         self.carried = None;
     }
 
+    /// For a checkpoint: the neighbour list's build, T_ref of agents 0, 1, ... in turn (none before
+    /// the first build) passed to `each`, and its cutoff, A_ref and A_ref^-1 returned.
+    #[allow(clippy::type_complexity)]
+    pub fn neighbour_build(
+        &self,
+        mut each: impl FnMut(&SVector<f64, D>),
+    ) -> (f64, SMatrix<f64, D, D>, SMatrix<f64, D, D>) {
+        let (_, reference) = self.neighbours.drift_reference(&SMatrix::identity());
+        if self.slot_of.is_empty() || self.slot_of.len() == reference.len() {
+            for i in 0..reference.len() {
+                each(&reference[self.slot(i)]);
+            }
+        }
+        self.neighbours.build_frame()
+    }
+
+    /// Puts back a checkpoint's neighbour list ([`NeighbourList::restore`]) with agent k in slot k.
+    pub fn restore_neighbours(
+        &mut self,
+        reference: Vec<SVector<f64, D>>,
+        frame: (f64, SMatrix<f64, D, D>, SMatrix<f64, D, D>),
+        builds: usize,
+    ) -> Result<()> {
+        self.identity_slots();
+        self.neighbours.restore(reference, frame, builds)
+    }
+
     /// The agent in `slot`.
     #[inline(always)]
     fn agent(&self, slot: usize) -> usize {

@@ -25,6 +25,7 @@ pub mod memory;
 pub mod motion;
 pub mod neighbours;
 pub mod plant;
+pub mod pool;
 pub mod potentials;
 pub mod presets;
 pub mod recording;

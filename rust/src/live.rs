@@ -898,6 +898,45 @@ impl<const D: usize> SampledData<D> {
         &self.applied
     }
 
+    /// What a checkpoint keeps of the loop between two steps: the step of the last tick, the input
+    /// held on the plant, the estimates' rates in force for the period and the commands in flight
+    /// (the latency queue). The measurement noise is keyed by (seed, tick, agent, component), so no
+    /// generator state exists beyond the seed.
+    #[allow(clippy::type_complexity)]
+    pub fn held(&self) -> (Option<usize>, &[SVector<f64, D>], &[EstimateRates], &[SVector<f64, D>]) {
+        (self.last_tick, &self.applied, &self.rates, &self.queue)
+    }
+
+    /// Puts back what [`SampledData::held`] gave (of a loop with this one's parameters and agents):
+    /// the next step is bitwise the one the saved loop would have taken. A refused call changes
+    /// nothing.
+    pub fn restore_held(
+        &mut self,
+        last_tick: Option<usize>,
+        applied: Vec<SVector<f64, D>>,
+        rates: Vec<EstimateRates>,
+        queue: Vec<SVector<f64, D>>,
+    ) -> Result<()> {
+        let n = self.applied.len();
+        if applied.len() != n || rates.len() != n || queue.len() != self.queue.len() {
+            return Err(Error::invalid(
+                "the sampled loop's state",
+                format!("{n} held inputs and rates and {} queued commands", self.queue.len()),
+                format!("{}, {} and {}", applied.len(), rates.len(), queue.len()),
+            ));
+        }
+        if let Some(tick) = last_tick.filter(|t| !t.is_multiple_of(self.period_steps)) {
+            return Err(Error::invalid("the sampled loop's last tick", "a multiple of the control period", tick));
+        }
+        let finite = applied.iter().chain(&queue).all(|v| v.iter().all(|x| x.is_finite()))
+            && rates.iter().all(|r| r.theta_hat.iter().all(|x| x.is_finite()) && r.beta_hat.is_finite());
+        if !finite {
+            return Err(Error::invalid("the sampled loop's state", "finite inputs and rates", "a non-finite value"));
+        }
+        (self.last_tick, self.applied, self.rates, self.queue) = (last_tick, applied, rates, queue);
+        Ok(())
+    }
+
     /// The state the controller sees at tick k: x and v plus keyed noise, the estimates as they are.
     fn measure(&mut self, state: &[AgentState<D>], k: u64) {
         let (std, seed) = (self.measurement_noise, self.seed);

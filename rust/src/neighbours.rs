@@ -97,6 +97,31 @@ impl<const D: usize> NeighbourList<D> {
         self.builds
     }
 
+    /// What a checkpoint keeps of the list: the cutoff, A_ref and A_ref^-1 of the last build (T_ref
+    /// is [`NeighbourList::drift_reference`]'s).
+    pub fn build_frame(&self) -> (f64, SMatrix<f64, D, D>, SMatrix<f64, D, D>) {
+        (self.cutoff, self.reference_a, self.reference_a_inv)
+    }
+
+    /// The list a build at `reference` (T_ref, agent k numbered k) with this cutoff and A_ref made,
+    /// built again: the same rows in the same order (they depend on T_ref, the cutoff and the
+    /// numbers only), so the pair sums keep their bits; `builds` is the count to go on from. An
+    /// empty `reference` is a list never built.
+    pub fn restore(
+        &mut self,
+        reference: Vec<SVector<f64, D>>,
+        frame: (f64, SMatrix<f64, D, D>, SMatrix<f64, D, D>),
+        builds: usize,
+    ) -> Result<()> {
+        self.forget();
+        if !reference.is_empty() {
+            self.rebuild(&reference, frame.0, Numbering::default()).inspect_err(|_| self.forget())?;
+            (self.reference, self.reference_a, self.reference_a_inv) = (reference, frame.1, frame.2);
+        }
+        self.builds = builds;
+        Ok(())
+    }
+
     /// Makes the list valid for agents at `transformed` = A (x - x_o) for interaction `range`,
     /// rebuilding only when the bound in the module doc fails. Returns whether it rebuilt; an
     /// allocation failure is an error and leaves the list empty (to be rebuilt on the next call).

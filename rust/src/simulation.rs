@@ -11,6 +11,8 @@ use crate::live::SampledData;
 use crate::recording::{Fields, Recording, Snapshot};
 use crate::state::{self, AgentState};
 
+mod checkpoint;
+
 /// How a run advances the closed loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Method {

@@ -134,7 +134,7 @@ struct LiveSwarm {
 
 fn swarm_of<const D: usize>(spec: &Spec<'_>, n: usize) -> crate::Result<SwarmController<D>> {
     let (closed_loop, initial) = build_closed_loop::<D>(spec, n)?;
-    SwarmController::new(closed_loop, &initial)
+    crate::pool::install(|| SwarmController::new(closed_loop, &initial))
 }
 
 #[pymethods]
@@ -175,7 +175,7 @@ impl LiveSwarm {
             let (x, v) = (flat("x", &x, &[Some(n), Some(D)])?, flat("v", &v, &[Some(n), Some(D)])?);
             let out = output(&mut out, n * D)?;
             py.detach(|| {
-                let tau = ctrl.command(t, x, v)?;
+                let tau = crate::pool::install(|| ctrl.command(t, x, v))?;
                 for (row, tau) in out.chunks_exact_mut(D).zip(tau) {
                     row.copy_from_slice(tau.as_slice());
                 }
@@ -192,7 +192,7 @@ impl LiveSwarm {
             if !ctrl.commanded() {
                 return Err(update_without_command());
             }
-            py.detach(|| ctrl.update(dt)).py()
+            py.detach(|| crate::pool::install(|| ctrl.update(dt))).py()
         })
     }
 
@@ -239,7 +239,7 @@ struct LiveRobot {
 
 fn robot_of<const D: usize>(spec: &Spec<'_>, n: usize, index: usize) -> crate::Result<RobotController<D>> {
     let (closed_loop, initial) = build_closed_loop::<D>(spec, n)?;
-    RobotController::new(closed_loop, &initial, index)
+    crate::pool::install(|| RobotController::new(closed_loop, &initial, index))
 }
 
 /// A robot controller's error: a collision names the neighbour by its row in neighbour_x.
@@ -297,7 +297,7 @@ impl LiveRobot {
             let others_v = flat("neighbour_v", &neighbour_v, &[Some(rows), Some(D)])?;
             let out = output(&mut out, D)?;
             py.detach(|| {
-                let tau = ctrl.command(t, x, v, others, others_v)?;
+                let tau = crate::pool::install(|| ctrl.command(t, x, v, others, others_v))?;
                 out.copy_from_slice(tau.as_slice());
                 Ok(())
             })
@@ -312,7 +312,7 @@ impl LiveRobot {
             if !ctrl.commanded() {
                 return Err(update_without_command());
             }
-            ctrl.update(dt).py()
+            crate::pool::install(|| ctrl.update(dt)).py()
         })
     }
 

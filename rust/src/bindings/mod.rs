@@ -349,7 +349,7 @@ fn lattice<'py>(py: Python<'py>, n: usize, dim: usize, seed: u64) -> PyResult<Bo
     if !(dim == 2 || dim == 3) {
         return Err(to_py_err(Error::invalid("dim", "2 or 3", dim)));
     }
-    let flat = py.detach(|| crate::presets::lattice(n, dim, seed)).py()?;
+    let flat = py.detach(|| crate::pool::install(|| crate::presets::lattice(n, dim, seed))).py()?;
     Ok(PyArray1::from_vec(py, flat).reshape([n, dim])?.into_any())
 }
 

@@ -5,7 +5,7 @@ use crate::{AgentTerms, Fields, Method, Plan, Recording, Simulation};
 
 fn simulation_of<const D: usize>(spec: &Spec<'_>, n: usize) -> crate::Result<Simulation<D>> {
     let (closed_loop, initial) = build_closed_loop::<D>(spec, n)?;
-    Simulation::new(closed_loop, initial)
+    crate::pool::install(|| Simulation::new(closed_loop, initial))
 }
 
 enum Inner {
@@ -232,7 +232,7 @@ impl Core {
         with_sim!(&mut self.inner, sim, D => {
             let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             let t = real("t", t)?;
-            let terms = py.detach(|| sim.evaluate(t, &state)).py()?;
+            let terms = py.detach(|| crate::pool::install(|| sim.evaluate(t, &state))).py()?;
             terms_dict(py, &terms)
         })
     }
@@ -252,7 +252,7 @@ impl Core {
         with_sim!(&mut self.inner, sim, D => {
             let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             let t = real("t", t)?;
-            py.detach(|| sim.lyapunov(t, &state)).py()
+            py.detach(|| crate::pool::install(|| sim.lyapunov(t, &state))).py()
         })
     }
 
@@ -302,13 +302,13 @@ impl Core {
             }
         };
         let plan = Plan::new(t_end, dt, record_every, chosen).and_then(|p| p.with_method(method)).py()?;
-        with_sim!(&mut self.inner, sim, _D => py.detach(|| sim.start(plan)).py())
+        with_sim!(&mut self.inner, sim, _D => py.detach(|| crate::pool::install(|| sim.start(plan))).py())
     }
 
     /// Takes up to `max_steps` steps without the GIL; returns how many it took.
     fn advance(&mut self, py: Python<'_>, max_steps: &Bound<'_, PyAny>) -> PyResult<usize> {
         let max_steps = count("max_steps", max_steps)?;
-        with_sim!(&mut self.inner, sim, _D => py.detach(|| sim.advance(max_steps)).py())
+        with_sim!(&mut self.inner, sim, _D => py.detach(|| crate::pool::install(|| sim.advance(max_steps))).py())
     }
 
     /// What has been recorded since the last call, as arrays that own the buffers (moved, not
@@ -356,6 +356,47 @@ impl Core {
             let state = states::<D>(sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             sim.restore(real("dt", dt)?, count("step", step)?, state).py()
         })
+    }
+
+    /// Writes the simulation's state (a checkpoint's engine part) into `out`, a binary file object,
+    /// a chunk at a time; an error of `out.write` is raised as it is.
+    fn write_checkpoint(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut failure = None;
+        let done = {
+            let mut write = |bytes: &[u8]| {
+                out.call_method1("write", (pyo3::types::PyBytes::new(py, bytes),)).map(drop).map_err(|e| {
+                    failure = Some(e);
+                    Error::invalid("out", "a writable binary file", "an error")
+                })
+            };
+            with_sim!(&self.inner, sim, _D => sim.write_checkpoint(&mut write))
+        };
+        failure.map_or_else(|| done.py(), Err)
+    }
+
+    /// Reads a state `write_checkpoint` wrote from `input`, a binary file object (`read(n)` returns
+    /// bytes), to its end; a malformed state is a ValueError and changes nothing.
+    fn read_checkpoint(&mut self, input: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut failure = None;
+        let done = {
+            let mut read = |buf: &mut [u8]| {
+                let got = input.call_method1("read", (buf.len(),)).and_then(|b| Ok(b.cast_into::<pyo3::types::PyBytes>()?));
+                match got {
+                    Ok(bytes) => {
+                        let bytes = bytes.as_bytes();
+                        let n = bytes.len().min(buf.len());
+                        buf[..n].copy_from_slice(&bytes[..n]);
+                        Ok(n)
+                    }
+                    Err(e) => {
+                        failure = Some(e);
+                        Err(Error::invalid("input", "a readable binary file", "an error"))
+                    }
+                }
+            };
+            with_sim!(&mut self.inner, sim, _D => sim.read_checkpoint(&mut read))
+        };
+        failure.map_or_else(|| done.py(), Err)
     }
 
     /// Back to the initial state, with nothing recorded.

@@ -1,0 +1,109 @@
+"""What checkpoints cost, at N = 1e6 in 2-D (compare.py's memory case: `mission(N, 2)`, recording
+only the final x):
+
+    python benches/checkpoint.py            # N = 1e6
+    python benches/checkpoint.py --n 200000
+
+1. The time to write one checkpoint of the running simulation and its size, and what that is at the
+   CLI's default interval (`regiontrack._checkpoint.DEFAULT_EVERY` of wall-clock time between two
+   checkpoints): the seconds per write over the interval. Also the cost of the check between two
+   chunks when no checkpoint is due (a run with a Checkpointer that never writes, against one
+   without), median of three of each.
+2. The peak resident memory (VmHWM, above the interpreter and its imports) of the run with a
+   checkpoint written in the middle and loaded back, against the same run without: the checkpoint
+   streams the state a chunk at a time, so both should be the same.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+MEMORY_CHILD = r"""
+import os, sys
+sys.path.insert(0, {here!r})
+import numpy, regiontrack as rt
+from compare import mission
+def peak():
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
+base = peak()
+sim = rt.Simulation(mission({n}, 2))
+sim.run({steps} * 0.005, 0.01, record_every=10**9, record=("x",))
+if {checkpoint}:
+    path = os.path.join({folder!r}, "memory.rtck")
+    sim.save(path)
+    sim = rt.Simulation.load(path)
+sim.run({steps} * 0.01, 0.01, record_every=10**9, record=("x",))
+print(base, peak())
+"""
+
+
+def peak_memory(n: int, steps: int, checkpoint: bool, folder: str) -> float:
+    code = MEMORY_CHILD.format(here=HERE, n=n, steps=steps, checkpoint=checkpoint, folder=folder)
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
+    base, peak = (int(v) * 1024 for v in out)
+    return (peak - base) / n
+
+
+def timed_run(n: int, steps: int, hook: bool) -> float:
+    from compare import mission
+
+    import regiontrack as rt
+    from regiontrack._checkpoint import Checkpointer
+
+    sim = rt.Simulation(mission(n, 2))
+    if hook:
+        Checkpointer(sim, os.devnull, float("inf"), {"command": "bench"})
+    began = time.perf_counter()
+    sim.run(steps * 0.01, 0.01, record_every=10**9, record=("x",))
+    return time.perf_counter() - began
+
+
+def main() -> int:
+    sys.path.insert(0, HERE)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=10**6)
+    parser.add_argument("--steps", type=int, default=10)
+    args = parser.parse_args()
+    from compare import mission
+
+    import regiontrack as rt
+    from regiontrack._checkpoint import DEFAULT_EVERY
+
+    with tempfile.TemporaryDirectory(dir=HERE) as folder:
+        sim = rt.Simulation(mission(args.n, 2))
+        sim.run(args.steps * 0.01, 0.01, record_every=10**9, record=("x",))
+        writes = []
+        path = os.path.join(folder, "bench.rtck")
+        for _ in range(3):
+            began = time.perf_counter()
+            sim.save(path)
+            writes.append(time.perf_counter() - began)
+        size = os.path.getsize(path)
+        began = time.perf_counter()
+        rt.Simulation.load(path)
+        loaded = time.perf_counter() - began
+        write = statistics.median(writes)
+        print(f"N = {args.n:,}, 2-D: a checkpoint is {size / 2**20:.1f} MiB ({size / args.n:.0f} B/agent), written in "
+              f"{write:.2f} s (median of 3), loaded in {loaded:.2f} s")
+        print(f"at the default interval of {DEFAULT_EVERY:g} s: {100 * write / DEFAULT_EVERY:.3f} % of the run's time")
+        plain = statistics.median(timed_run(args.n, args.steps, False) for _ in range(3))
+        hooked = statistics.median(timed_run(args.n, args.steps, True) for _ in range(3))
+        print(f"{args.steps} steps without a checkpoint due: {plain:.2f} s plain, {hooked:.2f} s with the check "
+              f"between chunks ({100 * (hooked / plain - 1):+.2f} %)")
+        without = peak_memory(args.n, args.steps, False, folder)
+        with_checkpoint = peak_memory(args.n, args.steps, True, folder)
+        print(f"peak memory: {without:.0f} B/agent without a checkpoint, {with_checkpoint:.0f} B/agent with one "
+              "written in the middle and loaded back")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

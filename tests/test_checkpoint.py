@@ -271,6 +271,7 @@ def test_a_run_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path,
     assert_same_run(resumed, rt.simulate(swarm(), t_end, 0.005, record_every=40, **kw))
 
 
+@pytest.mark.slow  # two CLI runs with their figures
 def test_the_cli_resumes_a_run_killed_with_sigkill(tmp_path):
     toml = tmp_path / "big.toml"
     toml.write_text(BIG_TOML)
@@ -289,13 +290,11 @@ def test_the_cli_resumes_a_run_killed_with_sigkill(tmp_path):
             child.wait()
     assert not (out / "big.npz").exists()
     step = rt.Simulation.load(out / _checkpoint.FILE_NAME).step
-    assert 0 < step < 2000
+    assert 0 < step < 30000
     done = subprocess.run(command + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
-    whole = subprocess.run(command[:6] + [str(tmp_path / "whole")] + command[7:], env=env, capture_output=True,
-                           text=True, timeout=600)
-    assert whole.returncode == 0, whole.stderr
-    assert rt.load(out / "big.npz") == rt.load(tmp_path / "whole" / "big.npz")
+    resumed = rt.load(out / "big.npz")
+    assert resumed.complete and resumed == rt.simulate(resumed.scenario, 300.0, 0.01, record_every=500)
     # Another command's checkpoint, or another scenario's, is refused.
     other = tmp_path / "other.toml"
     other.write_text(BIG_TOML.replace("k_g = 0.3", "k_g = 0.4"))
@@ -314,18 +313,18 @@ gains = "default"
 k_g = 0.3
 
 [agents]
-grid = { shape = [30, 30], spacing = 1.0, center = [0, 0] }
+grid = { shape = [12, 12], spacing = 1.0, center = [0, 0] }
 
 [[region.shapes]]
 kind = "ball"
-radius = 25.0
+radius = 12.0
 
 [region.motion.center]
 times = [0, 30]
 values = [[0, 0], [15, 5]]
 
 [run]
-t_end = 20.0
+t_end = 300.0
 dt = 0.01
-record_every = 50
+record_every = 500
 """

@@ -55,11 +55,10 @@ def test_rt_sweep_on_a_fork_process_pool_executor_matches_the_parent():
     with warnings.catch_warnings():
         executor = cf.ProcessPoolExecutor(max_workers=2, mp_context=fork_context())
         try:
-            futures = [executor.submit(rt.sweep, scenarios, t_end=0.05, dt=0.01, record_every=1,
-                                       executor=cf.ThreadPoolExecutor(1))]
-            # And the plain form: rt.sweep given the fork executor itself.
+            # rt.sweep given the fork executor, and rt.sweep run inside one of its workers.
+            nested = executor.submit(_sweep_on_threads, scenarios)
             rows = rt.sweep(scenarios, t_end=0.05, dt=0.01, record_every=1, executor=executor)
-            nested = futures[0].result(timeout=HANG_GUARD_SECONDS)
+            nested = nested.result(timeout=HANG_GUARD_SECONDS)
         finally:
             for p in list(getattr(executor, "_processes", {}).values()):
                 if p.is_alive() and sys.exc_info()[0] is not None:
@@ -79,6 +78,11 @@ def test_a_forked_child_builds_scenarios_and_live_controllers():
         with fork_context().Pool(1) as pool:
             got = pool.apply_async(_command_in_child, (sc,)).get(timeout=HANG_GUARD_SECONDS)
     np.testing.assert_array_equal(got, expected)
+
+
+def _sweep_on_threads(scenarios):
+    with cf.ThreadPoolExecutor(1) as threads:
+        return rt.sweep(scenarios, t_end=0.05, dt=0.01, record_every=1, executor=threads)
 
 
 def _command_in_child(sc):

@@ -38,7 +38,7 @@ def signal_when_checkpointed(child, checkpoint, signum):
     return first, out, err
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+@pytest.mark.parametrize("signum", [signal.SIGTERM, pytest.param(signal.SIGHUP, marks=pytest.mark.slow)])
 def test_a_signalled_run_writes_everything_and_exits_128_plus_the_signal(tmp_path, signum):
     toml = tmp_path / "big.toml"
     toml.write_text(BIG_TOML)
@@ -49,25 +49,24 @@ def test_a_signalled_run_writes_everything_and_exits_128_plus_the_signal(tmp_pat
     first, _, err = signal_when_checkpointed(child, out / _checkpoint.FILE_NAME, signum)
     name = signal.Signals(signum).name
     assert child.returncode == 128 + signum, err
-    lines = [line for line in err.splitlines() if f"terminated by {name}" in line]
-    assert len(lines) == 1, err
+    assert len([line for line in err.splitlines() if f"terminated by {name}" in line]) == 1, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and name in summary["stopped"]
     partial = rt.load(out / "big.npz")
-    assert not partial.complete and 0 < partial.t[-1] < 20.0
+    assert not partial.complete and 0 < partial.t[-1] < 300.0
     assert (out / "big_trajectories.png").exists()
     stopped = rt.Simulation.load(out / _checkpoint.FILE_NAME)
     assert stopped.step >= first and stopped.result() == partial  # the checkpoint at the stop
-    resumed = subprocess.run([sys.executable, "-m", "regiontrack", *command, "--resume"], env=ENV,
-                             capture_output=True, text=True, timeout=600)
-    assert resumed.returncode == 0, resumed.stderr
-    whole = rt.simulate(rt.Simulation.load(out / _checkpoint.FILE_NAME).scenario, 20.0, 0.01, record_every=50)
-    assert rt.load(out / "big.npz") == whole
+    if signum == signal.SIGTERM:  # and it finishes to the uninterrupted result
+        resumed = subprocess.run([sys.executable, "-m", "regiontrack", *command, "--resume"], env=ENV,
+                                 capture_output=True, text=True, timeout=600)
+        assert resumed.returncode == 0, resumed.stderr
+        assert rt.load(out / "big.npz") == rt.simulate(partial.scenario, 300.0, 0.01, record_every=500)
 
 
 def test_a_terminated_swarm_resumes_to_the_uninterrupted_statistics(tmp_path):
     out, whole = tmp_path / "out", tmp_path / "whole"
-    command = ["swarm", "--n", "3000", "--t-end", "4", "--dt", "0.01", "--record-every", "10", "--sample", "50",
+    command = ["swarm", "--n", "3000", "--t-end", "6", "--dt", "0.01", "--record-every", "10", "--sample", "50",
                "--dpi", "20", "--no-progress", "--checkpoint-every", "0.3"]
     child = start(command + ["--out", str(out)])
     signal_when_checkpointed(child, out / _checkpoint.FILE_NAME, signal.SIGTERM)

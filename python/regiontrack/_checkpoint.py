@@ -22,6 +22,7 @@ run from t = 0.
 from __future__ import annotations
 
 import argparse
+import errno
 import hashlib
 import json
 import os
@@ -135,9 +136,10 @@ def save(sim, path: os.PathLike[str] | str, identity: Mapping[str, Any] | None =
     if not isinstance(path, (str, bytes, os.PathLike)):
         raise TypeError(f"path: expected a str or os.PathLike, got {type(path).__name__}")
     target = os.fsdecode(os.fspath(path))
-    if not target or os.path.isdir(target):
-        raise IsADirectoryError(21, "expected a file name, got a folder", target) if target else \
-            ValueError("path: expected a file name, got ''")
+    if not target:
+        raise ValueError("path: expected a file name, got ''")
+    if os.path.isdir(target):
+        raise IsADirectoryError(errno.EISDIR, "expected a file name, got a folder", target)
     real = os.path.realpath(target)
     folder = os.path.dirname(real)
     with _signals.deferred():
@@ -333,7 +335,11 @@ class Checkpointer:
 
     def _between_chunks(self) -> None:
         if self.every is not None and time.monotonic() - self.last >= self.every:
-            self.write()
+            try:
+                self.write()
+            except OSError as exc:  # a full disk loses a checkpoint, not the run: tried again next interval
+                self.last = time.monotonic()
+                print(f"regiontrack: could not write the checkpoint {self.path}: {exc}", file=sys.stderr)
 
     def write(self) -> str:
         extra, arrays = self.extra() if self.extra is not None else ({}, {})
@@ -341,6 +347,18 @@ class Checkpointer:
         self.last = time.monotonic()
         self.written += 1
         return self.path
+
+    def finish(self, prog: str, stopped: BaseException | None) -> None:
+        """After the run: the checkpoint of a stopped run, or of a finished one that wrote any (so
+        that `--resume --t-end LATER` extends it); says so, or why it could not be written."""
+        if stopped is None and not self.written:
+            return
+        try:
+            self.write()
+        except OSError as exc:
+            print(f"{prog}: could not write the checkpoint {self.path}: {exc}", file=sys.stderr)
+            return
+        print(f"{prog}: wrote the checkpoint {self.path} (--resume continues from it)", file=sys.stderr)
 
     def close(self) -> None:
         self.sim._on_chunk = None
@@ -395,11 +413,6 @@ def cli_checkpointer(args: argparse.Namespace, sim, out: str, identity: Mapping[
         return None
     os.makedirs(out, exist_ok=True)
     return Checkpointer(sim, os.path.join(out, FILE_NAME), every, identity, extra)
-
-
-def note(prog: str, checkpointer: Checkpointer | None, written: bool) -> None:
-    if checkpointer is not None and written:
-        print(f"{prog}: wrote the checkpoint {checkpointer.path} (--resume continues from it)", file=sys.stderr)
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -16,7 +16,8 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["Terminated", "TERMINATING", "exit_status", "describe", "stop_on_termination", "deferred", "run_command"]
+__all__ = ["Terminated", "TERMINATING", "exit_status", "describe", "stop_on_termination", "deferred", "held",
+           "writing", "run_command"]
 
 #: The signals handled like Ctrl-C (SIGHUP does not exist on Windows).
 TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
@@ -45,6 +46,8 @@ class _State:
         self.first: int | None = None  # the first termination signal received
         self.holding = 0  # depth of deferred() blocks
         self.pending: list[int] = []  # signals received while holding
+        self.writing = False  # the run is over: its results are being written
+        self.late: int | None = None  # a termination signal received while writing
 
 
 _state: _State | None = None
@@ -59,10 +62,48 @@ def _on_signal(signum: int, frame: Any) -> None:
         return
     if signum == signal.SIGINT:
         raise KeyboardInterrupt
+    if state.writing:
+        if state.late is None and state.first is None:
+            state.late = signum
+        return
     if state.first is None:
         state.first = signum
         raise Terminated(signum)
     # A later termination signal while the partial results are written: noted by the first.
+
+
+def writing() -> None:
+    """The run is over: a termination signal from here on lets the results be written whole (the
+    command then exits 128 + its number)."""
+    if _state is not None:
+        _state.writing = True
+
+
+class Held:
+    """What `held()` caught: `interrupt` is the exception a signal during the block would have raised
+    (Terminated, KeyboardInterrupt), or None."""
+
+    interrupt: BaseException | None = None
+
+
+@contextlib.contextmanager
+def held() -> Iterator[Held]:
+    """Like `deferred()`, but a signal during the block is not raised after it: it is handed over as
+    `Held.interrupt`, for a loop to stop at its next turn as if its work had been interrupted."""
+    caught = Held()
+    state = _state
+    if state is None or threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+    with deferred():
+        yield caught
+        pending, state.pending = state.pending, []
+    for signum in pending:
+        if signum == signal.SIGINT:
+            caught.interrupt = caught.interrupt or KeyboardInterrupt()
+        elif state.first is None and not state.writing:
+            state.first = signum
+            caught.interrupt = Terminated(signum)
 
 
 @contextlib.contextmanager
@@ -116,11 +157,18 @@ def deferred() -> Iterator[None]:
 def run_command(command: Callable[[Any], int], args: Any) -> int:
     """Runs a CLI command inside `stop_on_termination`. A command that handles the signal itself
     (run, swarm) writes what it has and returns its status; one stopped before it could write
-    anything says so in one line and returns 128 + the signal's number."""
+    anything says so in one line and returns 128 + the signal's number; one signalled while it wrote
+    its results finishes writing them and returns that too."""
+    name = getattr(args, "command", None) or "regiontrack"
     with stop_on_termination():
         try:
-            return command(args)
+            status = command(args)
         except Terminated as exc:
-            name = getattr(args, "command", None) or "regiontrack"
             print(f"regiontrack {name}: {describe(exc)}; stopped", file=sys.stderr)
             return exit_status(exc)
+        late = _state.late if _state is not None else None
+    if late is not None and status == 0:
+        print(f"regiontrack {name}: {describe(Terminated(late))} while writing its results, which are complete",
+              file=sys.stderr)
+        return 128 + late
+    return status

@@ -125,10 +125,12 @@ def _run(sim, kept: _Kept, segment_steps: list[int], dt: float, record_every: in
     segment's Result (its run-wide extremes cover every step so far), the exception that stopped the run
     (a SimulationError, Ctrl-C) or None, and the seconds spent integrating."""
     from . import SimulationError
+    from ._signals import held
 
     n_agents = sim.n_agents
     simulated = 0.0
-    res, stopped = None, None
+    res: Any = None
+    stopped: BaseException | None = None
     for end in segment_steps:
         before = sim.step
         began = time.perf_counter()
@@ -144,8 +146,10 @@ def _run(sim, kept: _Kept, segment_steps: list[int], dt: float, record_every: in
             stopped = exc
         simulated += time.perf_counter() - began
         # Each segment is reduced and dropped, so that memory does not grow with the run's length.
-        sim.forget_records()
-        kept.add(res)
+        with held() as signalled:  # a signal meanwhile stops the run once the segment is kept
+            sim.forget_records()
+            kept.add(res)
+        stopped = stopped or signalled.interrupt
         if bar is not None:
             bar.update(sim.step - before)
             if hasattr(bar, "set_postfix_str") and simulated > 0:
@@ -499,8 +503,8 @@ def _named(exc: BaseException) -> str:
 
 def _cli_swarm(args: argparse.Namespace) -> int:
     from . import Ball, SimulationError, scenarios
-    from ._checkpoint import cli_checkpointer, cli_simulation, kept_state, note, restore_kept
-    from ._signals import describe, exit_status
+    from ._checkpoint import cli_checkpointer, cli_simulation, kept_state, restore_kept
+    from ._signals import describe, exit_status, writing
     from .cli import _write_summary, want_progress
 
     began = time.perf_counter()
@@ -559,9 +563,9 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if checkpointer is not None and (stopped is not None or checkpointer.written):
-        checkpointer.write()  # first: a scheduler's SIGKILL may follow
-        note("regiontrack swarm", checkpointer, True)
+    writing()  # a signal from here on lets everything below be written
+    if checkpointer is not None:  # first: a scheduler's SIGKILL may follow its SIGTERM
+        checkpointer.finish("regiontrack swarm", stopped)
     stats = kept.arrays()
     row = summary_row(sc, stats, res)
     done = sim.step

@@ -533,7 +533,9 @@ def register_cli(subparsers) -> None:
         description=("Runs the seed's 2-D experiment for every (k_s, k_theta) pair on a local process pool and writes "
                      "DIR/sweep.csv (a row per run, numbers rounded to 6 digits), DIR/sweep.json (the same "
                      "rows, exact) and DIR/tradeoff.png (peak |tau| against the time after which max |zeta| "
-                     "stays below the threshold). If a worker process dies, the other runs still complete."))
+                     "stays below the threshold). If a worker process dies, the other runs still complete. "
+                     "Finished rows are kept in DIR/sweep-rows.jsonl as they complete: rerunning the same "
+                     "command (after a kill, say) runs only what is missing."))
     p.add_argument("--out", required=True, metavar="DIR", help="folder for sweep.csv, sweep.json and tradeoff.png")
     p.add_argument("--k-s", type=_floats, default=[0.1, 0.3, 1.0, 3.0], metavar="LIST",
                    help="comma-separated k_s values (default: 0.1,0.3,1,3)")

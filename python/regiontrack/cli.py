@@ -258,8 +258,8 @@ def _first_line(exc: BaseException) -> str:
 
 def _run(args: argparse.Namespace) -> int:
     from . import SimulationError
-    from ._checkpoint import cli_checkpointer, cli_simulation, note
-    from ._signals import describe, exit_status
+    from ._checkpoint import cli_checkpointer, cli_simulation
+    from ._signals import describe, exit_status, writing
     from ._toml import ScenarioFileError, load_scenario
     from .summary import report, summarize
 
@@ -278,7 +278,7 @@ def _run(args: argparse.Namespace) -> int:
     stopped: BaseException | None = None
     res: Any
     checkpointer = None
-    identity = {"command": "run", "scenario_file": os.path.basename(args.scenario), "dt": dt}
+    identity = {"command": "run", "dt": dt}
     try:
         sim, _ = cli_simulation(args, "run", sc, out, identity)
         checkpointer = cli_checkpointer(args, sim, out, identity)
@@ -292,11 +292,9 @@ def _run(args: argparse.Namespace) -> int:
     except (ValueError, TypeError, MemoryError) as exc:  # e.g. a recording that cannot fit in memory
         print(f"regiontrack run: error: {exc}", file=sys.stderr)
         return 2
-    # A stopped run's checkpoint first (a scheduler's SIGKILL may follow); a finished one's when the
-    # run wrote any (--resume --t-end then extends it).
-    if checkpointer is not None and (stopped is not None or checkpointer.written):
-        checkpointer.write()
-        note("regiontrack run", checkpointer, True)
+    writing()  # a signal from here on lets everything below be written
+    if checkpointer is not None:  # first: a scheduler's SIGKILL may follow its SIGTERM
+        checkpointer.finish("regiontrack run", stopped)
     os.makedirs(out, exist_ok=True)
     plot = _plot()
     written = plot.save_all(res, out, prefix=f"{name}_", dpi=args.dpi)

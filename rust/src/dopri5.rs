@@ -499,6 +499,7 @@ pub struct Dopri5State {
 
 impl Dopri5 {
     /// The state a checkpoint keeps (None before a successful [`Dopri5::start`]), vectors borrowed.
+    #[allow(clippy::type_complexity)]
     pub fn saved(&self) -> Option<([f64; 7], [usize; 3], [&[f64]; 5])> {
         self.started.then(|| {
             (
@@ -519,13 +520,23 @@ impl Dopri5 {
         let n = state.vectors[0].len();
         let bad = |what: &str, got: String| Error::invalid("the Dormand-Prince state", what.to_string(), got);
         if n == 0 || state.vectors.iter().any(|v| v.len() != n) {
-            return Err(bad("five vectors of one non-zero length", format!("lengths {:?}", state.vectors.each_ref().map(Vec::len))));
+            return Err(bad(
+                "five vectors of one non-zero length",
+                format!("lengths {:?}", state.vectors.each_ref().map(Vec::len)),
+            ));
         }
         if let Some(k) = state.vectors.iter().position(|v| v.iter().any(|x| !x.is_finite())) {
             return Err(bad("finite vectors", format!("a non-finite value in vector {k}")));
         }
-        if !(t.is_finite() && t_prev.is_finite() && t_prev <= t && h.is_finite() && h > 0.0 && h_last >= 0.0
-            && h_last.is_finite() && err_prev >= 0.0 && err_prev.is_finite())
+        if !(t.is_finite()
+            && t_prev.is_finite()
+            && t_prev <= t
+            && h.is_finite()
+            && h > 0.0
+            && h_last >= 0.0
+            && h_last.is_finite()
+            && err_prev >= 0.0
+            && err_prev.is_finite())
         {
             return Err(bad(
                 "finite t_prev <= t, h > 0, h_last >= 0, err_prev >= 0",

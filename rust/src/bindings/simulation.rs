@@ -380,7 +380,8 @@ impl Core {
         let mut failure = None;
         let done = {
             let mut read = |buf: &mut [u8]| {
-                let got = input.call_method1("read", (buf.len(),)).and_then(|b| Ok(b.cast_into::<pyo3::types::PyBytes>()?));
+                let got =
+                    input.call_method1("read", (buf.len(),)).and_then(|b| Ok(b.cast_into::<pyo3::types::PyBytes>()?));
                 match got {
                     Ok(bytes) => {
                         let bytes = bytes.as_bytes();

@@ -202,7 +202,8 @@ impl Source<'_> {
         while values.len() < len {
             let take = (len - values.len()).min(CHUNK / 8);
             self.fill(&mut bytes[..8 * take])?;
-            values.extend(bytes[..8 * take].chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes"))));
+            values
+                .extend(bytes[..8 * take].chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes"))));
         }
         Ok(values)
     }
@@ -217,7 +218,11 @@ impl Source<'_> {
 }
 
 fn fields_bits(f: Fields) -> u64 {
-    [f.x, f.v, f.tau, f.zeta, f.theta_hat, f.beta_hat, f.delta].iter().enumerate().map(|(k, &on)| (on as u64) << k).sum()
+    [f.x, f.v, f.tau, f.zeta, f.theta_hat, f.beta_hat, f.delta]
+        .iter()
+        .enumerate()
+        .map(|(k, &on)| (on as u64) << k)
+        .sum()
 }
 
 fn fields_of(bits: u64) -> Result<Fields> {
@@ -256,7 +261,8 @@ fn write_extremes(s: &mut Sink<'_>, e: &Extremes) -> Result<()> {
 fn read_extremes(r: &mut Source<'_>, n: usize) -> Result<Extremes> {
     let mut e = Extremes::none();
     e.peak_tau = (r.f64()?, r.agent("the deferred peak |tau|", n)?);
-    e.closest_squared = (r.f64()?, (r.agent("the deferred closest pair", n)?, r.agent("the deferred closest pair", n)?));
+    e.closest_squared =
+        (r.f64()?, (r.agent("the deferred closest pair", n)?, r.agent("the deferred closest pair", n)?));
     e.worst_violation = (r.f64()?, r.agent("the deferred worst violation", n)?);
     Ok(e)
 }
@@ -422,7 +428,8 @@ impl<const D: usize> Simulation<D> {
             worst_violation: (r.f64()?, r.f64()?),
         };
         let evaluations = r.count("the evaluations", u64::MAX)?;
-        let last_recorded = if r.flag("the last record")? { Some(r.count("the last record", step as u64)?) } else { None };
+        let last_recorded =
+            if r.flag("the last record")? { Some(r.count("the last record", step as u64)?) } else { None };
         let deferred = if r.flag("the deferred step")? { Some((r.f64()?, read_extremes(&mut r, n)?)) } else { None };
         let method = plan.map(|p| p.method);
         let adaptive = if r.flag("the Dormand-Prince state")? {
@@ -502,5 +509,110 @@ impl<const D: usize> Simulation<D> {
         self.adaptive = adaptive;
         self.sampled = sampled;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recording::Recording;
+
+    fn saved<const D: usize>(sim: &Simulation<D>) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        sim.write_checkpoint(&mut |chunk| {
+            assert!(chunk.len() <= CHUNK);
+            bytes.extend_from_slice(chunk);
+            Ok(())
+        })
+        .unwrap();
+        bytes
+    }
+
+    fn read_into<const D: usize>(sim: &mut Simulation<D>, bytes: &[u8]) -> Result<()> {
+        let mut at = 0;
+        sim.read_checkpoint(&mut |buf| {
+            // Short reads too: a reader may return fewer bytes than asked.
+            let n = buf.len().min(bytes.len() - at).min(777);
+            buf[..n].copy_from_slice(&bytes[at..at + n]);
+            at += n;
+            Ok(n)
+        })
+    }
+
+    fn plan(t_end: f64, method: Method) -> Plan {
+        Plan::new(t_end, 0.01, 1, Fields::ALL).unwrap().with_method(method).unwrap()
+    }
+
+    fn same_recording<const D: usize>(a: &Recording<D>, b: &Recording<D>) {
+        assert_eq!(a.steps, b.steps);
+        assert_eq!(a.x, b.x);
+        assert_eq!(a.tau, b.tau);
+        assert_eq!(a.theta_hat, b.theta_hat);
+        assert_eq!(
+            a.beta_hat.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            b.beta_hat.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+
+    /// The preset swarm's pairs interact (its sensing range covers lattice neighbours), so the pair
+    /// sums' order (the neighbour list's rows) matters to the bits.
+    #[test]
+    fn a_restored_simulation_continues_bitwise_for_every_method() {
+        let methods = [
+            Method::Rk4,
+            Method::Dopri5 { rtol: 1e-6, atol: 1e-9 },
+            Method::Sampled { period_steps: 2, measurement_noise: 0.01, latency: 2, seed: 3 },
+        ];
+        for method in methods {
+            let mut whole = crate::presets::swarm::<2>(600, 1).unwrap();
+            whole.run(plan(0.3, method)).unwrap();
+            let mut first = crate::presets::swarm::<2>(600, 1).unwrap();
+            first.run(plan(0.1, method)).unwrap();
+            let bytes = saved(&first);
+            let mut second = crate::presets::swarm::<2>(600, 1).unwrap();
+            read_into(&mut second, &bytes).unwrap();
+            assert_eq!(saved(&second), bytes, "{method:?}: the restored state writes the same bytes");
+            second.run(plan(0.3, method)).unwrap();
+            first.run(plan(0.3, method)).unwrap();
+            for sim in [&second, &first] {
+                assert_eq!(state::as_flat(sim.state()), state::as_flat(whole.state()), "{method:?}");
+                assert_eq!(sim.extremes(), whole.extremes(), "{method:?}");
+                assert_eq!(sim.evaluations(), whole.evaluations(), "{method:?}");
+                assert_eq!(sim.adaptive_steps(), whole.adaptive_steps(), "{method:?}");
+            }
+            // The records after the checkpoint are those of the whole run.
+            let tail = whole.recording().steps.iter().position(|&s| s == second.recording().steps[0]).unwrap();
+            assert_eq!(&whole.recording().steps[tail..], &second.recording().steps[..]);
+            assert_eq!(&whole.recording().x[tail * 600..], &second.recording().x[..]);
+            same_recording(first.recording(), whole.recording());
+        }
+    }
+
+    #[test]
+    fn every_truncation_and_a_foreign_state_are_refused_and_change_nothing() {
+        let mut sim = crate::presets::swarm::<2>(30, 2).unwrap();
+        sim.run(plan(0.05, Method::Dopri5 { rtol: 1e-6, atol: 1e-9 })).unwrap();
+        let bytes = saved(&sim);
+        let mut other = crate::presets::swarm::<2>(30, 2).unwrap();
+        let before = saved(&other);
+        for cut in (0..bytes.len()).step_by(97).chain([bytes.len() - 1]) {
+            let err = read_into(&mut other, &bytes[..cut]).unwrap_err();
+            assert!(err.to_string().contains("the simulation state"), "{err}");
+            assert_eq!(saved(&other), before, "a refused read changed the simulation (cut at {cut})");
+        }
+        let mut longer = bytes.clone();
+        longer.push(0);
+        assert!(read_into(&mut other, &longer).unwrap_err().to_string().contains("end marker"));
+        let mut three = crate::presets::swarm::<3>(30, 2).unwrap();
+        assert!(read_into(&mut three, &bytes).unwrap_err().to_string().contains("30 agents in 3-D"));
+        let mut fewer = crate::presets::swarm::<2>(29, 2).unwrap();
+        assert!(read_into(&mut fewer, &bytes).unwrap_err().to_string().contains("29 agents"));
+        // A non-finite value in the state (bytes past the header) is refused by value.
+        let mut bad = bytes.clone();
+        let state_at = 8 + 4 + 8 * 3 + 1 + 8 * 3 + 8 + 1 + 16 + 8;
+        bad[state_at..state_at + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+        assert!(read_into(&mut other, &bad).unwrap_err().to_string().contains("finite"));
+        read_into(&mut other, &bytes).unwrap();
+        assert_eq!(saved(&other), bytes);
     }
 }

@@ -9,9 +9,9 @@ only the final x):
    checkpoints): the seconds per write over the interval. Also the cost of the check between two
    chunks when no checkpoint is due (a run with a Checkpointer that never writes, against one
    without), median of three of each.
-2. The peak resident memory (VmHWM, above the interpreter and its imports) of the run with a
-   checkpoint written in the middle and loaded back, against the same run without: the checkpoint
-   streams the state a chunk at a time, so both should be the same.
+2. The peak resident memory (VmHWM, above the interpreter and its imports) of the run, of the run
+   with a checkpoint written half-way, and of a new process that loads it and runs the second half:
+   the checkpoint streams the state a chunk at a time, so all three should be about the same.
 """
 from __future__ import annotations
 
@@ -34,19 +34,23 @@ def peak():
     with open("/proc/self/status") as fh:
         return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
 base = peak()
-sim = rt.Simulation(mission({n}, 2))
-sim.run({steps} * 0.005, 0.01, record_every=10**9, record=("x",))
-if {checkpoint}:
-    path = os.path.join({folder!r}, "memory.rtck")
-    sim.save(path)
+path = os.path.join({folder!r}, "memory.rtck")
+if {case!r} == "resume":  # a new process continuing from the checkpoint, as a restarted job does
     sim = rt.Simulation.load(path)
+else:
+    sim = rt.Simulation(mission({n}, 2))
+    sim.run({steps} * 0.005, 0.01, record_every=10**9, record=("x",))
+    if {case!r} == "save":
+        sim.save(path)
 sim.run({steps} * 0.01, 0.01, record_every=10**9, record=("x",))
 print(base, peak())
 """
 
 
-def peak_memory(n: int, steps: int, checkpoint: bool, folder: str) -> float:
-    code = MEMORY_CHILD.format(here=HERE, n=n, steps=steps, checkpoint=checkpoint, folder=folder)
+def peak_memory(n: int, steps: int, case: str, folder: str) -> float:
+    """Peak resident memory above the interpreter, bytes per agent, of a run ("plain"), of the same
+    run with a checkpoint written half-way ("save") and of its second half loaded from it ("resume")."""
+    code = MEMORY_CHILD.format(here=HERE, n=n, steps=steps, case=case, folder=folder)
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
     base, peak = (int(v) * 1024 for v in out)
     return (peak - base) / n
@@ -98,10 +102,9 @@ def main() -> int:
         hooked = statistics.median(timed_run(args.n, args.steps, True) for _ in range(3))
         print(f"{args.steps} steps without a checkpoint due: {plain:.2f} s plain, {hooked:.2f} s with the check "
               f"between chunks ({100 * (hooked / plain - 1):+.2f} %)")
-        without = peak_memory(args.n, args.steps, False, folder)
-        with_checkpoint = peak_memory(args.n, args.steps, True, folder)
-        print(f"peak memory: {without:.0f} B/agent without a checkpoint, {with_checkpoint:.0f} B/agent with one "
-              "written in the middle and loaded back")
+        run, saving, resuming = (peak_memory(args.n, args.steps, case, folder) for case in ("plain", "save", "resume"))
+        print(f"peak memory above the interpreter: {run:.0f} B/agent for the run, {saving:.0f} B/agent with a "
+              f"checkpoint written half-way, {resuming:.0f} B/agent for its second half loaded from it")
     return 0
 
 

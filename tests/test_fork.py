@@ -88,3 +88,19 @@ def _sweep_on_threads(scenarios):
 def _command_in_child(sc):
     rt.scenarios.swarm(600)  # the lattice is built on the pool too
     return rt.SwarmController(sc).command(0.0, sc.positions, sc.velocities)
+
+
+def test_a_forked_child_loads_and_continues_a_checkpoint(tmp_path):
+    sc = swarm()
+    sim = rt.Simulation(sc)
+    sim.run(0.03, 0.01)
+    path = sim.save(tmp_path / "c.rtck")  # the neighbour list is built again on loading
+    expected = rt.simulate(sc, 0.06, 0.01)
+    with warnings.catch_warnings():
+        with fork_context().Pool(1) as pool:
+            got = pool.apply_async(_continue, (path,)).get(timeout=HANG_GUARD_SECONDS)
+    assert got == expected and got.info == expected.info
+
+
+def _continue(path):
+    return rt.Simulation.load(path).run(0.06, 0.01)

@@ -64,6 +64,7 @@ def test_a_signalled_run_writes_everything_and_exits_128_plus_the_signal(tmp_pat
         assert rt.load(out / "big.npz") == rt.simulate(partial.scenario, 300.0, 0.01, record_every=500)
 
 
+@pytest.mark.slow  # three swarm runs with their figures
 def test_a_terminated_swarm_resumes_to_the_uninterrupted_statistics(tmp_path):
     out, whole = tmp_path / "out", tmp_path / "whole"
     command = ["swarm", "--n", "3000", "--t-end", "6", "--dt", "0.01", "--record-every", "10", "--sample", "50",

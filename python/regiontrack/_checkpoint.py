@@ -331,6 +331,7 @@ class Checkpointer:
         self.sim, self.path, self.every, self.identity, self.extra = sim, path, every, dict(identity), extra
         self.last = time.monotonic()
         self.written = 0
+        self.resumed = False  # continuing from a checkpoint: the finished run replaces it
         sim._on_chunk = self._between_chunks
 
     def _between_chunks(self) -> None:
@@ -349,9 +350,9 @@ class Checkpointer:
         return self.path
 
     def finish(self, prog: str, stopped: BaseException | None) -> None:
-        """After the run: the checkpoint of a stopped run, or of a finished one that wrote any (so
-        that `--resume --t-end LATER` extends it); says so, or why it could not be written."""
-        if stopped is None and not self.written:
+        """After the run: the checkpoint of a stopped run, or of a finished one that wrote or resumed
+        from one (so that `--resume --t-end LATER` extends it); says so, or why it could not be written."""
+        if stopped is None and not self.written and not self.resumed:
             return
         try:
             self.write()
@@ -412,7 +413,9 @@ def cli_checkpointer(args: argparse.Namespace, sim, out: str, identity: Mapping[
     if not every:
         return None
     os.makedirs(out, exist_ok=True)
-    return Checkpointer(sim, os.path.join(out, FILE_NAME), every, identity, extra)
+    checkpointer = Checkpointer(sim, os.path.join(out, FILE_NAME), every, identity, extra)
+    checkpointer.resumed = bool(getattr(args, "resume", False))
+    return checkpointer
 
 
 # ---------------------------------------------------------------------------------------------------

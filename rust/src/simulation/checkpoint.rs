@@ -196,16 +196,21 @@ impl Source<'_> {
 
     /// `len` f64 values.
     fn values(&mut self, what: &str, len: usize) -> Result<Vec<f64>> {
-        let mut values = Vec::new();
-        crate::error::reserve(what, &mut values, len)?;
-        let mut bytes = vec![0u8; 8 * len.min(CHUNK / 8)];
-        while values.len() < len {
-            let take = (len - values.len()).min(CHUNK / 8);
-            self.fill(&mut bytes[..8 * take])?;
-            values
-                .extend(bytes[..8 * take].chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes"))));
-        }
+        let mut values = crate::error::filled(what, len, 0.0)?;
+        self.into_values(&mut values)?;
         Ok(values)
+    }
+
+    /// Fills `out` with f64 values, [`CHUNK`] bytes at a time.
+    fn into_values(&mut self, out: &mut [f64]) -> Result<()> {
+        let mut bytes = vec![0u8; 8 * out.len().min(CHUNK / 8)];
+        for chunk in out.chunks_mut(CHUNK / 8) {
+            self.fill(&mut bytes[..8 * chunk.len()])?;
+            for (v, b) in chunk.iter_mut().zip(bytes.chunks_exact(8)) {
+                *v = f64::from_le_bytes(b.try_into().expect("8 bytes"));
+            }
+        }
+        Ok(())
     }
 
     fn matrix<const D: usize>(&mut self) -> Result<SMatrix<f64, D, D>> {
@@ -416,9 +421,13 @@ impl<const D: usize> Simulation<D> {
         if plan.is_none() && step != 0 {
             return Err(malformed("no step taken without a plan", format!("step {step}")));
         }
-        let flat = r.f64s("the state", n * state::width(D))?;
-        let states: Vec<AgentState<D>> = state::from_flat::<D>(&flat).to_vec();
-        drop(flat);
+        // Read into the state's own layout: no second copy of it.
+        let given = r.u64()?;
+        if given != (n * state::width(D)) as u64 {
+            return Err(malformed(format!("the state: {} values", n * state::width(D)), given));
+        }
+        let mut states = crate::error::filled("the state", n, AgentState::<D>::zero())?;
+        r.into_values(state::as_flat_mut(&mut states))?;
         if let Some(i) = states.iter().position(|a| !a.is_finite()) {
             return Err(malformed("a finite state", format!("a non-finite value at agent {i}")));
         }
@@ -498,7 +507,9 @@ impl<const D: usize> Simulation<D> {
         drop(reference_flat);
         // Everything is read and checked: from here on the simulation changes.
         self.reset();
-        self.ws.restore_neighbours(reference, (cutoff, a, a_inv), builds)?;
+        // The rebuild's passes run on the engine's pool (a forked child has no other).
+        let ws = &mut self.ws;
+        crate::pool::install(move || ws.restore_neighbours(reference, (cutoff, a, a_inv), builds))?;
         self.state = states;
         self.step = step;
         self.plan = plan;

@@ -8,7 +8,7 @@ only the final x):
    CLI's default interval (`regiontrack._checkpoint.DEFAULT_EVERY` of wall-clock time between two
    checkpoints): the seconds per write over the interval. Also the cost of the check between two
    chunks when no checkpoint is due (a run with a Checkpointer that never writes, against one
-   without), median of three of each.
+   without), median of four of each, interleaved in both orders.
 2. The peak resident memory (VmHWM, above the interpreter and its imports) of the run, of the run
    with a checkpoint written half-way, and of a new process that loads it and runs the second half:
    the checkpoint streams the state a chunk at a time, so all three should be about the same.
@@ -67,7 +67,9 @@ def timed_run(n: int, steps: int, hook: bool) -> float:
         Checkpointer(sim, os.devnull, float("inf"), {"command": "bench"})
     began = time.perf_counter()
     sim.run(steps * 0.01, 0.01, record_every=10**9, record=("x",))
-    return time.perf_counter() - began
+    elapsed = time.perf_counter() - began
+    sim._on_chunk = None  # frees the simulation at once (no cycle through the Checkpointer)
+    return elapsed
 
 
 def main() -> int:
@@ -98,8 +100,12 @@ def main() -> int:
         print(f"N = {args.n:,}, 2-D: a checkpoint is {size / 2**20:.1f} MiB ({size / args.n:.0f} B/agent), written in "
               f"{write:.2f} s (median of 3), loaded in {loaded:.2f} s")
         print(f"at the default interval of {DEFAULT_EVERY:g} s: {100 * write / DEFAULT_EVERY:.3f} % of the run's time")
-        plain = statistics.median(timed_run(args.n, args.steps, False) for _ in range(3))
-        hooked = statistics.median(timed_run(args.n, args.steps, True) for _ in range(3))
+        # Interleaved in both orders, so that a change in the machine's load falls on both alike.
+        times: dict[bool, list[float]] = {False: [], True: []}
+        for order in ((False, True), (True, False), (False, True), (True, False)):
+            for hook in order:
+                times[hook].append(timed_run(args.n, args.steps, hook))
+        plain, hooked = statistics.median(times[False]), statistics.median(times[True])
         print(f"{args.steps} steps without a checkpoint due: {plain:.2f} s plain, {hooked:.2f} s with the check "
               f"between chunks ({100 * (hooked / plain - 1):+.2f} %)")
         run, saving, resuming = (peak_memory(args.n, args.steps, case, folder) for case in ("plain", "save", "resume"))

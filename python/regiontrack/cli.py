@@ -332,8 +332,8 @@ def _add_run(sub) -> None:
                          description="Runs the scenario in SCENARIO.toml and writes every figure (PNG) and "
                                      "summary.txt / summary.json into --out. A run that stops early (a collision, "
                                      "a diverging integration, Ctrl-C, SIGTERM, SIGHUP) writes what it recorded up "
-                                     "to there and a checkpoint, says why in one line and exits 1 (128 + the "
-                                     "signal's number for Ctrl-C: 130, SIGTERM: 143, SIGHUP: 129).\n\n" + schema)
+                                     "to there and a checkpoint, says why in one line and exits 1 (for a signal 128 "
+                                     "+ its number: Ctrl-C 130, SIGTERM 143, SIGHUP 129).\n\n" + schema)
     run.add_argument("scenario", metavar="SCENARIO.toml", help="the scenario file")
     run.add_argument("--out", metavar="DIR", help="output folder (default: ./<SCENARIO>-results)")
     run.add_argument("--t-end", type=nonnegative_float, help="override [run] t_end (s) (default: the file's)")

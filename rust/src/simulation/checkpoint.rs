@@ -197,12 +197,12 @@ impl Source<'_> {
     /// `len` f64 values.
     fn values(&mut self, what: &str, len: usize) -> Result<Vec<f64>> {
         let mut values = crate::error::filled(what, len, 0.0)?;
-        self.into_values(&mut values)?;
+        self.fill_values(&mut values)?;
         Ok(values)
     }
 
     /// Fills `out` with f64 values, [`CHUNK`] bytes at a time.
-    fn into_values(&mut self, out: &mut [f64]) -> Result<()> {
+    fn fill_values(&mut self, out: &mut [f64]) -> Result<()> {
         let mut bytes = vec![0u8; 8 * out.len().min(CHUNK / 8)];
         for chunk in out.chunks_mut(CHUNK / 8) {
             self.fill(&mut bytes[..8 * chunk.len()])?;
@@ -427,7 +427,7 @@ impl<const D: usize> Simulation<D> {
             return Err(malformed(format!("the state: {} values", n * state::width(D)), given));
         }
         let mut states = crate::error::filled("the state", n, AgentState::<D>::zero())?;
-        r.into_values(state::as_flat_mut(&mut states))?;
+        r.fill_values(state::as_flat_mut(&mut states))?;
         if let Some(i) = states.iter().position(|a| !a.is_finite()) {
             return Err(malformed("a finite state", format!("a non-finite value at agent {i}")));
         }

@@ -4,7 +4,6 @@ computes bitwise what the parent computes."""
 import concurrent.futures as cf
 import multiprocessing
 import os
-import sys
 import warnings
 
 import numpy as np
@@ -59,10 +58,11 @@ def test_rt_sweep_on_a_fork_process_pool_executor_matches_the_parent():
             nested = executor.submit(_sweep_on_threads, scenarios)
             rows = rt.sweep(scenarios, t_end=0.05, dt=0.01, record_every=1, executor=executor)
             nested = nested.result(timeout=HANG_GUARD_SECONDS)
+        except BaseException:  # a hung worker is killed, so that the failure does not hang too
+            for p in list((getattr(executor, "_processes", None) or {}).values()):
+                p.kill()
+            raise
         finally:
-            for p in list(getattr(executor, "_processes", {}).values()):
-                if p.is_alive() and sys.exc_info()[0] is not None:
-                    p.kill()
             executor.shutdown(wait=True, cancel_futures=True)
     assert all(r["ok"] for r in expected), expected
     assert rows == expected

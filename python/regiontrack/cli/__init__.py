@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from .. import viewer
+from .. import _signals, viewer
 from . import paper, run, swarm, sweep
 from .options import HelpFormatter, add_progress_flags, want_progress
 
@@ -52,4 +52,4 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
-    return args.run(args)
+    return _signals.run_command(args.run, args)  # SIGTERM and SIGHUP stop a command as Ctrl-C does

@@ -9,11 +9,14 @@ from typing import Any
 
 from .. import _toml
 from .._core import SimulationError
-from .._simulation import simulate
+from .._signals import describe, exit_status, writing
 from .._toml import ScenarioFileError, load_scenario
 from ..summary import report, summarize
 from .options import (
+    add_checkpoint_flags,
     add_progress_flags,
+    checkpointed_simulation,
+    checkpointer_of,
     first_line,
     nonnegative_float,
     positive_float,
@@ -38,10 +41,14 @@ def _run(args: argparse.Namespace) -> int:
           file=sys.stderr)
     stopped: BaseException | None = None
     res: Any
+    checkpointer = None
+    identity = {"command": "run", "dt": dt}
     try:
-        res = simulate(sc, t_end, dt, record_every=record_every, progress=want_progress(args))
+        sim, _ = checkpointed_simulation(args, "run", sc, out, identity)
+        checkpointer = checkpointer_of(args, sim, out, identity)
+        res = sim.run(t_end, dt, record_every=record_every, progress=want_progress(args))
     except (SimulationError, KeyboardInterrupt) as exc:
-        # A collision, a diverging run or Ctrl-C: keep what was recorded up to the last good step.
+        # A collision, a diverging run, Ctrl-C, SIGTERM: keep what was recorded up to the last good step.
         res = getattr(exc, "result", None)
         if res is None or len(res.t) == 0:
             raise
@@ -49,6 +56,9 @@ def _run(args: argparse.Namespace) -> int:
     except (ValueError, TypeError, MemoryError) as exc:  # e.g. a recording that cannot fit in memory
         print(f"regiontrack run: error: {exc}", file=sys.stderr)
         return 2
+    writing()  # a signal from here on lets everything below be written
+    if checkpointer is not None:  # first: a scheduler's SIGKILL may follow its SIGTERM
+        checkpointer.finish("regiontrack run", stopped)
     os.makedirs(out, exist_ok=True)
     from .. import plot  # matplotlib, imported when a command draws
 
@@ -72,9 +82,9 @@ def _run(args: argparse.Namespace) -> int:
     print(text)
     print(f"wrote {len(written)} files and summary.txt, summary.json to {out}", file=sys.stderr)
     if stopped is not None:
-        what = "interrupted" if isinstance(stopped, KeyboardInterrupt) else first_line(stopped)
+        what = describe(stopped) if isinstance(stopped, KeyboardInterrupt) else first_line(stopped)
         print(f"regiontrack run: {what}; wrote the partial result (to t = {res.t[-1]:g} s) to {out}", file=sys.stderr)
-        return 130 if isinstance(stopped, KeyboardInterrupt) else 1
+        return exit_status(stopped) if isinstance(stopped, KeyboardInterrupt) else 1
     return 0
 
 
@@ -85,8 +95,9 @@ def register(sub) -> None:
     run = sub.add_parser("run", help="run a scenario described in a TOML file; write its figures and summary",
                          description="Runs the scenario in SCENARIO.toml and writes every figure (PNG) and "
                                      "summary.txt / summary.json into --out. A run that stops early (a collision, "
-                                     "a diverging integration, Ctrl-C) writes what it recorded up to there, says "
-                                     "why in one line and exits 1 (130 for Ctrl-C).\n\n" + schema)
+                                     "a diverging integration, Ctrl-C, SIGTERM, SIGHUP) writes what it recorded up "
+                                     "to there and a checkpoint, says why in one line and exits 1 (for a signal 128 "
+                                     "+ its number: Ctrl-C 130, SIGTERM 143, SIGHUP 129).\n\n" + schema)
     run.add_argument("scenario", metavar="SCENARIO.toml", help="the scenario file")
     run.add_argument("--out", metavar="DIR", help="output folder (default: ./<SCENARIO>-results)")
     run.add_argument("--t-end", type=nonnegative_float, help="override [run] t_end (s) (default: the file's)")
@@ -95,5 +106,6 @@ def register(sub) -> None:
     run.add_argument("--animation", action="store_true", help="also write a GIF of the run (default: off)")
     run.add_argument("--save-result", action="store_true",
                      help="also save the recorded run as <SCENARIO>.npz; rt.load reads it (default: off)")
+    add_checkpoint_flags(run)
     add_progress_flags(run)
     run.set_defaults(run=_run)

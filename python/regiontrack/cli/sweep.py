@@ -33,8 +33,10 @@ def _cli_sweep(args: argparse.Namespace) -> int:
     os.makedirs(args.out, exist_ok=True)
     workers = min(args.workers or os.cpu_count() or 1, len(grid))
     began = time.perf_counter()
+    # Rows are kept in DIR/sweep-rows.jsonl as they finish: a rerun runs only what is missing.
     rows = sweep([sc for _, _, sc in grid], t_end=args.t_end, dt=args.dt, record_every=args.record_every,
-                 workers=workers, metrics=[metric], progress=want_progress(args))
+                 workers=workers, metrics=[metric], progress=want_progress(args),
+                 checkpoint=os.path.join(args.out, "sweep-rows.jsonl"))
     elapsed = time.perf_counter() - began
     rows = [{"k_s": a, "k_theta": b, **row} for (a, b, _), row in zip(grid, rows)]
     csv_path = os.path.join(args.out, "sweep.csv")
@@ -69,7 +71,9 @@ def register(subparsers) -> None:
         description=("Runs the seed's 2-D experiment for every (k_s, k_theta) pair on a local process pool and writes "
                      "DIR/sweep.csv (a row per run, numbers rounded to 6 digits), DIR/sweep.json (the same "
                      "rows, exact) and DIR/tradeoff.png (peak |tau| against the time after which max |zeta| "
-                     "stays below the threshold). If a worker process dies, the other runs still complete."))
+                     "stays below the threshold). If a worker process dies, the other runs still complete. "
+                     "Finished rows are kept in DIR/sweep-rows.jsonl as they complete: rerunning the same "
+                     "command (after a kill, say) runs only what is missing."))
     p.add_argument("--out", required=True, metavar="DIR", help="folder for sweep.csv, sweep.json and tradeoff.png")
     p.add_argument("--k-s", type=_floats, default=[0.1, 0.3, 1.0, 3.0], metavar="LIST",
                    help="comma-separated k_s values (default: 0.1,0.3,1,3)")

@@ -8,7 +8,8 @@
 //! computes tau_i and the closed-loop rate of its state ([`law::closed_loop`]).
 //!
 //! One room per job:
-//! - `pool`: the thread pool kept awake across the parallel passes of a run of steps;
+//! - `pool`: the process's thread pool (fork-safe), kept awake across the parallel passes of a run
+//!   of steps;
 //! - `params`: every agent's gains and plant, one named column each;
 //! - `workspace`: T, T' by slot, the neighbour list, and the renumbering of slots into the
 //!   list's cell order;
@@ -27,7 +28,7 @@ mod kernel;
 mod outcome;
 mod params;
 mod pass;
-mod pool;
+pub mod pool;
 mod workspace;
 
 pub use kernel::{Block, BLOCK};

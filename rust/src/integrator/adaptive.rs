@@ -5,7 +5,7 @@
 //! The run's extremes fold the evaluation at each accepted step's end; an accepted step that ends
 //! beyond t_end is folded only once a continuation reaches its time.
 
-use super::dopri5::{Dopri5, System};
+use super::dopri5::{Dopri5, Dopri5State, System};
 use super::{GridStep, RunExtremes};
 use crate::engine::{ClosedLoop, Extremes, Workspace};
 use crate::error::{Error, Result};
@@ -36,6 +36,39 @@ impl Adaptive {
         self.started
             .as_ref()
             .map_or((0, 0), |(integrator, _)| (integrator.accepted_steps(), integrator.rejected_steps()))
+    }
+
+    /// What a checkpoint keeps of the run between two grid steps: the accepted step deferred
+    /// beyond t_end, and the started integrator's state ([`Dopri5::saved`]; none before the first
+    /// grid step). The interpolated state is recomputed at the next grid step.
+    #[allow(clippy::type_complexity)]
+    pub fn saved(&self) -> (Option<&(f64, Extremes)>, Option<([f64; 7], [usize; 3], [&[f64]; 5])>) {
+        (self.deferred.as_ref(), self.started.as_ref().and_then(|(integrator, _)| integrator.saved()))
+    }
+
+    /// The run [`Adaptive::saved`] gave, with these tolerances (the integrator's must be the same):
+    /// its next grid step is bitwise the one the saved run would have taken.
+    pub fn resumed(
+        rtol: f64,
+        atol: f64,
+        deferred: Option<(f64, Extremes)>,
+        integrator: Option<Dopri5State>,
+    ) -> Result<Self> {
+        let mut run = Self { deferred, ..Self::new(rtol, atol) };
+        if let Some(saved) = integrator {
+            if saved.scalars[..2] != [rtol, atol] {
+                return Err(Error::invalid(
+                    "the Dormand-Prince state",
+                    format!("the run's tolerances rtol {rtol}, atol {atol}"),
+                    format!("rtol {}, atol {}", saved.scalars[0], saved.scalars[1]),
+                ));
+            }
+            let integrator = Dopri5::resumed(saved)?;
+            let dense = crate::error::filled("the dense-output state", integrator.y().len(), 0.0)?;
+            run.counted = integrator.evaluations();
+            run.started = Some((integrator, dense));
+        }
+        Ok(run)
     }
 
     /// Dormand-Prince steps until the integrator has passed t_(k+1), then `state` there from the

@@ -252,7 +252,8 @@ class Scenario:
             if d.get(name) is not None:
                 args[name] = v.numeric(place / name, d[name], depth=2)
         try:
-            rows = np.shape(args.get("positions", ()))
+            positions = args.get("positions")
+            rows: tuple[int, ...] = () if positions is None else np.shape(positions)
         except ValueError:  # ragged
             rows = ()
         if len(rows) != 2 or rows[1] not in (2, 3):

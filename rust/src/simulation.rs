@@ -11,6 +11,8 @@ use crate::law::AgentTerms;
 use crate::recording::{Fields, Recording, Snapshot};
 use crate::state::AgentState;
 
+mod checkpoint;
+
 /// What one run is asked for: round(t_end / dt) steps of size dt (step k at time k dt), recording
 /// every `record_every`, by `method`.
 #[derive(Debug, Clone, Copy, PartialEq)]

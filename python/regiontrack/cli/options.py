@@ -1,6 +1,6 @@
 """What every command shares: option types whose bad values are argparse errors (usage and exit 2,
-never a traceback), the help layout, --progress / --no-progress, and the summary files a command
-writes."""
+never a traceback), the help layout, --progress / --no-progress, --checkpoint-every / --resume, and the
+summary files a command writes."""
 from __future__ import annotations
 
 import argparse
@@ -8,6 +8,13 @@ import json
 import math
 import os
 import sys
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from .. import _checkpoint
+from .._simulation import Simulation
 
 
 def _real(text: str) -> float:
@@ -100,3 +107,56 @@ def write_summary(out: str, text: str, rows, meta) -> None:
     with open(os.path.join(out, "summary.json"), "w") as fh:
         json.dump(dict(meta, experiments=rows), fh, indent=2)
         fh.write("\n")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Checkpoints of a CLI run: --checkpoint-every / --resume (the files are `regiontrack._checkpoint`'s)
+
+def add_checkpoint_flags(parser: argparse.ArgumentParser) -> None:
+    """--checkpoint-every SECONDS and --resume."""
+    every, name = _checkpoint.DEFAULT_EVERY, _checkpoint.FILE_NAME
+    parser.add_argument("--checkpoint-every", type=nonnegative_float, default=every, metavar="SECONDS",
+                        help=f"write a checkpoint ({name} in --out) every SECONDS of wall-clock time, and when "
+                             "the run is stopped (Ctrl-C, SIGTERM, SIGHUP, an error); 0: never (default: "
+                             f"{every:g}, 15 minutes)")
+    parser.add_argument("--resume", action="store_true",
+                        help=f"continue from the checkpoint in --out ({name}), which must have been written by "
+                             "this command for this scenario; the result holds the whole run from t = 0 (default: off)")
+
+
+def checkpointed_simulation(args: argparse.Namespace, command: str, scenario, out: str,
+                            identity: Mapping[str, Any]) -> tuple[Any, _checkpoint.Loaded | None]:
+    """The Simulation a CLI command runs: a fresh one, or with --resume the one in out/checkpoint.rtck,
+    refused (ValueError naming the file) when written by another command or for another scenario or
+    run (`identity`)."""
+    if not getattr(args, "resume", False):
+        return Simulation(scenario), None
+    path = os.path.join(out, _checkpoint.FILE_NAME)
+    if not os.path.exists(path):
+        raise ValueError(f"--resume: no checkpoint {path!r} to continue from")
+    loaded = _checkpoint.load(path, Simulation)
+    given = loaded.identity
+    if given.get("command") != command:
+        raise ValueError(f"{path!r}: written by `regiontrack {given.get('command')}`, not `regiontrack {command}`: "
+                         "refused")
+    if _checkpoint.fingerprint(scenario) != _checkpoint.fingerprint(loaded.simulation.scenario):
+        raise ValueError(f"{path!r}: written for another scenario than this command's: refused")
+    for key, value in identity.items():
+        if key != "command" and given.get(key) != value:
+            raise ValueError(f"{path!r}: written with {key} = {given.get(key)!r}, this command has {value!r}: refused")
+    return loaded.simulation, loaded
+
+
+_Extra = Callable[[], tuple[dict[str, Any], dict[str, np.ndarray]]]
+
+
+def checkpointer_of(args: argparse.Namespace, sim, out: str, identity: Mapping[str, Any],
+                    extra: _Extra | None = None) -> _checkpoint.Checkpointer | None:
+    """The Checkpointer of a CLI run (None with --checkpoint-every 0)."""
+    every = getattr(args, "checkpoint_every", _checkpoint.DEFAULT_EVERY)
+    if not every:
+        return None
+    os.makedirs(out, exist_ok=True)
+    checkpointer = _checkpoint.Checkpointer(sim, os.path.join(out, _checkpoint.FILE_NAME), every, identity, extra)
+    checkpointer.resumed = bool(getattr(args, "resume", False))
+    return checkpointer

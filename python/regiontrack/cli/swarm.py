@@ -26,6 +26,7 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Mapping
 from types import SimpleNamespace
 from typing import Any
 
@@ -36,9 +37,12 @@ from .._core import SimulationError
 from .._progress import _PlainProgress, progress_bar
 from .._sampling import evenly
 from .._shapes import Ball, boundary
-from .._simulation import Simulation
+from .._signals import describe, exit_status, held, writing
 from .options import (
+    add_checkpoint_flags,
     add_progress_flags,
+    checkpointed_simulation,
+    checkpointer_of,
     first_line,
     nonnegative_int,
     positive_float,
@@ -124,6 +128,37 @@ class _Kept:
         return [found[s] for s in sorted(found)]
 
 
+# ---------------------------------------------------------------------------------------------------
+# The reduced statistics (`_Kept`) in a checkpoint, beside the simulation
+
+def _kept_state(kept) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """(JSON, arrays) of what `regiontrack swarm` has kept of the records so far."""
+    arrays: dict[str, np.ndarray] = {}
+    if kept.parts:
+        arrays.update({f"parts.{k}": v for k, v in kept.arrays().items()})
+    for step, (_, xy) in kept.snapshots.items():
+        arrays[f"snapshot.{step}"] = xy
+    extra: dict[str, Any] = {"snapshots": {str(step): t for step, (t, _) in kept.snapshots.items()},
+                             "seconds": kept.seconds, "latest": None}
+    if kept.latest is not None:
+        arrays["latest"] = kept.latest[2]
+        extra["latest"] = [kept.latest[0], kept.latest[1]]
+    return extra, arrays
+
+
+def _restore_kept(kept, extra: Mapping[str, Any], arrays: Mapping[str, np.ndarray], where: str) -> None:
+    """Puts `_kept_state`'s (JSON, arrays) back into `kept` (a ValueError naming `where` if they do not fit)."""
+    try:
+        parts = {k[len("parts."):]: v for k, v in arrays.items() if k.startswith("parts.")}
+        kept.parts = [parts] if parts else []
+        kept.snapshots = {int(step): (float(t), arrays[f"snapshot.{step}"]) for step, t in extra["snapshots"].items()}
+        latest = extra["latest"]
+        kept.latest = None if latest is None else (int(latest[0]), float(latest[1]), arrays["latest"])
+        kept.seconds = float(extra["seconds"])
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise ValueError(f"{where!r}: not a checkpoint of `regiontrack swarm`'s statistics ({exc!r})") from None
+
+
 def _run(sim, kept: _Kept, segment_steps: list[int], dt: float, record_every: int, t_end: float, bar) -> tuple[
         Any, BaseException | None, float]:
     """Runs `sim` to each segment's end step in turn, reducing every segment's records; returns the last
@@ -131,7 +166,8 @@ def _run(sim, kept: _Kept, segment_steps: list[int], dt: float, record_every: in
     (a SimulationError, Ctrl-C) or None, and the seconds spent integrating."""
     n_agents = sim.n_agents
     simulated = 0.0
-    res, stopped = None, None
+    res: Any = None
+    stopped: BaseException | None = None
     for end in segment_steps:
         before = sim.step
         began = time.perf_counter()
@@ -147,8 +183,10 @@ def _run(sim, kept: _Kept, segment_steps: list[int], dt: float, record_every: in
             stopped = exc
         simulated += time.perf_counter() - began
         # Each segment is reduced and dropped, so that memory does not grow with the run's length.
-        sim.forget_records()
-        kept.add(res)
+        with held() as signalled:  # a signal meanwhile stops the run once the segment is kept
+            sim.forget_records()
+            kept.add(res)
+        stopped = stopped or signalled.interrupt
         if bar is not None:
             bar.update(sim.step - before)
             if hasattr(bar, "set_postfix_str") and simulated > 0:
@@ -499,7 +537,6 @@ def _cli_swarm(args: argparse.Namespace) -> int:
         sc = scenarios.swarm(args.n, args.dim, args.seed)
         mission = scenarios.mission_time(args.n, args.dim)
         t_end = mission if args.t_end is None else args.t_end
-        sim = Simulation(sc)
     except (ValueError, TypeError, MemoryError) as exc:
         print(f"regiontrack swarm: error: {exc}", file=sys.stderr)
         return 2
@@ -528,6 +565,17 @@ def _cli_swarm(args: argparse.Namespace) -> int:
           f"{total:,} steps, record every {record_every} ({len(steps):,} records)", file=sys.stderr)
     os.makedirs(args.out, exist_ok=True)
     kept = _Kept(sample, steps[evenly(len(steps), PANELS)])
+    identity = {"command": "swarm", "n": args.n, "dim": args.dim, "seed": args.seed, "t_end": t_end, "dt": args.dt,
+                "record_every": record_every, "sample": args.sample}
+    try:
+        sim, loaded = checkpointed_simulation(args, "swarm", sc, args.out, identity)
+    except (ValueError, TypeError, MemoryError) as exc:
+        print(f"regiontrack swarm: error: {exc}", file=sys.stderr)
+        return 2
+    if loaded is not None:  # --resume: the statistics kept so far, and the segments still to run
+        _restore_kept(kept, loaded.extra, loaded.arrays, args.out)
+        segment_steps = [s for s in segment_steps if s > sim.step] or [total]
+    checkpointer = checkpointer_of(args, sim, args.out, identity, extra=lambda: _kept_state(kept))
     bar = _progress(total, sc.n_agents) if want_progress(args) else None
     try:
         res, stopped, simulated = _run(sim, kept, segment_steps, args.dt, record_every, t_end, bar)
@@ -540,6 +588,9 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
+    writing()  # a signal from here on lets everything below be written
+    if checkpointer is not None:  # first: a scheduler's SIGKILL may follow its SIGTERM
+        checkpointer.finish("regiontrack swarm", stopped)
     stats = kept.arrays()
     row = summary_row(sc, stats, res)
     done = sim.step
@@ -571,10 +622,10 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     print(f"wrote {len(written)} figures, swarm.npz, summary.txt and summary.json to {args.out} "
           f"({meta['seconds']:g} s in all)", file=sys.stderr)
     if stopped is not None:
-        what = "interrupted" if isinstance(stopped, KeyboardInterrupt) else _named(stopped)
+        what = describe(stopped) if isinstance(stopped, KeyboardInterrupt) else _named(stopped)
         print(f"regiontrack swarm: {what}; wrote the partial result (to t = {row['t_end']:g} s) to {args.out}",
               file=sys.stderr)
-        return 130 if isinstance(stopped, KeyboardInterrupt) else 1
+        return exit_status(stopped) if isinstance(stopped, KeyboardInterrupt) else 1
     return 0
 
 
@@ -590,8 +641,8 @@ def register(subparsers) -> None:
             "(with the run time and agent-steps/s), swarm.npz (the per-record statistics), density.png\n"
             "(robots per m^2 and the region at 6 times), zeta_tau.png and estimates.png (percentile bands\n"
             "over time) and safety.png (inside fraction, nearest distance). A run stopped by a collision or\n"
-            "a diverging integration writes what it computed up to there, says why in one line and exits 1\n"
-            "(130 for Ctrl-C)."))
+            "a diverging integration (or Ctrl-C, SIGTERM, SIGHUP) writes what it computed up to there and a\n"
+            "checkpoint, says why in one line and exits 1 (128 + the signal's number for a signal)."))
     p.add_argument("--n", type=positive_int, required=True, metavar="N", help="number of robots")
     p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="dimension of the space")
     p.add_argument("--t-end", type=positive_float, default=None, metavar="T",
@@ -604,5 +655,6 @@ def register(subparsers) -> None:
     p.add_argument("--sample", type=nonnegative_int, default=20000, metavar="M",
                    help="robots (evenly spaced by index) whose positions at every record go into swarm.npz")
     p.add_argument("--dpi", type=positive_int, default=110, help="PNG resolution")
+    add_checkpoint_flags(p)
     add_progress_flags(p)
     p.set_defaults(run=_cli_swarm)

@@ -18,11 +18,13 @@ pub mod dopri5;
 mod rk4;
 mod sampled;
 
+pub use dopri5::Dopri5State;
 pub use rk4::Rk4;
 pub use sampled::{keyed_gaussian, SampledData};
 
 use crate::engine::{ClosedLoop, Extremes, Rk4Buffers, Workspace};
 use crate::error::{check_non_negative, check_positive, Error, Result};
+use crate::live::EstimateRates;
 use crate::state::AgentState;
 use adaptive::Adaptive;
 use nalgebra::SVector;
@@ -146,6 +148,25 @@ impl GridStep {
     }
 }
 
+/// What a checkpoint keeps of an integrator between two grid steps (RK4 keeps nothing: its stages
+/// are recomputed at each step), owned for [`Integrator::resumed`] and borrowed from
+/// [`Integrator::saved`].
+#[derive(Debug, Clone)]
+pub struct Held<V, I, R> {
+    /// Dormand-Prince's accepted step beyond t_end, observed once a continuation reaches it
+    pub deferred: Option<(f64, Extremes)>,
+    /// Dormand-Prince's state ([`Dopri5State`]: scalars, counts, vectors), once started
+    pub dopri5: Option<([f64; 7], [usize; 3], [V; 5])>,
+    /// the sampled loop's last tick, held input, estimates' rates and commands in flight
+    /// ([`SampledData::held`])
+    pub sampled: Option<(Option<usize>, I, R, I)>,
+}
+
+/// An integrator's [`Held`] state, borrowed.
+pub type Saved<'a, const D: usize> = Held<&'a [f64], &'a [SVector<f64, D>], &'a [EstimateRates]>;
+/// An integrator's [`Held`] state, owned.
+pub type Restored<const D: usize> = Held<Vec<f64>, Vec<SVector<f64, D>>, Vec<EstimateRates>>;
+
 /// What the closed loop is advanced with, and what it keeps between grid steps.
 #[derive(Debug, Clone)]
 pub enum Integrator<const D: usize> {
@@ -179,6 +200,44 @@ impl<const D: usize> Integrator<D> {
                 Integrator::Sampled(SampledData::new(period_steps, measurement_noise, latency, seed, n)?)
             }
         })
+    }
+
+    /// What a checkpoint keeps of this integrator ([`Held`]).
+    pub fn saved(&self) -> Saved<'_, D> {
+        match self {
+            Integrator::Rk4(_) => Held { deferred: None, dopri5: None, sampled: None },
+            Integrator::Dopri5(adaptive) => {
+                let (deferred, dopri5) = adaptive.saved();
+                Held { deferred: deferred.copied(), dopri5, sampled: None }
+            }
+            Integrator::Sampled(sampled) => Held { deferred: None, dopri5: None, sampled: Some(sampled.held()) },
+        }
+    }
+
+    /// The integrator of `method` for `n` agents that [`Integrator::saved`] gave: its next grid step
+    /// is bitwise the one the saved integrator would have taken. Refuses a state of another method.
+    pub fn resumed(method: Method, n: usize, held: Restored<D>) -> Result<Self> {
+        let foreign =
+            |what: &str| Error::invalid("the integrator's state", format!("no {what} in a run of {method:?}"), "one");
+        match method {
+            Method::Rk4 | Method::Sampled { .. } if held.deferred.is_some() || held.dopri5.is_some() => {
+                Err(foreign("Dormand-Prince state"))
+            }
+            Method::Rk4 | Method::Dopri5 { .. } if held.sampled.is_some() => Err(foreign("sampled loop's state")),
+            Method::Rk4 => Integrator::new(method, n, 0),
+            Method::Dopri5 { rtol, atol } => {
+                let dopri5 = held.dopri5.map(|(scalars, counts, vectors)| Dopri5State { scalars, counts, vectors });
+                Ok(Integrator::Dopri5(Box::new(Adaptive::resumed(rtol, atol, held.deferred, dopri5)?)))
+            }
+            Method::Sampled { period_steps, measurement_noise, latency, seed } => {
+                let (last_tick, applied, rates, queue) = held.sampled.ok_or_else(|| {
+                    Error::invalid("the integrator's state", "the sampled loop's state in a sampled run", "none")
+                })?;
+                let mut sampled = SampledData::new(period_steps, measurement_noise, latency, seed, n)?;
+                sampled.restore_held(last_tick, applied, rates, queue)?;
+                Ok(Integrator::Sampled(sampled))
+            }
+        }
     }
 
     /// The bytes `method`'s buffers hold for `n` agents (for the memory budget).

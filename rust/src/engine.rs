@@ -8,7 +8,6 @@
 //! into fixed chunks, and a lane does exactly the scalar law's operations, so results are bitwise the
 //! same for any number of threads and any CPU path.
 
-use crate::cells;
 use crate::error::{check_finite, check_non_negative, check_positive, Error, Result};
 use crate::lanes::{self, CpuPath, Lanes, Real};
 use crate::law::{self, AgentInputs, AgentTerms, Gains, LawInputs, PairSums};
@@ -819,7 +818,7 @@ impl<const D: usize> ClosedLoop<D> {
             ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, &drift, numbering)?;
         // The scatter is measured only after a rebuild (a pass over the list).
         if rebuilt && ws.renumbering && ws.scattered() {
-            let cell_order = cells::cell_order(&ws.transformed, ws.neighbours.cutoff_for(range))?;
+            let cell_order = crate::neighbours::locality_order(&ws.transformed, ws.neighbours.cutoff_for(range))?;
             if cell_order.iter().enumerate().any(|(k, &old)| k as u32 != old) {
                 // Built again in the new slots (this happens only for a list found scattered).
                 Self::renumber(ws, frame, state, cell_order)?;

@@ -13,7 +13,6 @@
 // `!(x <= bound)` is deliberate throughout: it sends a NaN to the error branch.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-pub mod cells;
 pub mod dopri5;
 pub mod engine;
 pub mod error;

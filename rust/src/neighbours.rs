@@ -1,5 +1,16 @@
-//! Neighbour search in T-space: the cell-list broadphase of [`cells`] (every pair closer than the
-//! cutoff, by an exact distance test), kept as a Verlet list with a skin.
+//! Neighbour search in T-space: parry's BVH (`parry2d-f64` / `parry3d-f64`) over small clusters of
+//! agents gives the candidate pairs, an exact distance test keeps those closer than the cutoff, and
+//! they are kept as a Verlet list with a skin.
+//!
+//! The broadphase ([`candidate_pairs`]): the agents are put in [`locality_order`] (a Z-order curve
+//! over cells of side >= c), and each run of [`LEAF`] consecutive agents is one leaf of parry's BVH,
+//! with the bounding box of its points grown by c/2 on every side (rounded outward). A pair closer
+//! than c differs by less than c in every coordinate, so the leaves holding it overlap: the pairs of
+//! one leaf and those of every pair of overlapping leaves (parry's self-traversal,
+//! `traverse_bvtt_single_tree`) are tested exactly, |T_i - T_j|^2 < c^2. The order only decides
+//! which agents share a leaf, never which pairs are found. parry allocates its tree itself and cannot
+//! fail softly, so its memory is checked against what the process can still get before it is built
+//! ([`crate::memory::check_budget`]); every buffer of our own is reserved fallibly.
 //!
 //! The list holds every pair closer than the cutoff c = R + skin when it was built, at T_ref under
 //! the transformation A_ref. It stays valid while no pair left out can have come within R. For any
@@ -19,8 +30,7 @@
 //!
 //! Theory: docs/theory.md, section 6 (verlet).
 
-use crate::cells;
-use crate::error::{reserve, Result};
+use crate::error::{reserve, Error, Result};
 use crate::lanes::{Lanes, Real};
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
@@ -196,7 +206,7 @@ impl<const D: usize> NeighbourList<D> {
         // The pair list lives only while the rows are built: at a million agents it is the largest
         // buffer here. Every buffer of the search is reserved fallibly.
         let mut pairs = Vec::new();
-        cells::candidate_pairs(points, cutoff, &mut pairs)?;
+        candidate_pairs(points, cutoff, &mut pairs)?;
 
         // Compressed rows, each in one fixed order: nearest first at the build (ties by the agents'
         // numbers, so the order does not depend on where the agents are stored), so that the pairs
@@ -369,11 +379,349 @@ impl<const D: usize> Bounds<D> {
     }
 }
 
+/// Agents per leaf of the broadphase's BVH: fewer leaves make the tree cheaper to build and to
+/// traverse, more agents per leaf more pairs to test in each pair of overlapping leaves.
+pub const LEAF: usize = 8;
+
+/// Bits of a cell coordinate in the Z-order key, per dimension (2 x 16 or 3 x 10 bits, so that the
+/// key and the agent's index share one u64).
+const fn key_bits(dim: usize) -> u32 {
+    if dim == 2 {
+        16
+    } else {
+        10
+    }
+}
+
+/// The agents with a finite T, sorted along a Z-order (Morton) curve: each entry is the key of the
+/// agent's cell in the high 32 bits and its index in the low 32 (so the order is total and depends
+/// only on the points). The cells are cubes of side h = max(c, span / 2^bits), cell k =
+/// floor((p_k - lo_k) / h), so that every cell coordinate fits in [`key_bits`] bits. Agents with a
+/// NaN or infinite coordinate are left out: they are closer than c to no one.
+fn sorted_keys<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Result<Vec<u64>> {
+    let finite = |p: &SVector<f64, D>| p.iter().all(|c| c.is_finite());
+    let mut lo = SVector::<f64, D>::repeat(f64::INFINITY);
+    let mut hi = SVector::<f64, D>::repeat(f64::NEG_INFINITY);
+    for p in points.iter().filter(|p| finite(p)) {
+        lo = lo.zip_map(p, f64::min);
+        hi = hi.zip_map(p, f64::max);
+    }
+    let bits = key_bits(D);
+    let last = ((1u64 << bits) - 1) as f64;
+    // (hi - lo) may overflow to infinity: the cells are then infinite and every key 0 (or, for an
+    // infinite quotient, clamped), which only makes the leaves larger.
+    let span = (hi - lo).max();
+    let side = cutoff.max(span / last);
+    let mut keys: Vec<u64> = Vec::new();
+    reserve("the broadphase's agent order", &mut keys, points.len())?;
+    keys.extend(points.iter().enumerate().filter(|(_, p)| finite(p)).map(|(i, p)| {
+        let mut key = 0u64;
+        for k in 0..D {
+            // NaN (inf / inf) casts to 0.
+            let cell = ((p[k] - lo[k]) / side).floor().clamp(0.0, last) as u64;
+            key |= spread(cell, D) << k;
+        }
+        (key << 32) | i as u64
+    }));
+    keys.par_sort_unstable();
+    Ok(keys)
+}
+
+/// The low bits of `v` spread out to every `dim`-th bit (bit b goes to bit dim * b).
+fn spread(v: u64, dim: usize) -> u64 {
+    let mut out = 0;
+    for b in 0..key_bits(dim) as usize {
+        out |= ((v >> b) & 1) << (dim * b);
+    }
+    out
+}
+
+/// The points' indices along the broadphase's Z-order curve ([`sorted_keys`]), those with a
+/// non-finite coordinate last: points near in space are near in this order (the engine renumbers
+/// its agents by it, for locality).
+pub fn locality_order<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Result<Vec<u32>> {
+    let keys = sorted_keys(points, cutoff)?;
+    let mut order = Vec::new();
+    reserve("the agents' locality order", &mut order, points.len())?;
+    order.extend(keys.iter().map(|&k| k as u32));
+    drop(keys);
+    if order.len() < points.len() {
+        order.extend(points.iter().enumerate().filter(|(_, p)| !p.iter().all(|c| c.is_finite())).map(|(i, _)| i as u32));
+    }
+    Ok(order)
+}
+
+/// Pushes every pair (i < j) with |p_i - p_j| < `cutoff` onto `out`, each once, in an order that
+/// depends only on the points (module doc: parry's BVH over leaves of [`LEAF`] agents).
+pub fn candidate_pairs<const D: usize>(
+    points: &[SVector<f64, D>],
+    cutoff: f64,
+    out: &mut Vec<(u32, u32)>,
+) -> Result<()> {
+    let keys = sorted_keys(points, cutoff)?;
+    let mut pairs = Pairs { points, cutoff2: cutoff * cutoff, out, failed: false };
+    for leaf in keys.chunks(LEAF) {
+        for (a, &i) in leaf.iter().enumerate() {
+            for &j in &leaf[a + 1..] {
+                pairs.test(i as u32, j as u32);
+            }
+        }
+    }
+    if keys.len() > LEAF {
+        // parry has one crate per dimension; D is 2 or 3, checked where a scenario is built.
+        match D {
+            2 => bvh_pairs_2d(&keys, cutoff, &mut pairs)?,
+            3 => bvh_pairs_3d(&keys, cutoff, &mut pairs)?,
+            _ => unreachable!("agents are 2-D or 3-D"),
+        }
+    }
+    if pairs.failed {
+        let bytes = 2 * pairs.out.len() * std::mem::size_of::<(u32, u32)>();
+        return Err(Error::OutOfMemory { what: "the broadphase's pair list".into(), bytes });
+    }
+    Ok(())
+}
+
+/// The bounding box of a leaf's points: (lo, hi), exact (min and max round nothing).
+fn leaf_bounds<const D: usize>(points: &[SVector<f64, D>], leaf: &[u64]) -> (SVector<f64, D>, SVector<f64, D>) {
+    let mut lo = SVector::<f64, D>::repeat(f64::INFINITY);
+    let mut hi = SVector::<f64, D>::repeat(f64::NEG_INFINITY);
+    for &i in leaf {
+        let p = &points[i as u32 as usize];
+        lo = lo.zip_map(p, f64::min);
+        hi = hi.zip_map(p, f64::max);
+    }
+    (lo, hi)
+}
+
+/// The pairs of points in overlapping leaves, through parry's BVH of crate `$parry`.
+///
+/// A pair listed has |fl(p_i - p_j)|_k < c in every coordinate k (were it >= c, its square and the
+/// sum of squares would be >= fl(c^2): rounding is monotonic), hence exactly |p_i - p_j|_k < c. Each
+/// leaf's box [next_down(lo - c/2), next_up(hi + c/2)] holds [p - c/2, p + c/2] of each of its
+/// points exactly, and two such intervals of points less than c apart overlap, so the boxes of the
+/// leaves holding such a pair overlap (parry's test is inclusive). Within a pair of leaves (a, b),
+/// a point of a is tested against b's points only when fl(p_k - lo_b,k) > -c and fl(p_k - hi_b,k) < c
+/// in every k, which every point of a listed pair passes (p_k - lo_b,k >= p_k - p_j,k, rounded
+/// monotonically).
+macro_rules! bvh_pairs {
+    ($name:ident, $parry:ident, $dim:literal) => {
+        fn $name<const D: usize>(keys: &[u64], cutoff: f64, pairs: &mut Pairs<'_, D>) -> Result<()> {
+            use $parry::bounding_volume::Aabb;
+            use $parry::math::Vector;
+            use $parry::partitioning::{Bvh, BvhBuildStrategy, BvhNode, BvhNodeIndex, BvhNodeWide, BvhWorkspace};
+            use std::mem::size_of;
+            // What `Bvh::from_iter` holds at once: the leaf nodes it sorts, the tree's wide nodes and
+            // their copy in depth-first order (`refit`), a parent per wide node and an optional index
+            // per leaf.
+            let per_leaf = size_of::<BvhNode>()
+                + 2 * size_of::<BvhNodeWide>()
+                + size_of::<BvhNodeIndex>()
+                + size_of::<Option<BvhNodeIndex>>();
+            let leaves = keys.len().div_ceil(LEAF);
+            crate::memory::check_budget(&[("the neighbour search's BVH (parry)", leaves * per_leaf)])?;
+            let leaf = |g: u32| &keys[g as usize * LEAF..keys.len().min((g as usize + 1) * LEAF)];
+            let half = 0.5 * cutoff;
+            let vector = |p: &SVector<f64, D>| Vector::from_array(std::array::from_fn::<f64, $dim, _>(|k| p[k]));
+            let points = pairs.points;
+            let bvh = Bvh::from_iter(
+                BvhBuildStrategy::Binned,
+                keys.chunks(LEAF).enumerate().map(|(g, members)| {
+                    let (lo, hi) = leaf_bounds(points, members);
+                    let (lo, hi) = (lo.map(|v| (v - half).next_down()), hi.map(|v| (v + half).next_up()));
+                    (g, Aabb::new(vector(&lo), vector(&hi)))
+                }),
+            );
+            bvh.traverse_bvtt_single_tree::<false>(&mut BvhWorkspace::default(), &mut |a, b| {
+                let (a, b) = (leaf(a), leaf(b));
+                let (lo, hi) = leaf_bounds(points, b);
+                for &i in a {
+                    let p = &points[i as u32 as usize];
+                    if (0..D).all(|k| p[k] - lo[k] > -cutoff && p[k] - hi[k] < cutoff) {
+                        for &j in b {
+                            pairs.test(i as u32, j as u32);
+                        }
+                    }
+                }
+            });
+            Ok(())
+        }
+    };
+}
+bvh_pairs!(bvh_pairs_2d, parry2d_f64, 2);
+bvh_pairs!(bvh_pairs_3d, parry3d_f64, 3);
+
+/// The pair list being filled: the exact distance test, then a fallible push.
+struct Pairs<'a, const D: usize> {
+    points: &'a [SVector<f64, D>],
+    cutoff2: f64,
+    out: &'a mut Vec<(u32, u32)>,
+    failed: bool,
+}
+
+impl<const D: usize> Pairs<'_, D> {
+    #[inline(always)]
+    fn test(&mut self, i: u32, j: u32) {
+        let q = (self.points[i as usize] - self.points[j as usize]).norm_squared();
+        if self.failed || !(q < self.cutoff2) {
+            return;
+        }
+        if self.out.len() == self.out.capacity() && self.out.try_reserve(self.out.len().max(4096)).is_err() {
+            self.failed = true;
+            return;
+        }
+        self.out.push((i.min(j), i.max(j)));
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cells::tests::{brute, cloud};
-    use nalgebra::{Matrix3, Vector3};
+    use nalgebra::{Matrix3, Vector2, Vector3};
+
+    /// Points from a small LCG in a box of the given sides (no rand dependency).
+    pub(crate) fn cloud<const D: usize>(n: usize, seed: u64, sides: [f64; D]) -> Vec<SVector<f64, D>> {
+        let mut s = seed;
+        let mut next = move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n).map(|_| SVector::from_fn(|k, _| sides[k] * next())).collect()
+    }
+
+    /// Every pair closer than `cutoff`, by testing them all.
+    pub(crate) fn brute<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Vec<(u32, u32)> {
+        let mut out = vec![];
+        for i in 0..points.len() {
+            for j in i + 1..points.len() {
+                if (points[i] - points[j]).norm() < cutoff {
+                    out.push((i as u32, j as u32));
+                }
+            }
+        }
+        out
+    }
+
+    fn found<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Vec<(u32, u32)> {
+        let mut out = vec![];
+        candidate_pairs(points, cutoff, &mut out).unwrap();
+        let listed = out.len();
+        out.sort_unstable();
+        out.dedup();
+        assert_eq!(out.len(), listed, "a pair listed twice");
+        out
+    }
+
+    #[test]
+    fn finds_exactly_the_brute_force_pairs_in_2d_and_3d() {
+        for seed in 0..4 {
+            let flat = cloud(700, seed, [30.0, 12.0]);
+            assert_eq!(found(&flat, 1.0), brute(&flat, 1.0));
+            assert!(!brute(&flat, 1.0).is_empty());
+            let solid = cloud(700, seed, [9.0, 7.0, 5.0]);
+            assert_eq!(found(&solid, 1.3), brute(&solid, 1.3));
+            assert!(!brute(&solid, 1.3).is_empty());
+        }
+        // Dense and sparse clouds, and sizes around a leaf's.
+        for n in [2, LEAF - 1, LEAF, LEAF + 1, 3 * LEAF + 5] {
+            let few = cloud(n, 11, [1.5, 1.5, 1.5]);
+            assert_eq!(found(&few, 1.0), brute(&few, 1.0), "{n} points");
+        }
+        let dense = cloud(400, 12, [2.0, 2.0]);
+        assert_eq!(found(&dense, 1.0), brute(&dense, 1.0));
+    }
+
+    #[test]
+    fn pairs_at_the_cutoff_and_across_leaf_borders() {
+        // A lattice of spacing exactly the cutoff: every lattice pair is at distance = c (left out),
+        // and nudged copies sit just inside c.
+        let mut points = vec![];
+        for i in 0..12 {
+            for j in 0..12 {
+                points.push(Vector2::new(i as f64, j as f64));
+                points.push(Vector2::new(i as f64 + 1.0 - 1e-12, j as f64 + 1e-12));
+            }
+        }
+        assert_eq!(found(&points, 1.0), brute(&points, 1.0));
+        assert!(!brute(&points, 1.0).is_empty());
+        let far: Vec<_> = points.iter().map(|p| p + Vector2::new(1e6, -3e7)).collect();
+        assert_eq!(found(&far, 1.0), brute(&far, 1.0));
+        // Far from the origin the coordinates' rounding is a sizeable part of c (ulp 0.125 at 1e15):
+        // pairs whose differences round to just under c must still be found.
+        let mut rounded = vec![];
+        for i in 0..40 {
+            let x = 1e15 + 0.125 * i as f64;
+            rounded.push(Vector2::new(x, 3.0));
+            rounded.push(Vector2::new(x + 0.875, 3.0 + 0.125 * (i % 3) as f64));
+        }
+        assert_eq!(found(&rounded, 1.0), brute(&rounded, 1.0));
+        assert!(!brute(&rounded, 1.0).is_empty());
+    }
+
+    #[test]
+    fn a_huge_span_makes_large_cells_without_missing_pairs() {
+        let mut points = cloud(300, 9, [5.0, 5.0, 5.0]);
+        points.extend(cloud(300, 10, [5.0, 5.0, 5.0]).into_iter().map(|p| p + Vector3::new(1e15, 0.0, -1e13)));
+        points.push(Vector3::new(f64::MAX, 0.0, 0.0));
+        points.push(Vector3::new(-f64::MAX, 0.0, 0.0));
+        points.push(Vector3::new(f64::MAX, 0.5, 0.0));
+        assert_eq!(found(&points, 1.0), brute(&points, 1.0));
+    }
+
+    #[test]
+    fn duplicates_few_points_and_nan_coordinates() {
+        let same = vec![Vector2::new(0.5, 0.5); 5];
+        assert_eq!(found(&same, 1.0).len(), 10);
+        let many = vec![Vector3::new(0.5, 0.5, -2.0); 40];
+        assert_eq!(found(&many, 1.0).len(), 40 * 39 / 2);
+        assert!(found(&[Vector2::new(0.0, 0.0)], 1.0).is_empty());
+        assert!(found::<2>(&[], 1.0).is_empty());
+        let with_nan = vec![Vector2::new(0.0, 0.0), Vector2::new(f64::NAN, 0.1), Vector2::new(0.2, 0.0)];
+        assert_eq!(found(&with_nan, 1.0), vec![(0, 2)]);
+        let mut bad = cloud(200, 4, [6.0, 6.0]);
+        bad[7].x = f64::INFINITY;
+        bad[90].y = f64::NAN;
+        bad[150] = Vector2::new(f64::NEG_INFINITY, f64::INFINITY);
+        assert_eq!(found(&bad, 1.0), brute(&bad, 1.0));
+    }
+
+    #[test]
+    fn the_order_of_the_pairs_and_the_locality_order_depend_only_on_the_points() {
+        let points = cloud(2000, 3, [20.0, 20.0]);
+        let (mut a, mut b) = (vec![], vec![]);
+        candidate_pairs(&points, 1.0, &mut a).unwrap();
+        candidate_pairs(&points, 1.0, &mut b).unwrap();
+        assert_eq!(a, b);
+        let order = locality_order(&points, 1.0).unwrap();
+        assert_eq!(order, locality_order(&points, 1.0).unwrap());
+        // A permutation along the Z-order curve of the cells of side 1 (the span is under 2^16).
+        let mut sorted = order.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..2000).collect::<Vec<u32>>());
+        let lo = points.iter().fold(Vector2::repeat(f64::INFINITY), |lo, p| lo.zip_map(p, f64::min));
+        let key = |i: u32| {
+            let cell = (points[i as usize] - lo).map(|c| c.floor() as u64);
+            (spread(cell[0], 2) | spread(cell[1], 2) << 1, i)
+        };
+        assert!(order.windows(2).all(|w| key(w[0]) < key(w[1])));
+        // Near in the order, near in space: consecutive points mostly share or neighbour a cell.
+        let close = order.windows(2).filter(|w| (points[w[0] as usize] - points[w[1] as usize]).norm() < 3.0).count();
+        assert!(close > 1500, "{close} of 1999 consecutive points within 3");
+        // Non-finite points come last, in index order.
+        let mut bad = points.clone();
+        bad[5].x = f64::NAN;
+        bad[2].y = f64::INFINITY;
+        let order = locality_order(&bad, 1.0).unwrap();
+        assert_eq!(&order[1998..], &[2, 5]);
+    }
+
+    #[test]
+    fn z_order_spreads_bits() {
+        assert_eq!(spread(0b1011, 2), 0b1000101);
+        assert_eq!(spread(0b11, 3), 0b1001);
+        assert_eq!(spread(u64::MAX, 2), 0x5555_5555);
+        assert_eq!(spread(u64::MAX, 3).count_ones(), 10);
+    }
 
     fn listed_in_range(list: &NeighbourList<3>, t: &[Vector3<f64>], range: f64) -> Vec<(u32, u32)> {
         let mut listed = vec![];

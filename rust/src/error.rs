@@ -36,6 +36,25 @@ pub enum Error {
         min_distance: f64,
     },
 
+    /// A robot came to or inside the clearance of an obstacle, where the obstacle potential is
+    /// singular.
+    #[error(
+        "obstacle collision at t = {time:?}: robot {robot} is {distance:?} from obstacle {obstacle}, \
+         at or inside clearance = {clearance:?}; a smaller dt, a larger obstacle_range or gentler gains may help"
+    )]
+    ObstacleCollision {
+        /// the robot
+        robot: usize,
+        /// the obstacle's index in the scenario's list
+        obstacle: usize,
+        /// when
+        time: f64,
+        /// its distance d from the obstacle (0 inside)
+        distance: f64,
+        /// r_o
+        clearance: f64,
+    },
+
     /// A state or a term became NaN or infinite (a diverging run).
     #[error("non-finite {what} of agent {agent} at t = {time:?}; a smaller dt or gentler gains may help")]
     NonFinite {

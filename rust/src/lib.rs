@@ -23,6 +23,7 @@ pub mod live;
 pub mod memory;
 pub mod motion;
 pub mod neighbours;
+pub mod obstacles;
 pub mod plant;
 pub mod potentials;
 pub mod presets;

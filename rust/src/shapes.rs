@@ -29,7 +29,7 @@ impl<const D: usize, R: Real> ConstraintValue<D, R> {
     }
 }
 
-/// A shape's constraints at a point: one, or a ring's two ([`Shape::constraints`]).
+/// A shape's constraints at a point: one, or a ring's or a crescent's two ([`Shape::constraints`]).
 #[derive(Debug, Clone, Copy)]
 pub struct Constraints<const D: usize, R = f64> {
     /// the first `len` are the constraints (a copy of the first fills the rest)
@@ -59,6 +59,8 @@ enum Kind<const D: usize> {
     Ring { inner: f64, outer: f64, center: SVector<f64, D> },
     /// f = m . T - b
     Halfspace { normal: SVector<f64, D>, offset: f64 },
+    /// f1 = |T - c|^2 - radius^2,  f2 = hole_radius^2 - |T - c_h|^2: a ball less an off-centre ball
+    Crescent { radius: f64, center: SVector<f64, D>, hole_radius: f64, hole_center: SVector<f64, D> },
 }
 
 fn check_vector<const D: usize>(name: &str, v: &SVector<f64, D>) -> Result<()> {
@@ -126,13 +128,46 @@ impl<const D: usize> Shape<D> {
         Ok(Shape(Kind::Halfspace { normal, offset }))
     }
 
+    /// Crescent(radius, center, hole_radius, hole_center): the ball |T - c| <= radius less the open
+    /// ball |T - c_h| < hole_radius (Cheah, Hou and Slotine 2009's crescent when c_h != c), two
+    /// constraints; both radii in (0, 1e50], and the hole must leave part of the ball
+    /// (|c_h - c| + radius > hole_radius).
+    pub fn crescent(
+        radius: f64,
+        center: SVector<f64, D>,
+        hole_radius: f64,
+        hole_center: SVector<f64, D>,
+    ) -> Result<Self> {
+        for (name, r) in [("Crescent.radius", radius), ("Crescent.hole_radius", hole_radius)] {
+            check_positive(name, r)?;
+            if r > 1e50 {
+                return Err(Error::invalid(name, "a radius at most 1e50 (f must stay finite)", r));
+            }
+        }
+        check_vector("Crescent.center", &center)?;
+        check_vector("Crescent.hole_center", &hole_center)?;
+        let offset = (hole_center - center).norm();
+        if !(offset + radius > hole_radius) {
+            return Err(Error::invalid(
+                "Crescent.hole_radius",
+                format!(
+                    "a hole that leaves part of the ball (hole_radius < radius + |hole_center - center| = {})",
+                    crate::error::number(offset + radius)
+                ),
+                hole_radius,
+            ));
+        }
+        Ok(Shape(Kind::Crescent { radius, center, hole_radius, hole_center }))
+    }
+
     /// Each kind's flat parameter layout, (name, width) with width 0 meaning "the dimension n": the one
     /// definition the bindings, Python and saved files follow.
-    pub const LAYOUTS: [(&'static str, &'static [(&'static str, usize)]); 4] = [
+    pub const LAYOUTS: [(&'static str, &'static [(&'static str, usize)]); 5] = [
         ("ball", &[("radius", 1), ("center", 0)]),
         ("ellipsoid", &[("semi_axes", 0), ("center", 0)]),
         ("ring", &[("inner", 1), ("outer", 1), ("center", 0)]),
         ("halfspace", &[("normal", 0), ("offset", 1)]),
+        ("crescent", &[("radius", 1), ("center", 0), ("hole_radius", 1), ("hole_center", 0)]),
     ];
 
     /// A shape of `kind` from its flat parameters laid out as [`Shape::LAYOUTS`] says.
@@ -157,12 +192,13 @@ impl<const D: usize> Shape<D> {
             "ball" => Shape::ball(parts[0][0], vec(parts[1])),
             "ellipsoid" => Shape::ellipsoid(vec(parts[0]), vec(parts[1])),
             "ring" => Shape::ring(parts[0][0], parts[1][0], vec(parts[2])),
+            "crescent" => Shape::crescent(parts[0][0], vec(parts[1]), parts[2][0], vec(parts[3])),
             _ => Shape::halfspace(vec(parts[0]), parts[1][0]),
         }
     }
 
     /// This shape's constraints evaluated at T (at W points in lanes for `R` = `Lanes<W>`, the same
-    /// operations per lane): one, or a ring's two. Returned, not handed to a callback: a callback that
+    /// operations per lane): one, or a ring's or a crescent's two. Returned, not handed to a callback: a callback that
     /// sums the region potential was compiled out of line (without the caller's AVX2, and with every
     /// vector register spilled around the call).
     #[inline(always)]
@@ -201,6 +237,25 @@ impl<const D: usize> Shape<D> {
                     len: 2,
                 }
             }
+            Kind::Crescent { radius, center, hole_radius, hole_center } => {
+                let d = t - splat(center);
+                let e = t - splat(hole_center);
+                Constraints {
+                    values: [
+                        ConstraintValue {
+                            f: dot(&d, &d) - R::splat(radius * radius),
+                            gradient: d * two,
+                            hessian_diagonal: twos,
+                        },
+                        ConstraintValue {
+                            f: R::splat(hole_radius * hole_radius) - dot(&e, &e),
+                            gradient: e * -two,
+                            hessian_diagonal: -twos,
+                        },
+                    ],
+                    len: 2,
+                }
+            }
             Kind::Halfspace { normal, offset } => {
                 let normal = splat(normal);
                 one(ConstraintValue {
@@ -229,6 +284,7 @@ mod tests {
             Shape::ellipsoid(Vector2::new(3.0, 1.5), Vector2::new(0.2, 0.1)).unwrap(),
             Shape::ring(1.0, 3.0, Vector2::new(-0.3, 0.4)).unwrap(),
             Shape::halfspace(Vector2::new(1.0, -2.0), 0.7).unwrap(),
+            Shape::crescent(2.0, Vector2::new(0.1, 0.0), 1.2, Vector2::new(1.0, 0.5)).unwrap(),
         ]
     }
 
@@ -261,5 +317,41 @@ mod tests {
         assert!(ring.contains(&Vector2::new(1.5, 0.0)));
         assert!(!ring.contains(&Vector2::new(2.5, 0.0)));
         assert!(Shape::ring(2.0, 1.0, Vector2::zeros()).is_err());
+    }
+
+    #[test]
+    fn crescent_is_the_ball_less_the_off_centre_hole() {
+        let crescent = Shape::crescent(2.0, Vector2::zeros(), 1.5, Vector2::new(1.0, 0.0)).unwrap();
+        // Inside the ball and outside the hole; in the hole; outside the ball.
+        assert!(crescent.contains(&Vector2::new(-1.5, 0.0)));
+        assert!(crescent.contains(&Vector2::new(0.5, 1.8)));
+        assert!(!crescent.contains(&Vector2::new(1.0, 0.3)));
+        assert!(!crescent.contains(&Vector2::new(0.0, 2.1)));
+        // On a grid: exactly the points of the ball not in the hole.
+        for i in -25..=25 {
+            for j in -25..=25 {
+                let p = Vector2::new(i as f64 * 0.1, j as f64 * 0.1);
+                let expected = p.norm_squared() <= 4.0 && (p - Vector2::new(1.0, 0.0)).norm_squared() >= 2.25;
+                assert_eq!(crescent.contains(&p), expected, "{p:?}");
+            }
+        }
+        let from = Shape::<2>::from_parameters("crescent", &[2.0, 0.0, 0.0, 1.5, 1.0, 0.0]).unwrap();
+        assert_eq!(from, crescent);
+        // A hole covering the whole ball, a bad radius or centre: refused, naming the argument.
+        let named = |r: Result<Shape<2>>| match r {
+            Err(Error::InvalidArgument { name, .. }) => name,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(named(Shape::crescent(1.0, Vector2::zeros(), 2.5, Vector2::new(1.0, 0.0))), "Crescent.hole_radius");
+        assert_eq!(named(Shape::crescent(0.0, Vector2::zeros(), 1.0, Vector2::new(1.0, 0.0))), "Crescent.radius");
+        assert_eq!(named(Shape::crescent(1.0, Vector2::zeros(), -1.0, Vector2::new(1.0, 0.0))), "Crescent.hole_radius");
+        assert_eq!(
+            named(Shape::crescent(1.0, Vector2::new(f64::NAN, 0.0), 1.0, Vector2::new(1.0, 0.0))),
+            "Crescent.center[0]"
+        );
+        assert_eq!(
+            named(Shape::crescent(1.0, Vector2::zeros(), 1.0, Vector2::new(1.0, f64::INFINITY))),
+            "Crescent.hole_center[1]"
+        );
     }
 }

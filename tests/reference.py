@@ -652,3 +652,100 @@ def seed_scenario_2d(potential="logcosh", **params):
 def seed_scenario_3d(potential="logcosh", **params):
     return make_scenario(grid((5, 5, 5), 1.5, (-4.0, 0.0, 0.0)), [Ball(4.0)], paper_motion(3),
                          potential=potential, **params)
+
+
+# ---- obstacles (docs/obstacles.md), independently of the core: shapely in 2-D, closed forms in 3-D
+
+
+def shapely_geometry(obstacle):
+    """A 2-D obstacle (its `to_dict()` form) as a shapely geometry: a box or a polygon exactly, a
+    disc or a capsule as a buffered point or segment (arcs as polygons of 4 x 4096 sides a circle)."""
+    import shapely
+
+    kind = obstacle["kind"]
+    if kind == "sphere":
+        return shapely.Point(obstacle["center"]).buffer(obstacle["radius"], quad_segs=4096)
+    if kind == "capsule":
+        return shapely.LineString([obstacle["a"], obstacle["b"]]).buffer(obstacle["radius"], quad_segs=4096)
+    if kind == "box":
+        hx, hy = obstacle["half_extents"]
+        c, s = math.cos(obstacle.get("angle", 0.0)), math.sin(obstacle.get("angle", 0.0))
+        cx, cy = obstacle["center"]
+        corners = [(sx * hx, sy * hy) for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        return shapely.Polygon([(cx + c * x - s * y, cy + s * x + c * y) for x, y in corners])
+    return shapely.Polygon(obstacle["vertices"])
+
+
+def obstacle_distance(obstacle, points):
+    """The distance from each point (m, n) to an obstacle given as its `to_dict()` form, 0 inside:
+    shapely's for a 2-D box or polygon; closed forms for a sphere (disc) and a capsule, and for a
+    3-D axis-aligned box; for a 3-D hull the distance to the nearest of its triangles (scipy's Qhull)."""
+    points = np.asarray(points, float)
+    kind = obstacle["kind"]
+    if kind == "sphere":
+        return np.maximum(np.linalg.norm(points - obstacle["center"], axis=1) - obstacle["radius"], 0.0)
+    if kind == "capsule":
+        return np.maximum(_segment_distance(points, np.asarray(obstacle["a"]), np.asarray(obstacle["b"]))
+                          - obstacle["radius"], 0.0)
+    if points.shape[1] == 2:
+        import shapely
+
+        return shapely.distance(shapely_geometry(obstacle), shapely.points(points))
+    if kind == "box":
+        outside = np.maximum(np.abs(points - obstacle["center"]) - np.asarray(obstacle["half_extents"]), 0.0)
+        return np.linalg.norm(outside, axis=1)
+    return _hull_distance(np.asarray(obstacle["points"], float), points)
+
+
+def _segment_distance(points, a, b):
+    """|x - nearest point of the segment [a, b]| for each row x."""
+    ab = b - a
+    t = np.clip((points - a) @ ab / max(ab @ ab, 1e-300), 0.0, 1.0)
+    return np.linalg.norm(points - a - t[:, None] * ab, axis=1)
+
+
+def _hull_distance(corners, points):
+    """Distance to the convex hull of `corners` (scipy's Qhull for the facets): 0 inside; else the
+    smallest distance to the hull's triangles (each the nearest of its plane's foot when inside the
+    triangle, its edges and its vertices)."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(corners)
+    inside = np.all(points @ hull.equations[:, :3].T + hull.equations[:, 3] <= 1e-12, axis=1)
+    best = np.full(len(points), np.inf)
+    for tri in hull.simplices:
+        a, b, c = corners[tri]
+        normal = np.cross(b - a, c - a)
+        normal /= np.linalg.norm(normal)
+        foot = points - ((points - a) @ normal)[:, None] * normal
+        # Barycentric test of the foot inside the triangle.
+        v0, v1, v2 = b - a, c - a, foot - a
+        d00, d01, d11 = v0 @ v0, v0 @ v1, v1 @ v1
+        d20, d21 = v2 @ v0, v2 @ v1
+        den = d00 * d11 - d01 * d01
+        beta, gamma = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+        in_triangle = (beta >= 0) & (gamma >= 0) & (beta + gamma <= 1)
+        plane = np.where(in_triangle, np.abs((points - a) @ normal), np.inf)
+        edges = np.minimum.reduce([_segment_distance(points, p, q) for p, q in ((a, b), (b, c), (c, a))])
+        best = np.minimum(best, np.minimum(plane, edges))
+    return np.where(inside, 0.0, best)
+
+
+def obstacle_potential(distance, k_o, obstacle_range, clearance):
+    """U_O = k_o min(0, d^2 - R_o^2)^2 / (d^2 - r_o^2)^2 at each distance d (0 beyond R_o)."""
+    s = np.asarray(distance, float) ** 2
+    return np.where(s < obstacle_range ** 2,
+                    k_o * np.minimum(0.0, s - obstacle_range ** 2) ** 2 / (s - clearance ** 2) ** 2, 0.0)
+
+
+def obstacle_potential_and_gradient(obstacles, points, k_o, obstacle_range, clearance, h=1e-6):
+    """(U, dU/dx) at each point (m, n) of sum_o U_O over obstacles (their `to_dict()` forms): U from
+    this module's distances, its gradient by central differences of U with step h."""
+    points = np.asarray(points, float)
+
+    def potential(x):
+        return sum(obstacle_potential(obstacle_distance(o, x), k_o, obstacle_range, clearance) for o in obstacles)
+
+    gradient = np.stack([(potential(points + h * e) - potential(points - h * e)) / (2 * h)
+                         for e in np.eye(points.shape[1])], axis=1)
+    return potential(points), gradient

@@ -34,6 +34,10 @@ __all__ = [
     "cpu_paths",
     "cpu_path",
     "set_cpu_path",
+    "OBSTACLE_LAYOUTS",
+    "obstacle_geometry",
+    "obstacle_distances",
+    "obstacle_terms",
     "__version__",
 ]
 
@@ -275,3 +279,29 @@ class LiveRobot:
         """The estimates: theta_hat (2,) [kg, N s/m], beta_hat in N and delta in W (floats)."""
     def set_estimates(self, theta_hat: _Array, beta_hat: _Array, delta: _Array) -> None:
         """Replaces the estimates: theta_hat (2,), beta_hat and delta as arrays of shape ()."""
+
+
+#: Each obstacle kind's fixed parameters, kind -> [(name, width)], width 0 meaning "the dimension n"
+#: (a polygon's vertices and a hull's points are passed as points of their own).
+OBSTACLE_LAYOUTS: dict[str, list[tuple[str, int]]]
+
+def obstacle_geometry(
+    kind: str, parameters: Sequence[float], points: _Array, dim: int
+) -> tuple[_Array, list[list[int]]]:
+    """Checks an obstacle (ValueError naming the bad argument) and returns its vertices (k, dim) and
+    faces (lists of vertex indices): a polygon's vertices counter-clockwise, a hull's vertices and
+    faces; none for the other kinds."""
+
+def obstacle_distances(kind: str, parameters: Sequence[float], points: _Array, at: _Array) -> _Array:
+    """The distance d from each row of `at` (m, n) to the obstacle, 0 inside: an array (m,)."""
+
+def obstacle_terms(
+    obstacles: Sequence[tuple[str, Sequence[float], _Array]],
+    points: _Array,
+    k_o: float,
+    obstacle_range: float,
+    clearance: float,
+) -> tuple[_Array, _Array, _Array]:
+    """At each row x of `points` (m, n): (sum_o U_O (m,), its gradient (m, n), its Hessian (m, n, n))
+    over the obstacles (kind, parameters, points). CollisionError naming the point and the obstacle
+    for a point at or inside the clearance."""

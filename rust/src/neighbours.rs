@@ -446,7 +446,8 @@ pub fn locality_order<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -
     order.extend(keys.iter().map(|&k| k as u32));
     drop(keys);
     if order.len() < points.len() {
-        order.extend(points.iter().enumerate().filter(|(_, p)| !p.iter().all(|c| c.is_finite())).map(|(i, _)| i as u32));
+        order
+            .extend(points.iter().enumerate().filter(|(_, p)| !p.iter().all(|c| c.is_finite())).map(|(i, _)| i as u32));
     }
     Ok(order)
 }
@@ -507,10 +508,10 @@ fn leaf_bounds<const D: usize>(points: &[SVector<f64, D>], leaf: &[u64]) -> (SVe
 macro_rules! bvh_pairs {
     ($name:ident, $parry:ident, $dim:literal) => {
         fn $name<const D: usize>(keys: &[u64], cutoff: f64, pairs: &mut Pairs<'_, D>) -> Result<()> {
+            use std::mem::size_of;
             use $parry::bounding_volume::Aabb;
             use $parry::math::Vector;
             use $parry::partitioning::{Bvh, BvhBuildStrategy, BvhNode, BvhNodeIndex, BvhNodeWide, BvhWorkspace};
-            use std::mem::size_of;
             // What `Bvh::from_iter` holds at once: the leaf nodes it sorts, the tree's wide nodes and
             // their copy in depth-first order (`refit`), a parent per wide node and an optional index
             // per leaf.

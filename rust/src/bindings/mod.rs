@@ -5,6 +5,7 @@
 //! Theory: docs/theory.md, section 1 (the Python names of the symbols).
 
 mod live;
+mod obstacles;
 mod simulation;
 
 use crate::{
@@ -25,7 +26,7 @@ pub(crate) fn to_py_err(e: Error) -> PyErr {
     let message = e.to_string();
     match e {
         Error::InvalidArgument { .. } => PyValueError::new_err(message),
-        Error::Collision { .. } => CollisionError::new_err(message),
+        Error::Collision { .. } | Error::ObstacleCollision { .. } => CollisionError::new_err(message),
         Error::NonFinite { .. } => SimulationError::new_err(message),
         Error::OutOfMemory { .. } => PyMemoryError::new_err(message),
     }
@@ -384,6 +385,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     simulation::register(m)?;
     live::register(m)?;
+    obstacles::register(m)?;
     m.add("SimulationError", py.get_type::<SimulationError>())?;
     m.add("CollisionError", py.get_type::<CollisionError>())?;
     m.add("AGENT_PARAM_NAMES", AgentParams::NAMES.to_vec())?;

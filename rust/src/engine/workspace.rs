@@ -4,7 +4,6 @@
 //! scattered in memory (a permutation of the slots: it changes no bit of any result).
 
 use super::{ClosedLoop, AGENT_CHUNK};
-use crate::cells;
 use crate::error::Result;
 use crate::motion::Frame;
 use crate::neighbours::{Drift, NeighbourList, Numbering};
@@ -234,7 +233,7 @@ impl<const D: usize> ClosedLoop<D> {
             ws.neighbours.update_with_drift(&ws.transformed, &frame.a, &frame.a_inv, range, &drift, numbering)?;
         // The scatter is measured only after a rebuild (a pass over the list).
         if rebuilt && ws.renumbering && ws.scattered() {
-            let cell_order = cells::cell_order(&ws.transformed, ws.neighbours.cutoff_for(range))?;
+            let cell_order = crate::neighbours::locality_order(&ws.transformed, ws.neighbours.cutoff_for(range))?;
             if cell_order.iter().enumerate().any(|(k, &old)| k as u32 != old) {
                 // Built again in the new slots (this happens only for a list found scattered).
                 Self::renumber(ws, frame, state, cell_order)?;

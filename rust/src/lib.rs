@@ -13,7 +13,6 @@
 // `!(x <= bound)` is deliberate throughout: it sends a NaN to the error branch.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-pub mod cells;
 pub mod engine;
 pub mod error;
 pub mod integrator;
@@ -23,6 +22,7 @@ pub mod live;
 pub mod memory;
 pub mod motion;
 pub mod neighbours;
+pub mod obstacles;
 pub mod plant;
 pub mod potentials;
 pub mod presets;

@@ -7,6 +7,7 @@
 
 mod live;
 mod motion;
+mod obstacles;
 mod simulation;
 
 use crate::{
@@ -27,7 +28,7 @@ pub(crate) fn to_py_err(e: Error) -> PyErr {
     let message = e.to_string();
     match e {
         Error::InvalidArgument { .. } => PyValueError::new_err(message),
-        Error::Collision { .. } => CollisionError::new_err(message),
+        Error::Collision { .. } | Error::ObstacleCollision { .. } => CollisionError::new_err(message),
         Error::NonFinite { .. } => SimulationError::new_err(message),
         Error::OutOfMemory { .. } => PyMemoryError::new_err(message),
     }
@@ -365,6 +366,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     simulation::register(m)?;
     live::register(m)?;
     motion::register(m)?;
+    obstacles::register(m)?;
     m.add("SimulationError", py.get_type::<SimulationError>())?;
     m.add("CollisionError", py.get_type::<CollisionError>())?;
     m.add("AGENT_PARAM_NAMES", AgentParams::NAMES.to_vec())?;

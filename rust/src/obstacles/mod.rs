@@ -84,6 +84,8 @@ impl<const D: usize> Proximity<D> {
 pub struct Obstacle<const D: usize>(Kind<D>);
 
 #[derive(Debug, Clone)]
+// A scenario holds a handful of obstacles, built once: the polytope's inline size costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum Kind<const D: usize> {
     Sphere(sphere::Sphere<D>),
     Box(cuboid::Cuboid<D>),

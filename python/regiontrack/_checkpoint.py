@@ -25,7 +25,6 @@ import errno
 import hashlib
 import json
 import os
-import stat
 import struct
 import sys
 import tempfile
@@ -33,7 +32,7 @@ import time
 import zipfile
 import zlib
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -130,7 +129,7 @@ def save(sim, path: os.PathLike[str] | str, identity: Mapping[str, Any] | None =
     temporary file in the same folder, flushed to disk, renamed over `path`. `identity` (JSON) is
     what a resume must match (the command); `extra` (JSON) and `arrays` are kept beside. Ctrl-C and
     termination signals wait until the file is written. Returns the path."""
-    from ._io import _fsync_folder, _json_default, _naming, _umask
+    from ._io import _json_default, write_atomically
 
     if not isinstance(path, (str, bytes, os.PathLike)):
         raise TypeError(f"path: expected a str or os.PathLike, got {type(path).__name__}")
@@ -139,8 +138,6 @@ def save(sim, path: os.PathLike[str] | str, identity: Mapping[str, Any] | None =
         raise ValueError("path: expected a file name, got ''")
     if os.path.isdir(target):
         raise IsADirectoryError(errno.EISDIR, "expected a file name, got a folder", target)
-    real = os.path.realpath(target)
-    folder = os.path.dirname(real)
     with _signals.deferred():
         parts = _records(sim)
         scenario_meta, scenario_arrays = _scenario_parts(sim.scenario)
@@ -154,40 +151,21 @@ def save(sim, path: os.PathLike[str] | str, identity: Mapping[str, Any] | None =
             texts = [json.dumps(m, default=_json_default, allow_nan=True).encode() for m in (result_meta, meta)]
         except (TypeError, ValueError) as exc:
             raise TypeError(f"{target}: cannot save this checkpoint: {exc}") from None
-        try:
-            mode = stat.S_IMODE(os.stat(real).st_mode)
-        except FileNotFoundError:
-            mode = 0o666 & ~_umask()
-        try:
-            fd, tmp = tempfile.mkstemp(dir=folder, prefix=".regiontrack-", suffix=".rtck.tmp")
-        except OSError as exc:
-            raise _naming(exc, target) from None
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                with zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
-                    _write_npy(zf, "__meta__.npy", [np.frombuffer(texts[0], np.uint8)])
-                    for name in parts[0]:
-                        _write_npy(zf, name + ".npy", [p[name] for p in parts])
-                    for name, a in scenario_arrays.items():
-                        _write_npy(zf, name + ".npy", [a])
-                    _write_npy(zf, _META, [np.frombuffer(texts[1], np.uint8)])
-                    for name, a in (arrays or {}).items():
-                        _write_npy(zf, f"{_EXTRA}{name}.npy", [np.asarray(a)])
-                    with zf.open(_ENGINE, "w", force_zip64=True) as engine:
-                        sim._core.write_checkpoint(engine)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.chmod(tmp, mode)
-            os.replace(tmp, real)
-        except BaseException as exc:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            if isinstance(exc, OSError):
-                raise _naming(exc, target) from exc
-            raise
-        _fsync_folder(folder)
+
+        def write(fh: BinaryIO) -> None:
+            with zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+                _write_npy(zf, "__meta__.npy", [np.frombuffer(texts[0], np.uint8)])
+                for name in parts[0]:
+                    _write_npy(zf, name + ".npy", [p[name] for p in parts])
+                for name, a in scenario_arrays.items():
+                    _write_npy(zf, name + ".npy", [a])
+                _write_npy(zf, _META, [np.frombuffer(texts[1], np.uint8)])
+                for name, a in (arrays or {}).items():
+                    _write_npy(zf, f"{_EXTRA}{name}.npy", [np.asarray(a)])
+                with zf.open(_ENGINE, "w", force_zip64=True) as engine:
+                    sim._core.write_checkpoint(engine)
+
+        write_atomically(target, ".rtck.tmp", write)
     return target
 
 

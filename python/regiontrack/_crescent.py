@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from . import _validate as v
-from ._scenario import _layout_names, _Shape, _unit_circle, _unit_sphere_wireframe
+from ._shapes import _layout_names, _Shape, _unit_circle, _unit_sphere_wireframe
 
 
 class Crescent(_Shape):

@@ -29,7 +29,8 @@ import struct
 import tempfile
 import zipfile
 import zlib
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import Any, BinaryIO, NamedTuple
 
 import numpy as np
 
@@ -157,6 +158,47 @@ def _naming(exc: OSError, target: str) -> OSError:
     return type(exc)(f"{target}: {exc}")
 
 
+def write_atomically(target: str, suffix: str, write: Callable[[BinaryIO], object]) -> str:
+    """Writes a file through `write(fh)` atomically and returns `target`: a temporary file (`suffix`)
+    in the target's folder, flushed to disk, then renamed over the target, so a reader never sees
+    half a file and an existing file is either kept whole or replaced whole. An existing file keeps
+    its permission bits (a new one gets those of a plain open()); a symbolic link is followed and its
+    target replaced (the link stays). Errors name the target, and the temporary file never outlives
+    a failed write."""
+    # Follow symlinks (chains too) to the file that is really replaced.
+    real = os.path.realpath(target)
+    if os.path.isdir(real):
+        raise IsADirectoryError(errno_module.EISDIR, "expected a file name, got a folder", target)
+    try:
+        mode = stat.S_IMODE(os.stat(real).st_mode)
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()
+    except OSError as exc:
+        raise _naming(exc, target) from None
+    folder = os.path.dirname(real)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".regiontrack-", suffix=suffix)
+    except OSError as exc:
+        raise _naming(exc, target) from None
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, mode)  # mkstemp made it 0600
+        os.replace(tmp, real)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        if isinstance(exc, OSError):
+            raise _naming(exc, target) from exc
+        raise
+    _fsync_folder(folder)
+    return target
+
+
 def save_result(result, path: os.PathLike[str] | str) -> str:
     """Writes `result` to one .npz and returns the path written.
 
@@ -173,39 +215,9 @@ def save_result(result, path: os.PathLike[str] | str) -> str:
         text = json.dumps(meta, default=_json_default, allow_nan=True)  # info may hold inf (no pair near)
     except (TypeError, ValueError) as exc:
         raise TypeError(f"{target}: cannot save this result: {exc}") from None
-    # Follow symlinks (chains too) to the file that is really replaced.
-    real = os.path.realpath(target)
-    if os.path.isdir(real):
-        raise IsADirectoryError(errno_module.EISDIR, "expected a file name, got a folder", target)
-    try:
-        mode = stat.S_IMODE(os.stat(real).st_mode)
-    except FileNotFoundError:
-        mode = 0o666 & ~_umask()
-    except OSError as exc:
-        raise _naming(exc, target) from None
-    folder = os.path.dirname(real)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".regiontrack-", suffix=".npz.tmp")
-    except OSError as exc:
-        raise _naming(exc, target) from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            members = {_META: np.frombuffer(text.encode("utf-8"), dtype=np.uint8), **arrays}
-            np.savez(fh, **members)  # type: ignore[arg-type]  # (names, not savez's options)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, mode)  # mkstemp made it 0600
-        os.replace(tmp, real)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(exc, OSError):
-            raise _naming(exc, target) from exc
-        raise
-    _fsync_folder(folder)
-    return target
+    members = {_META: np.frombuffer(text.encode("utf-8"), dtype=np.uint8), **arrays}
+    # (names, not savez's options)
+    return write_atomically(target, ".npz.tmp", lambda fh: np.savez(fh, **members))  # type: ignore[arg-type]
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -80,6 +80,16 @@ fn terms<const D: usize>(sim: &mut Simulation<D>, t: f64, state: &[AgentState<D>
 
 fn check_reference_acceleration<const D: usize>(potential: RegionPotential, t: f64) {
     let (closed_loop, state) = swarm::<D>(potential, 4, 0.83);
+    assert_reference_acceleration_is_derivative(closed_loop, state, t);
+}
+
+/// Asserts that x_r'' is the central difference of x_r' along the closed loop's own rates at t, for
+/// every agent of `state`, and that some pair potential is active there.
+pub(crate) fn assert_reference_acceleration_is_derivative<const D: usize>(
+    closed_loop: ClosedLoop<D>,
+    state: Vec<AgentState<D>>,
+    t: f64,
+) {
     let mut sim = Simulation::new(closed_loop, state.clone()).unwrap();
     let now = terms(&mut sim, t, &state);
     let h = 1e-6;
@@ -93,7 +103,7 @@ fn check_reference_acceleration<const D: usize>(potential: RegionPotential, t: f
         let scale = 1.0 + now[i].reference_acceleration.norm();
         assert!(
             (derivative - now[i].reference_acceleration).norm() < 1e-5 * scale,
-            "agent {i}: d/dt xr' = {derivative:?}, xr'' = {:?}",
+            "agent {i} at t = {t}: d/dt xr' = {derivative:?}, xr'' = {:?}",
             now[i].reference_acceleration
         );
         pairs_active |= now[i].pair_energy > 0.0;
@@ -293,8 +303,8 @@ fn a_recording_that_cannot_fit_is_refused_before_the_run() {
 }
 
 /// Runs `run` once on every CPU path this CPU has and asserts that all give bitwise the same
-/// result as the scalar path (no other test changes the path).
-fn on_every_cpu_path<T: PartialEq + std::fmt::Debug>(run: impl Fn() -> T) {
+/// result as the scalar path (a path changed by another test meanwhile gives the same bits too).
+pub(crate) fn on_every_cpu_path<T: PartialEq + std::fmt::Debug>(run: impl Fn() -> T) {
     use crate::lanes::{cpu_path, set_cpu_path, CpuPath};
     let before = cpu_path();
     let mut results = vec![];

@@ -3,7 +3,7 @@
 //! identity holds, and every CPU path gives bitwise the same run (the lanes take the same branch).
 
 use super::{Interpolation, Keyframes, Motion};
-use crate::lanes::{cpu_path, set_cpu_path, CpuPath};
+use crate::closed_loop_tests::on_every_cpu_path;
 use crate::*;
 use nalgebra::{SVector, Vector2};
 
@@ -78,25 +78,7 @@ fn swarm<const D: usize>(motion: Motion<D>, side: usize, spacing: f64) -> (Close
 
 fn check_reference_acceleration<const D: usize>(motion: Motion<D>, side: usize, t: f64) {
     let (closed_loop, state) = swarm(motion, side, 0.83);
-    let mut sim = Simulation::new(closed_loop, state.clone()).unwrap();
-    let now = sim.evaluate(t, &state).unwrap();
-    let h = 1e-6;
-    let along = |sign: f64| -> Vec<AgentState<D>> {
-        state.iter().zip(&now).map(|(a, tm)| a.advanced(sign * h, &tm.rate)).collect()
-    };
-    let (plus, minus) = (sim.evaluate(t + h, &along(1.0)).unwrap(), sim.evaluate(t - h, &along(-1.0)).unwrap());
-    let mut pairs_active = false;
-    for i in 0..state.len() {
-        let derivative = (plus[i].reference_velocity - minus[i].reference_velocity) / (2.0 * h);
-        let scale = 1.0 + now[i].reference_acceleration.norm();
-        assert!(
-            (derivative - now[i].reference_acceleration).norm() < 1e-5 * scale,
-            "agent {i} at t = {t}: d/dt xr' = {derivative:?}, xr'' = {:?}",
-            now[i].reference_acceleration
-        );
-        pairs_active |= now[i].pair_energy > 0.0;
-    }
-    assert!(pairs_active);
+    crate::closed_loop_tests::assert_reference_acceleration_is_derivative(closed_loop, state, t);
 }
 
 #[test]
@@ -126,21 +108,6 @@ fn run_bits<const D: usize>(motion: Motion<D>, side: usize) -> (Vec<u64>, Record
     sim.run(Plan::new(0.3, 0.01, 5, Fields::ALL).unwrap()).unwrap();
     let bits = crate::state::as_flat(sim.state()).iter().map(|x| x.to_bits()).collect();
     (bits, sim.recording().clone(), sim.extremes())
-}
-
-/// Runs `run` on every CPU path this machine has; all must give the scalar path's bits.
-fn on_every_cpu_path<T: PartialEq + std::fmt::Debug>(run: impl Fn() -> T) {
-    let before = cpu_path();
-    let mut results = vec![];
-    for path in CpuPath::ALL.into_iter().filter(|p| p.available()) {
-        set_cpu_path(path).unwrap();
-        results.push((path, run()));
-    }
-    set_cpu_path(before).unwrap();
-    assert!(results.len() >= 2, "at least the scalar and the baseline lanes");
-    for (path, result) in &results[1..] {
-        assert_eq!(&results[0].1, result, "{path:?} differs from the scalar path");
-    }
 }
 
 /// 5^3 = 125 and 7^2 = 49 agents: whole blocks of lanes and a tail.

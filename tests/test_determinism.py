@@ -64,7 +64,8 @@ CHILD = textwrap.dedent("""
 
 def run_with_threads(threads, out):
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
-    subprocess.run([sys.executable, "-c", CHILD, str(out)], env=env, check=True, timeout=120)
+    # The timeout guards against a hang, not a speed limit: a loaded host runs the child many times slower.
+    subprocess.run([sys.executable, "-c", CHILD, str(out)], env=env, check=True, timeout=900)
 
 
 def test_results_do_not_depend_on_the_thread_count(tmp_path):

@@ -529,9 +529,9 @@ fn leaf_bounds<const D: usize>(points: &[SVector<f64, D>], leaf: &[u64]) -> (SVe
 /// Pushes onto `leaf_pairs` the pairs of leaves whose boxes overlap, through parry's BVH (crate
 /// `$parry`) and its parallel self-traversal.
 ///
-/// A pair of points kept by the exact test has |fl(p_i - p_j)|_k < c in every coordinate k (were it
-/// >= c, its square and the sum of squares would be >= fl(c^2): rounding is monotonic), hence exactly
-/// |p_i - p_j|_k < c. Each leaf's box [next_down(lo - c/2), next_up(hi + c/2)] holds
+/// A pair of points kept by the exact test has |fl(p_i - p_j)|_k < c in every coordinate k (were one
+/// of them at least c, its square and the sum of squares would be at least fl(c^2): rounding is
+/// monotonic), hence exactly |p_i - p_j|_k < c. Each leaf's box [next_down(lo - c/2), next_up(hi + c/2)] holds
 /// [p - c/2, p + c/2] of each of its points exactly, and two such intervals of points less than c
 /// apart overlap, so the boxes of the leaves holding such a pair overlap (parry's test is inclusive).
 macro_rules! overlapping_leaves {

@@ -86,9 +86,10 @@ pub struct Obstacle<const D: usize>(Kind<D>);
 #[derive(Debug, Clone)]
 enum Kind<const D: usize> {
     Sphere(sphere::Sphere<D>),
-    Box(cuboid::Cuboid<D>),
+    Cuboid(cuboid::Cuboid<D>),
     Capsule(capsule::Capsule<D>),
-    Polytope(polytope::Polytope<D>),
+    // Boxed: its vertex and face lists and parry's polytope are far larger than the other kinds.
+    Polytope(Box<polytope::Polytope<D>>),
 }
 
 /// The largest radius or half-extent an obstacle may have (d^2 and U_O's powers of it stay finite).
@@ -137,7 +138,7 @@ impl<const D: usize> Obstacle<D> {
     /// Box(half_extents, center, angle): |R(angle)^T (x - center)|_k <= half_extents_k; in 2-D
     /// rotated by `angle` (radians, counter-clockwise), in 3-D axis-aligned (`angle` must be 0).
     pub fn cuboid(half_extents: &[f64], center: &[f64], angle: f64) -> Result<Self> {
-        Ok(Self(Kind::Box(cuboid::Cuboid::new(half_extents, center, angle)?)))
+        Ok(Self(Kind::Cuboid(cuboid::Cuboid::new(half_extents, center, angle)?)))
     }
 
     /// Capsule(a, b, radius): the points within `radius` of the segment [a, b].
@@ -148,12 +149,12 @@ impl<const D: usize> Obstacle<D> {
     /// ConvexPolygon(vertices) (2-D): a strictly convex polygon, its vertices in order (either
     /// orientation).
     pub fn convex_polygon(vertices: &[SVector<f64, D>]) -> Result<Self> {
-        Ok(Self(Kind::Polytope(polytope::Polytope::polygon(vertices)?)))
+        Ok(Self(Kind::Polytope(Box::new(polytope::Polytope::polygon(vertices)?))))
     }
 
     /// ConvexHull(points) (3-D): the convex hull of points not all in one plane.
     pub fn convex_hull(points: &[SVector<f64, D>]) -> Result<Self> {
-        Ok(Self(Kind::Polytope(polytope::Polytope::hull(points)?)))
+        Ok(Self(Kind::Polytope(Box::new(polytope::Polytope::hull(points)?))))
     }
 
     /// An obstacle of `kind` ([`Obstacle::KINDS`]) from its fixed parameters, flat in the order
@@ -196,7 +197,7 @@ impl<const D: usize> Obstacle<D> {
     pub fn kind(&self) -> &'static str {
         match &self.0 {
             Kind::Sphere(_) => "sphere",
-            Kind::Box(_) => "box",
+            Kind::Cuboid(_) => "box",
             Kind::Capsule(_) => "capsule",
             Kind::Polytope(p) => p.kind(),
         }
@@ -211,7 +212,7 @@ impl<const D: usize> Obstacle<D> {
     pub fn proximity(&self, x: &SVector<f64, D>) -> Proximity<D> {
         match &self.0 {
             Kind::Sphere(s) => s.proximity(x),
-            Kind::Box(b) => b.proximity(x),
+            Kind::Cuboid(b) => b.proximity(x),
             Kind::Capsule(c) => c.proximity(x),
             Kind::Polytope(p) => p.proximity(x),
         }

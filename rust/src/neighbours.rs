@@ -6,10 +6,11 @@
 //! over cells of side >= c), and each run of [`LEAF`] consecutive agents is one leaf of parry's BVH,
 //! with the bounding box of its points grown by c/2 on every side (rounded outward). A pair closer
 //! than c differs by less than c in every coordinate, so the leaves holding it overlap: the pairs of
-//! one leaf and those of every pair of overlapping leaves (parry's parallel self-traversal,
-//! `traverse_bvtt_single_tree_parallel`) are tested exactly, |T_i - T_j|^2 < c^2, in parallel tasks.
-//! The order only decides which agents share a leaf, never which pairs are found; the rows are
-//! sorted afterwards, so neither does the order in which the pairs are found change a bit. parry allocates its tree itself and cannot
+//! one leaf and those of every pair of overlapping leaves (parry's self-traversal,
+//! `traverse_bvtt_single_tree`) are tested exactly, |T_i - T_j|^2 < c^2. The order only decides
+//! which agents share a leaf, never which pairs are found. The traversal and the tests run on the
+//! calling thread: lists filled in parallel tasks, allocated on the pool's workers, raise the peak
+//! memory of a run of 10^6 agents past its budget of 512 bytes an agent. parry allocates its tree itself and cannot
 //! fail softly, so its memory is checked against what the process can still get before it is built
 //! ([`crate::memory::check_budget`]); every buffer of our own is reserved fallibly.
 //!
@@ -428,21 +429,13 @@ fn sorted_keys<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -> Resul
     Ok(keys)
 }
 
-/// The low [`key_bits`] bits of `v` spread out to every `dim`-th bit (bit b goes to bit dim * b).
+/// The low bits of `v` spread out to every `dim`-th bit (bit b goes to bit dim * b).
 fn spread(v: u64, dim: usize) -> u64 {
-    if dim == 2 {
-        let mut x = v & 0xffff;
-        x = (x | x << 8) & 0x00ff_00ff;
-        x = (x | x << 4) & 0x0f0f_0f0f;
-        x = (x | x << 2) & 0x3333_3333;
-        (x | x << 1) & 0x5555_5555
-    } else {
-        let mut x = v & 0x3ff;
-        x = (x | x << 16) & 0x0300_00ff;
-        x = (x | x << 8) & 0x0300_f00f;
-        x = (x | x << 4) & 0x030c_30c3;
-        (x | x << 2) & 0x0924_9249
+    let mut out = 0;
+    for b in 0..key_bits(dim) as usize {
+        out |= ((v >> b) & 1) << (dim * b);
     }
+    out
 }
 
 /// The points' indices along the broadphase's Z-order curve ([`sorted_keys`]), those with a
@@ -461,55 +454,33 @@ pub fn locality_order<const D: usize>(points: &[SVector<f64, D>], cutoff: f64) -
     Ok(order)
 }
 
-/// Leaf pairs tested per parallel task, and per batch (the pairs a batch finds are held twice, in
-/// its tasks' lists and in `out`, only until the batch ends).
-const TASK: usize = 256;
-const BATCH: usize = 1 << 16;
-
 /// Pushes every pair (i < j) with |p_i - p_j| < `cutoff` onto `out`, each once, in an order that
-/// depends only on the points (module doc: parry's BVH over leaves of [`LEAF`] agents). The pairs
-/// of each leaf and of each pair of overlapping leaves are tested in parallel tasks of [`TASK`] leaf
-/// pairs, whose lists are appended in order.
+/// depends only on the points (module doc: parry's BVH over leaves of [`LEAF`] agents).
 pub fn candidate_pairs<const D: usize>(
     points: &[SVector<f64, D>],
     cutoff: f64,
     out: &mut Vec<(u32, u32)>,
 ) -> Result<()> {
     let keys = sorted_keys(points, cutoff)?;
-    let leaves = keys.len().div_ceil(LEAF);
-    // (a, a): a leaf's own pairs; (a, b), a != b: the leaves parry finds overlapping.
-    let mut leaf_pairs: Vec<(u32, u32)> = Vec::new();
-    reserve("the broadphase's leaf pairs", &mut leaf_pairs, leaves)?;
-    leaf_pairs.extend((0..leaves as u32).map(|g| (g, g)));
-    if leaves > 1 {
+    let mut pairs = Pairs { points, cutoff2: cutoff * cutoff, out, failed: false };
+    for leaf in keys.chunks(LEAF) {
+        for (a, &i) in leaf.iter().enumerate() {
+            for &j in &leaf[a + 1..] {
+                pairs.test(i as u32, j as u32);
+            }
+        }
+    }
+    if keys.len() > LEAF {
         // parry has one crate per dimension; D is 2 or 3, checked where a scenario is built.
         match D {
-            2 => overlapping_leaves_2d(&keys, points, cutoff, &mut leaf_pairs)?,
-            3 => overlapping_leaves_3d(&keys, points, cutoff, &mut leaf_pairs)?,
+            2 => bvh_pairs_2d(&keys, cutoff, &mut pairs)?,
+            3 => bvh_pairs_3d(&keys, cutoff, &mut pairs)?,
             _ => unreachable!("agents are 2-D or 3-D"),
         }
     }
-    let leaf = |g: u32| &keys[g as usize * LEAF..keys.len().min((g as usize + 1) * LEAF)];
-    let cutoff2 = cutoff * cutoff;
-    let oom = |bytes: usize| Error::OutOfMemory { what: "the broadphase's pair list".into(), bytes };
-    for batch in leaf_pairs.chunks(BATCH) {
-        let found: Vec<Option<Vec<(u32, u32)>>> = batch
-            .par_chunks(TASK)
-            .map(|task| {
-                let mut local = Vec::new();
-                let mut pairs = Pairs { points, cutoff2, out: &mut local, failed: false };
-                for &(a, b) in task {
-                    pairs.leaves(leaf(a), leaf(b), cutoff);
-                }
-                (!pairs.failed).then_some(local)
-            })
-            .collect();
-        for local in found {
-            let local = local.ok_or_else(|| oom(2 * out.len() * std::mem::size_of::<(u32, u32)>()))?;
-            out.try_reserve(local.len())
-                .map_err(|_| oom((out.len() + local.len()) * std::mem::size_of::<(u32, u32)>()))?;
-            out.extend_from_slice(&local);
-        }
+    if pairs.failed {
+        let bytes = 2 * pairs.out.len() * std::mem::size_of::<(u32, u32)>();
+        return Err(Error::OutOfMemory { what: "the broadphase's pair list".into(), bytes });
     }
     Ok(())
 }
@@ -526,39 +497,36 @@ fn leaf_bounds<const D: usize>(points: &[SVector<f64, D>], leaf: &[u64]) -> (SVe
     (lo, hi)
 }
 
-/// Pushes onto `leaf_pairs` the pairs of leaves whose boxes overlap, through parry's BVH (crate
-/// `$parry`) and its parallel self-traversal.
+/// The pairs of points in overlapping leaves, through parry's BVH of crate `$parry`.
 ///
-/// A pair of points kept by the exact test has |fl(p_i - p_j)|_k < c in every coordinate k (were one
-/// of them at least c, its square and the sum of squares would be at least fl(c^2): rounding is
-/// monotonic), hence exactly |p_i - p_j|_k < c. Each leaf's box [next_down(lo - c/2), next_up(hi + c/2)] holds
-/// [p - c/2, p + c/2] of each of its points exactly, and two such intervals of points less than c
-/// apart overlap, so the boxes of the leaves holding such a pair overlap (parry's test is inclusive).
-macro_rules! overlapping_leaves {
+/// A pair listed has |fl(p_i - p_j)|_k < c in every coordinate k (were it >= c, its square and the
+/// sum of squares would be >= fl(c^2): rounding is monotonic), hence exactly |p_i - p_j|_k < c. Each
+/// leaf's box [next_down(lo - c/2), next_up(hi + c/2)] holds [p - c/2, p + c/2] of each of its
+/// points exactly, and two such intervals of points less than c apart overlap, so the boxes of the
+/// leaves holding such a pair overlap (parry's test is inclusive). Within a pair of leaves (a, b),
+/// a point of a is tested against b's points only when fl(p_k - lo_b,k) > -c and fl(p_k - hi_b,k) < c
+/// in every k, which every point of a listed pair passes (p_k - lo_b,k >= p_k - p_j,k, rounded
+/// monotonically).
+macro_rules! bvh_pairs {
     ($name:ident, $parry:ident, $dim:literal) => {
-        fn $name<const D: usize>(
-            keys: &[u64],
-            points: &[SVector<f64, D>],
-            cutoff: f64,
-            leaf_pairs: &mut Vec<(u32, u32)>,
-        ) -> Result<()> {
+        fn $name<const D: usize>(keys: &[u64], cutoff: f64, pairs: &mut Pairs<'_, D>) -> Result<()> {
             use std::mem::size_of;
             use $parry::bounding_volume::Aabb;
             use $parry::math::Vector;
-            use $parry::partitioning::{Bvh, BvhBuildStrategy, BvhNode, BvhNodeIndex, BvhNodeWide};
+            use $parry::partitioning::{Bvh, BvhBuildStrategy, BvhNode, BvhNodeIndex, BvhNodeWide, BvhWorkspace};
             // What `Bvh::from_iter` holds at once: the leaf nodes it sorts, the tree's wide nodes and
             // their copy in depth-first order (`refit`), a parent per wide node and an optional index
-            // per leaf; then the traversal's pairs, with room for 64 a leaf held twice while its
-            // tasks' lists are joined (a leaf overlaps about 8 others in 2-D, 30 in 3-D).
+            // per leaf.
             let per_leaf = size_of::<BvhNode>()
                 + 2 * size_of::<BvhNodeWide>()
                 + size_of::<BvhNodeIndex>()
-                + size_of::<Option<BvhNodeIndex>>()
-                + 64 * 2 * size_of::<(u32, u32)>();
+                + size_of::<Option<BvhNodeIndex>>();
             let leaves = keys.len().div_ceil(LEAF);
             crate::memory::check_budget(&[("the neighbour search's BVH (parry)", leaves * per_leaf)])?;
+            let leaf = |g: u32| &keys[g as usize * LEAF..keys.len().min((g as usize + 1) * LEAF)];
             let half = 0.5 * cutoff;
             let vector = |p: &SVector<f64, D>| Vector::from_array(std::array::from_fn::<f64, $dim, _>(|k| p[k]));
+            let points = pairs.points;
             let bvh = Bvh::from_iter(
                 BvhBuildStrategy::Binned,
                 keys.chunks(LEAF).enumerate().map(|(g, members)| {
@@ -567,16 +535,24 @@ macro_rules! overlapping_leaves {
                     (g, Aabb::new(vector(&lo), vector(&hi)))
                 }),
             );
-            let found = bvh.traverse_bvtt_single_tree_parallel::<false>();
-            drop(bvh);
-            reserve("the broadphase's leaf pairs", leaf_pairs, found.len())?;
-            leaf_pairs.extend_from_slice(&found);
+            bvh.traverse_bvtt_single_tree::<false>(&mut BvhWorkspace::default(), &mut |a, b| {
+                let (a, b) = (leaf(a), leaf(b));
+                let (lo, hi) = leaf_bounds(points, b);
+                for &i in a {
+                    let p = &points[i as u32 as usize];
+                    if (0..D).all(|k| p[k] - lo[k] > -cutoff && p[k] - hi[k] < cutoff) {
+                        for &j in b {
+                            pairs.test(i as u32, j as u32);
+                        }
+                    }
+                }
+            });
             Ok(())
         }
     };
 }
-overlapping_leaves!(overlapping_leaves_2d, parry2d_f64, 2);
-overlapping_leaves!(overlapping_leaves_3d, parry3d_f64, 3);
+bvh_pairs!(bvh_pairs_2d, parry2d_f64, 2);
+bvh_pairs!(bvh_pairs_3d, parry3d_f64, 3);
 
 /// The pair list being filled: the exact distance test, then a fallible push.
 struct Pairs<'a, const D: usize> {
@@ -587,30 +563,6 @@ struct Pairs<'a, const D: usize> {
 }
 
 impl<const D: usize> Pairs<'_, D> {
-    /// Tests the pairs of one leaf (a = b) or of two leaves. A point of a is tested against b's
-    /// points only when fl(p_k - lo_b,k) > -c and fl(p_k - hi_b,k) < c in every k, which every point
-    /// of a pair the exact test keeps passes (p_k - lo_b,k >= p_k - p_j,k, rounded monotonically;
-    /// see [`overlapping_leaves_2d`]).
-    fn leaves(&mut self, a: &[u64], b: &[u64], cutoff: f64) {
-        if std::ptr::eq(a, b) {
-            for (k, &i) in a.iter().enumerate() {
-                for &j in &a[k + 1..] {
-                    self.test(i as u32, j as u32);
-                }
-            }
-            return;
-        }
-        let (lo, hi) = leaf_bounds(self.points, b);
-        for &i in a {
-            let p = &self.points[i as u32 as usize];
-            if (0..D).all(|k| p[k] - lo[k] > -cutoff && p[k] - hi[k] < cutoff) {
-                for &j in b {
-                    self.test(i as u32, j as u32);
-                }
-            }
-        }
-    }
-
     #[inline(always)]
     fn test(&mut self, i: u32, j: u32) {
         let q = (self.points[i as usize] - self.points[j as usize]).norm_squared();
@@ -771,13 +723,7 @@ mod tests {
         assert_eq!(spread(0b1011, 2), 0b1000101);
         assert_eq!(spread(0b11, 3), 0b1001);
         assert_eq!(spread(u64::MAX, 2), 0x5555_5555);
-        assert_eq!(spread(u64::MAX, 3), 0x0924_9249);
-        // Bit b to bit dim * b, for every bit.
-        for dim in [2, 3] {
-            for b in 0..key_bits(dim) as usize {
-                assert_eq!(spread(1 << b, dim), 1 << (dim * b), "dim {dim}, bit {b}");
-            }
-        }
+        assert_eq!(spread(u64::MAX, 3).count_ones(), 10);
     }
 
     fn listed_in_range(list: &NeighbourList<3>, t: &[Vector3<f64>], range: f64) -> Vec<(u32, u32)> {

@@ -253,7 +253,7 @@ def wait_for(path, child, timeout=HANG_GUARD_SECONDS):
 def test_a_run_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path, method):
     t_end, kw = KILLED[method]
     path = str(tmp_path / "run.rtck")
-    env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"))
+    env = dict(os.environ)
     child = subprocess.Popen([sys.executable, "-c", CHILD, path, str(t_end), json.dumps(kw)], env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -278,7 +278,7 @@ def test_the_cli_resumes_a_run_killed_with_sigkill(tmp_path):
     out = tmp_path / "out"
     command = [sys.executable, "-m", "regiontrack", "run", str(toml), "--out", str(out), "--save-result",
                "--checkpoint-every", "0.3", "--no-progress", "--dpi", "20"]
-    env = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"))
+    env = dict(os.environ)
     child = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_for(out / _checkpoint.FILE_NAME, child)

@@ -14,9 +14,9 @@ import pytest
 
 import regiontrack as rt
 from regiontrack import _checkpoint
-from test_checkpoint import BIG_TOML, HANG_GUARD_SECONDS, ROOT, wait_for
+from test_checkpoint import BIG_TOML, HANG_GUARD_SECONDS, wait_for
 
-ENV = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "python"))
+ENV = dict(os.environ)
 
 
 def start(command):

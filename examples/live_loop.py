@@ -7,7 +7,7 @@
 
 Without `--simulated` the loop talks to real robots through the two classes at the bottom,
 `MotionCaptureSource` (where the states come from) and `CommandLink` (where the inputs go): fill in
-their methods for your lab (see the README, "Running the controller on robots"). With `--simulated`
+their methods for your lab (see docs/live.md). With `--simulated`
 the loop is closed through the plant the simulator uses (each robot's true mass, damping and
 disturbance, integrated by RK4 while the input is held), so the same loop can be rehearsed off-line.
 
@@ -86,8 +86,8 @@ class MotionCaptureSource:
 
     def read(self) -> tuple[float, np.ndarray, np.ndarray]:
         raise NotImplementedError(
-            "MotionCaptureSource.read: connect your motion-capture feed here (see the README, 'Running the "
-            "controller on robots'), or run with --simulated")
+            "MotionCaptureSource.read: connect your motion-capture feed here (see docs/live.md), "
+            "or run with --simulated")
 
 
 class CommandLink:

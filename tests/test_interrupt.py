@@ -75,7 +75,7 @@ CHILD = textwrap.dedent("""
 """)
 
 # Guards against a hang only; nothing here asserts how long anything took. The run itself would
-# take some 1000 s on this machine, so a run that ignored Ctrl-C would end here, failing.
+# take far longer than the guard, so a run that ignored Ctrl-C would end here, failing.
 HANG_GUARD_SECONDS = 120
 
 

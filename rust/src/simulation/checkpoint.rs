@@ -563,14 +563,17 @@ mod tests {
 
     /// The preset swarm's pairs interact (its sensing range covers lattice neighbours), so the pair
     /// sums' order (the neighbour list's rows) matters to the bits.
+    ///
+    /// Dormand-Prince's tolerances are loose: the disturbance a sin(w i t) of robot i = 600 has a
+    /// period of 0.01 s, so at rtol = 1e-6 the controller takes some 20 times as many steps (over
+    /// 12,000 evaluations for the whole run), which the debug build runs for minutes. What the test
+    /// needs (many accepted and rejected steps, the controller's state across the checkpoint) it
+    /// has at either tolerance.
     #[test]
-    // Ignored: in the debug build this test's thread waits forever while the pool's workers spin
-    // (a hang to be found; the Python checkpoint tests of every method pass).
-    #[ignore]
     fn a_restored_simulation_continues_bitwise_for_every_method() {
         let methods = [
             Method::Rk4,
-            Method::Dopri5 { rtol: 1e-6, atol: 1e-9 },
+            Method::Dopri5 { rtol: 1e-3, atol: 1e-6 },
             Method::Sampled { period_steps: 2, measurement_noise: 0.01, latency: 2, seed: 3 },
         ];
         for method in methods {

@@ -17,6 +17,11 @@ Also printed: regiontrack's cost per agent-step at 16 N (3.2e5) and 1e6 relative
 of a 1e6-agent 2-D run recording only the final x, above the interpreter and its imports, measured
 in a child process.
 
+With --baseline FOLDER (a folder that `bash scripts/baseline.sh COMMIT FOLDER` filled with an earlier
+commit's build), that build runs the same mission beside the others, as "regiontrack, before": in the
+side-by-side tables (its final x compared with regiontrack's), the scaling rows and the peak memory,
+the before of a before/after pair measured in the same process and host state.
+
 Every run also writes what it printed, with the machine, the CPU path and the versions, as one JSON
 file in benches/results/ (--out; --no-save writes none). `python scripts/performance_doc.py` turns the
 newest full run into docs/performance.md.
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import importlib.util
 import json
 import os
 import platform
@@ -44,6 +50,8 @@ RESULTS_FORMAT = 1
 DT = 0.01
 #: The NumPy peer runs steps // NUMPY_STEP_DIVISOR steps (at least 2): its cost per step is flat.
 NUMPY_STEP_DIVISOR = 20
+#: The name of --baseline's build in the tables and the JSON file.
+BEFORE = "regiontrack, before"
 
 
 def mission(n: int, dim: int) -> rt.Scenario:
@@ -74,6 +82,43 @@ def scalar_path_run(sc: rt.Scenario, steps: int):
         rt.set_cpu_path(best)
 
 
+def load_baseline(folder: str):
+    """The `regiontrack` package in `folder` (an earlier build), imported as `regiontrack_before` beside
+    the current one: each has its own compiled core, and the package imports itself only relatively."""
+    init = os.path.join(folder, "regiontrack", "__init__.py")
+    if not os.path.isfile(init):
+        raise SystemExit(f"--baseline {folder}: no regiontrack/__init__.py in it (bash scripts/baseline.sh makes one)")
+    spec = importlib.util.spec_from_file_location("regiontrack_before", init,
+                                                  submodule_search_locations=[os.path.dirname(init)])
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def baseline_commit(folder: str) -> str:
+    """The commit line scripts/baseline.sh wrote into `folder` (hash and subject), else "unknown"."""
+    try:
+        with open(os.path.join(folder, "COMMIT")) as fh:
+            return fh.read().strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def before_runner(before, n: int, dim: int):
+    """A run of the mission on the earlier build `before`, with the signature of the runs above (its
+    scenario is the earlier build's own object of the same preset)."""
+    sc_before = before.scenarios.swarm(n, dim)
+
+    def run(_sc: rt.Scenario, steps: int):
+        began = time.perf_counter()
+        result = before.simulate(sc_before, steps * DT, DT, record_every=10**9, record=("x",))
+        return n * steps / (time.perf_counter() - began), result.x[-1]
+
+    return run
+
+
 def numpy_run(sc: rt.Scenario, steps: int):
     from peers.numpy_peer import NumPyPeer
 
@@ -94,9 +139,9 @@ def relative_difference(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
 
-def side_by_side(n: int, dim: int, steps: int, repeats: int) -> dict:
-    """The table at N = n: best of `repeats` interleaved runs of each implementation; returns what it
-    printed (rates in agent-steps/s)."""
+def side_by_side(n: int, dim: int, steps: int, repeats: int, before=None) -> dict:
+    """The table at N = n: best of `repeats` interleaved runs of each implementation (and of the
+    earlier build `before`, if given); returns what it printed (rates in agent-steps/s)."""
     from peers.numba_peer import NumbaPeer
 
     sc = mission(n, dim)
@@ -107,6 +152,9 @@ def side_by_side(n: int, dim: int, steps: int, repeats: int) -> dict:
     rt.simulate(sc, DT, DT, record=("x",))  # starts regiontrack's thread pool
     runs = (("regiontrack", regiontrack_run, steps), ("regiontrack, scalar path", scalar_path_run, steps),
             ("Numba peer", numba_run, steps), ("NumPy peer", numpy_run, numpy_steps))
+    if before is not None:
+        runs = runs[:1] + ((BEFORE, before_runner(before, n, dim), steps),) + runs[1:]
+        runs[1][1](sc, 1)  # starts the earlier build's thread pool
     best = {name: 0.0 for name, _, _ in runs}
     finals = {}
     for _ in range(repeats):
@@ -116,6 +164,9 @@ def side_by_side(n: int, dim: int, steps: int, repeats: int) -> dict:
     # the same closed loop: final positions against regiontrack's after as many steps
     numba_agreement = relative_difference(finals["Numba peer"], finals["regiontrack"])
     numpy_agreement = relative_difference(finals["NumPy peer"], regiontrack_run(sc, numpy_steps)[1])
+    agreement = {"Numba peer": numba_agreement, "NumPy peer": numpy_agreement}
+    if before is not None:
+        agreement[BEFORE] = relative_difference(finals[BEFORE], finals["regiontrack"])
     sim = rt.Simulation(sc)
     sim.run(steps * DT, DT, record_every=10**9, record=("x",))
     numba = NumbaPeer(sc)
@@ -128,20 +179,33 @@ def side_by_side(n: int, dim: int, steps: int, repeats: int) -> dict:
         print(f"| {name} | {best[name] / 1e6:.3g} | {best[name] / best['NumPy peer']:.3g} | "
               f"{best['regiontrack'] / best[name]:.3g} |")
     print(f"\nfinal x against regiontrack's: Numba peer {numba_agreement:.1e}, NumPy peer {numpy_agreement:.1e} "
-          f"(max |difference| / max |x|); Verlet list builds in {steps} steps: regiontrack {sim.neighbour_builds}, "
+          + (f", the earlier build {agreement[BEFORE]:.1e}" if before is not None else "")
+          + f" (max |difference| / max |x|); Verlet list builds in {steps} steps: regiontrack {sim.neighbour_builds}, "
           f"Numba peer {numba.builds}; Numba compilation {compile_seconds:.0f} s (not timed)")
     return {"n": n, "dim": dim, "steps": steps, "numpy_steps": numpy_steps, "repeats": repeats,
-            "rates": best, "agreement": {"Numba peer": numba_agreement, "NumPy peer": numpy_agreement},
+            "rates": best, "agreement": agreement,
             "neighbour_builds": {"regiontrack": sim.neighbour_builds, "Numba peer": numba.builds},
             "numba_compile_seconds": compile_seconds}
 
 
-def scaling(dim: int, sizes, steps: int, repeats: int) -> list[float]:
-    """A row of regiontrack's cost per agent-step at each size (the same number of steps at each), in ns."""
-    costs = [1e9 / max(regiontrack_run(mission(size, dim), steps)[0] for _ in range(repeats)) for size in sizes]
-    print(f"| {dim}-D | " + " | ".join(f"{cost:.0f}" for cost in costs) + " | "
-          + " | ".join(f"{cost / costs[0]:.2f}" for cost in costs[1:]) + " |")
-    return costs
+def scaling(dim: int, sizes, steps: int, repeats: int, before=None) -> tuple[list[float], list[float] | None]:
+    """A row of regiontrack's cost per agent-step at each size (the same number of steps at each), in
+    ns, and one of the earlier build `before` (its runs interleaved with these), else None."""
+    costs, costs_before = [], []
+    for size in sizes:
+        sc = mission(size, dim)
+        runs = [regiontrack_run] + ([before_runner(before, size, dim)] if before is not None else [])
+        best = [0.0] * len(runs)
+        for _ in range(repeats):
+            for k, run in enumerate(runs):
+                best[k] = max(best[k], run(sc, steps)[0])
+        costs.append(1e9 / best[0])
+        costs_before += [1e9 / rate for rate in best[1:]]
+    for name, row in (("", costs), (" (before)", costs_before)):
+        if row:
+            print(f"| {dim}-D{name} | " + " | ".join(f"{cost:.0f}" for cost in row) + " | "
+                  + " | ".join(f"{cost / row[0]:.2f}" for cost in row[1:]) + " |")
+    return costs, (costs_before or None)
 
 
 # VmHWM is the peak resident size of this process's own memory (ru_maxrss would carry the parent's
@@ -149,6 +213,7 @@ def scaling(dim: int, sizes, steps: int, repeats: int) -> list[float]:
 PEAK_MEMORY_CHILD = r"""
 import sys
 sys.path.insert(0, {here!r})
+sys.path[:0] = {package!r}
 import numpy, regiontrack as rt
 from compare import mission
 def peak():
@@ -160,10 +225,12 @@ print(base, peak())
 """
 
 
-def peak_memory(n: int, steps: int):
+def peak_memory(n: int, steps: int, package: str | None = None):
     """(peak resident memory above the interpreter and its imports in bytes per agent, for the
-    scenario, its simulation and the run; the whole process's peak in MiB)."""
-    out = subprocess.run([sys.executable, "-c", PEAK_MEMORY_CHILD.format(here=HERE, n=n, steps=steps)],
+    scenario, its simulation and the run; the whole process's peak in MiB), of the installed build or
+    of the one in the folder `package` (--baseline's)."""
+    child = PEAK_MEMORY_CHILD.format(here=HERE, package=[package] if package else [], n=n, steps=steps)
+    out = subprocess.run([sys.executable, "-c", child],
                          check=True, capture_output=True, text=True).stdout.split()
     base, peak = (int(v) * 1024 for v in out)  # VmHWM is in KiB
     return (peak - base) / n, peak / 2**20
@@ -283,6 +350,8 @@ def main() -> int:
     parser.add_argument("--dims", default="2,3", help="dimensions, e.g. 2 or 2,3")
     parser.add_argument("--out", default=RESULTS, help="folder of the run's JSON file (default benches/results)")
     parser.add_argument("--no-save", action="store_true", help="print only; write no JSON file")
+    parser.add_argument("--baseline", metavar="FOLDER",
+                        help="an earlier build (made by scripts/baseline.sh) to run beside this one")
     args = parser.parse_args()
     dims = [int(d) for d in args.dims.split(",")]
     if any(d not in (2, 3) for d in dims):
@@ -292,6 +361,7 @@ def main() -> int:
     n = args.n or (2_000 if args.quick else 20_000)
     steps = args.steps or (20 if args.quick else 100)
     memory_n = 100_000 if args.quick else 1_000_000
+    before = load_baseline(os.path.abspath(args.baseline)) if args.baseline else None
 
     began = time.perf_counter()
     record = {"format": RESULTS_FORMAT,
@@ -307,9 +377,13 @@ def main() -> int:
           f"(RAYON_NUM_THREADS={threads['RAYON_NUM_THREADS'] or 'unset: all cores'})")
     print("scenario: `mission(N, dim)` of benches/compare.py (Ball of radius D = 0.75 N^(1/dim), the seed's motion "
           "slowed D/4-fold)")
+    if before is not None:
+        record["baseline"] = {"commit": baseline_commit(args.baseline), "regiontrack": before.__version__,
+                              "cpu_path": before.cpu_path()}
+        print(f"before: {record['baseline']['commit']} (CPU path {before.cpu_path()})")
     record["settings"] = {"n": n, "steps": steps, "repeats": args.repeats, "dims": dims, "dt": DT,
                           "quick": args.quick}
-    record["side_by_side"] = [side_by_side(n, dim, steps, args.repeats) for dim in dims]
+    record["side_by_side"] = [side_by_side(n, dim, steps, args.repeats, before) for dim in dims]
 
     scaling_steps = min(steps, 20)
     sizes = [n, 16 * n] + ([] if args.quick or 16 * n >= 1_000_000 else [1_000_000])
@@ -317,9 +391,11 @@ def main() -> int:
     print("| dim | " + " | ".join(f"N = {size:,}" for size in sizes) + " | "
           + " | ".join(f"{size:,} vs {n:,}" for size in sizes[1:]) + " |")
     print("|---" * (2 * len(sizes)) + "|")
+    rows = {str(dim): scaling(dim, sizes, scaling_steps, args.repeats, before) for dim in dims}
     record["scaling"] = {"steps": scaling_steps, "repeats": args.repeats, "sizes": sizes,
-                         "ns_per_agent_step": {str(dim): scaling(dim, sizes, scaling_steps, args.repeats)
-                                               for dim in dims}}
+                         "ns_per_agent_step": {dim: row[0] for dim, row in rows.items()}}
+    if before is not None:
+        record["scaling"]["ns_per_agent_step_before"] = {dim: row[1] for dim, row in rows.items()}
 
     memory_steps = 5
     per_agent, total = peak_memory(memory_n, memory_steps)
@@ -328,6 +404,10 @@ def main() -> int:
           "whole process)")
     record["memory"] = {"n": memory_n, "dim": 2, "steps": memory_steps, "bytes_per_agent": per_agent,
                         "process_mib": total}
+    if before is not None:
+        per_agent_before, _ = peak_memory(memory_n, memory_steps, os.path.abspath(args.baseline))
+        print(f"the earlier build: {per_agent_before:.0f} B/agent")
+        record["memory"]["bytes_per_agent_before"] = per_agent_before
     record["load_average"]["end"] = list(os.getloadavg())
     record["wall_seconds"] = time.perf_counter() - began
     if not args.no_save:

@@ -33,6 +33,55 @@ SCALING_TARGET = 1.3
 MEMORY_TARGET = 512.0
 
 IMPLEMENTATIONS = ("regiontrack", "regiontrack, scalar path", "Numba peer", "NumPy peer")
+#: benches/compare.py's name of its --baseline build (an earlier commit's), in a run that has one.
+BEFORE = "regiontrack, before"
+
+
+def implementations(record: dict) -> tuple[str, ...]:
+    """The rows of the side-by-side tables: the earlier build's second, if the run has one."""
+    return IMPLEMENTATIONS[:1] + ((BEFORE,) if "baseline" in record else ()) + IMPLEMENTATIONS[1:]
+
+
+def before_label(record: dict) -> str:
+    """The earlier build's name in the tables: "regiontrack, before (`<commit>`)"."""
+    return f"{BEFORE} (`{record['baseline']['commit'][:10]}`)"
+
+
+def before_and_after(record: dict) -> list[str]:
+    """The section comparing the earlier build with this one, if the run has one."""
+    if "baseline" not in record:
+        return []
+    commit = record["baseline"]["commit"]
+    lines = [
+        "## Before and after",
+        "",
+        f"\"Before\" is the build of commit `{commit[:10]}`, made by",
+        "`bash scripts/baseline.sh COMMIT FOLDER` and run by `compare.py --baseline FOLDER` beside this one in",
+        "the same process (the same host state; its runs interleaved with this build's).",
+        "",
+        "| quantity | before | after | after / before |",
+        "| --- | --- | --- | --- |",
+    ]
+    for table in record["side_by_side"]:
+        rates = table["rates"]
+        lines.append(f"| M agent-steps/s, N = {table['n']:,}, {table['dim']}-D | {sig(rates[BEFORE] / 1e6)} | "
+                     f"{sig(rates['regiontrack'] / 1e6)} | {rates['regiontrack'] / rates[BEFORE]:.2f}x |")
+    sizes = record["scaling"]["sizes"]
+    befores = record["scaling"].get("ns_per_agent_step_before", {})
+    for dim, costs in record["scaling"]["ns_per_agent_step"].items():
+        if dim in befores:
+            for k, size in enumerate(sizes):
+                lines.append(f"| ns per agent-step, N = {size:,}, {dim}-D | {befores[dim][k]:.0f} | {costs[k]:.0f} | "
+                             f"{costs[k] / befores[dim][k]:.2f}x |")
+    memory = record["memory"]
+    if "bytes_per_agent_before" in memory:
+        lines.append(f"| peak B per robot, N = {memory['n']:,}, {memory['dim']}-D | "
+                     f"{memory['bytes_per_agent_before']:.0f} | {memory['bytes_per_agent']:.0f} | "
+                     f"{memory['bytes_per_agent'] / memory['bytes_per_agent_before']:.2f}x |")
+    agreements = [f"{table['dim']}-D {table['agreement'][BEFORE]:.1e}" for table in record["side_by_side"]]
+    lines += ["", "Final x of the earlier build against this one's (max |difference| / max |x|): "
+              + ", ".join(agreements) + ".", ""]
+    return lines
 
 
 def newest_run(folder: str) -> str:
@@ -163,14 +212,17 @@ def render(record: dict, source: str, out_dir: str) -> str:
             "| implementation | M agent-steps/s | x NumPy peer | regiontrack / this |",
             "| --- | --- | --- | --- |",
         ]
-        for name in IMPLEMENTATIONS:
-            lines.append(f"| {name} | {sig(rates[name] / 1e6)} | {sig(rates[name] / rates['NumPy peer'])} | "
+        for name in implementations(record):
+            label = before_label(record) if name == BEFORE else name
+            lines.append(f"| {label} | {sig(rates[name] / 1e6)} | {sig(rates[name] / rates['NumPy peer'])} | "
                          f"{sig(rates['regiontrack'] / rates[name])} |")
         agreement, builds = table["agreement"], table["neighbour_builds"]
         lines += [
             "",
             f"Final x against regiontrack's (max |difference| / max |x|): Numba peer "
-            f"{agreement['Numba peer']:.1e}, NumPy peer {agreement['NumPy peer']:.1e}. Verlet list builds in "
+            f"{agreement['Numba peer']:.1e}, NumPy peer {agreement['NumPy peer']:.1e}"
+            + (f", the earlier build {agreement[BEFORE]:.1e}" if BEFORE in agreement else "")
+            + ". Verlet list builds in "
             f"{table['steps']} steps: regiontrack {builds['regiontrack']}, Numba peer {builds['Numba peer']}.",
             "",
         ]
@@ -186,8 +238,10 @@ def render(record: dict, source: str, out_dir: str) -> str:
         + " | ".join(f"{size:,} / {sizes[0]:,}" for size in sizes[1:]) + " |",
         "| --- " * (2 * len(sizes)) + "|",
     ]
-    for dim, costs in scaling["ns_per_agent_step"].items():
-        lines.append(f"| {dim}-D | " + " | ".join(f"{cost:.0f}" for cost in costs) + " | "
+    rows = [(f"{dim}-D", costs) for dim, costs in scaling["ns_per_agent_step"].items()]
+    rows += [(f"{dim}-D, before", costs) for dim, costs in scaling.get("ns_per_agent_step_before", {}).items()]
+    for label, costs in rows:
+        lines.append(f"| {label} | " + " | ".join(f"{cost:.0f}" for cost in costs) + " | "
                      + " | ".join(f"{cost / costs[0]:.2f}x" for cost in costs[1:]) + " |")
     memory = record["memory"]
     lines += [
@@ -198,6 +252,7 @@ def render(record: dict, source: str, out_dir: str) -> str:
         f"**{memory['bytes_per_agent']:.0f} B per robot** above the interpreter and its imports (scenario, "
         f"simulation and run), {memory['process_mib']:.0f} MiB for the whole process.",
         "",
+        *before_and_after(record),
         "## Issue 9's targets",
         "",
         "| quantity | target | this run | |",

@@ -178,7 +178,7 @@ def side_by_side(n: int, dim: int, steps: int, repeats: int, before=None) -> dic
     for name, _, _ in runs:
         print(f"| {name} | {best[name] / 1e6:.3g} | {best[name] / best['NumPy peer']:.3g} | "
               f"{best['regiontrack'] / best[name]:.3g} |")
-    print(f"\nfinal x against regiontrack's: Numba peer {numba_agreement:.1e}, NumPy peer {numpy_agreement:.1e} "
+    print(f"\nfinal x against regiontrack's: Numba peer {numba_agreement:.1e}, NumPy peer {numpy_agreement:.1e}"
           + (f", the earlier build {agreement[BEFORE]:.1e}" if before is not None else "")
           + f" (max |difference| / max |x|); Verlet list builds in {steps} steps: regiontrack {sim.neighbour_builds}, "
           f"Numba peer {numba.builds}; Numba compilation {compile_seconds:.0f} s (not timed)")

@@ -152,8 +152,10 @@ impl<const D: usize> Simulation<D> {
             last_recorded: None,
         };
         sim.state.copy_from_slice(&sim.initial);
-        // The check evaluates what the record of step 0 keeps, which that record then reuses.
-        match sim.evaluate_snapshots(0.0) {
+        // The check evaluates what the record of step 0 keeps, which that record then reuses. Only
+        // its passes run on the engine's pool: the run's buffers are allocated on the calling thread
+        // (docs/engine.md, "Where memory is allocated").
+        match crate::engine::pool::install(|| sim.evaluate_snapshots(0.0)) {
             Ok(extremes) => sim.initial_snapshots = Some(extremes),
             Err(e) => {
                 return Err(match e {
@@ -372,7 +374,8 @@ impl<const D: usize> Simulation<D> {
         let due = self.step.is_multiple_of(plan.record_every) || self.step == plan.total_steps;
         if self.last_recorded.is_none() || (due && self.last_recorded != Some(self.step)) {
             // A run with nothing left to step observes its only state here.
-            self.record(self.step == plan.total_steps)?;
+            let last = self.step == plan.total_steps;
+            crate::engine::pool::install(|| self.record(last))?;
         }
         Ok(())
     }

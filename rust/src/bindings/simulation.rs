@@ -5,7 +5,7 @@ use crate::{AgentTerms, Fields, Method, Plan, Recording, Simulation};
 
 fn simulation_of<const D: usize>(spec: &Spec<'_>, n: usize) -> crate::Result<Simulation<D>> {
     let (closed_loop, initial) = build_closed_loop::<D>(spec, n)?;
-    crate::engine::pool::install(|| Simulation::new(closed_loop, initial))
+    Simulation::new(closed_loop, initial)
 }
 
 enum Inner {
@@ -303,7 +303,7 @@ impl Core {
             }
         };
         let plan = Plan::new(t_end, dt, record_every, chosen).and_then(|p| p.with_method(method)).py()?;
-        with_sim!(&mut self.inner, sim, _D => py.detach(|| crate::engine::pool::install(|| sim.start(plan))).py())
+        with_sim!(&mut self.inner, sim, _D => py.detach(|| sim.start(plan)).py())
     }
 
     /// Takes up to `max_steps` steps without the GIL; returns how many it took.

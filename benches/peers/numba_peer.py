@@ -57,6 +57,8 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 
 #: Agents per parallel task.
 CHUNK = 64
+#: Candidate pairs a chunk handles at a time.
+EDGE_BLOCK = 256
 #: Skin of the Verlet list as a fraction of the sensing range (regiontrack's SKIN_FRACTION).
 SKIN_FRACTION = 0.3
 #: Slack on the list's bounds: far above the rounding of T (|T| <~ 1e4), far below the skin.
@@ -112,6 +114,25 @@ def kernels(dim: int):
     # e_i = T_i - T_ref,i and of the box of e_i = T_i - M T_ref,i.
     RIDE, STAY = 2, 2 + 2 * D
     N_STATS = 2 + 4 * D
+    # Fields of a chunk's lanes (3 each for a vector, of which 2-D uses 2): the stage's state (WIDTH),
+    # zeta, zeta', the disturbance (the inputs of control_law), then v' and the estimates' rates.
+    WIDTH = columns["WIDTH"]
+    L_STATE = 0
+    L_ZETA = 2 * D + 4
+    L_ZETA_RATE = L_ZETA + 3
+    L_DISTURBANCE = L_ZETA_RATE + 3
+    N_LANE_INPUTS = L_DISTURBANCE + 1
+    L_V_DOT = N_LANE_INPUTS
+    L_MASS_HAT_DOT, L_DAMPING_HAT_DOT, L_BETA_HAT_DOT, L_DELTA_DOT = L_V_DOT + 3, L_V_DOT + 4, L_V_DOT + 5, L_V_DOT + 6
+    # ... and the pair sums rho, rho', sum_j U_Rij
+    L_RHO = L_V_DOT + 7
+    L_RHO_RATE = L_RHO + 3
+    L_ENERGY = L_RHO_RATE + 3
+    N_LANE_FIELDS = L_ENERGY + 1
+    # Fields of a block of candidates (pairs), field f of candidate k at edges[f * EDGE_BLOCK + k]: dT
+    # (then g dT), dT' (then J_ij (T_i' - T_j')), near (1.0 or 0.0), q, U_Rij.
+    E_OFFSET, E_RATE, E_NEAR, E_Q, E_ENERGY = 0, 3, 6, 7, 8
+    N_EDGE_FIELDS = 9
 
     # ---- 3-vectors (x, y, z) whose z is only read and written in 3-D, and block matrices
     # (m00, m01, m10, m11, m22): in 2-D the z lanes are dead code that the compiler drops.
@@ -175,46 +196,12 @@ def kernels(dim: int):
         return (law[0], law[1], law[2], law[3], law[4], law[5], law[6], law[7], law[8], law[9], law[10], law[11],
                 law[12], law[13], law[14], law[15], law[16], law[17], law[18])
 
-    # ---- the closed loop of one agent
+    # ---- the closed loop, term by term
 
     @inline_jit
-    def pair_sums(i, position, position_rate, tt, offsets, neighbours, distances, d_max, g, energies):
-        """rho_i = sum_j g(q) dT and its rate sum_j J_ij (T_i' - T_j') = g dT' + 2 g'(q) (dT . dT') dT over
-        the pairs with q = |dT|^2 < R^2, where
-            g  = 4 k_p (R^2 - r^2) (q - R^2) / (q - r^2)^3,
-            g' = 4 k_p (R^2 - r^2) [1 / (q - r^2)^3 - 3 (q - R^2) / (q - r^2)^4];
-        the nearest q among them, and (with `energies`) sum_j U_Rij, U = k_p (q - R^2)^2 / (q - r^2)^2."""
-        rho = ZERO
-        rho_rate = ZERO
-        energy, q_min = 0.0, INF
-        range2, min2, pair_coef = g[RANGE2], g[MIN2], g[PAIR_COEF]
-        for e in range(offsets[i], offsets[i + 1]):
-            if distances[e] >= d_max:
-                break  # rows ascend in build distance: no later candidate can be in range
-            j = neighbours[e]
-            offset = sub(position, get(tt, j, 0))
-            q = dot(offset, offset)
-            if q < range2:
-                q_min = min(q_min, q)
-                m = q - range2
-                inv_d = 1.0 / (q - min2)
-                inv_d3 = inv_d * inv_d * inv_d
-                gq = pair_coef * m * inv_d3
-                g_prime = pair_coef * (inv_d3 - 3.0 * m * inv_d3 * inv_d)
-                relative_rate = sub(position_rate, get(tt, j, D))
-                rho = add(rho, mul(gq, offset))
-                rho_rate = add(rho_rate, add(mul(gq, relative_rate),
-                                             mul(2.0 * g_prime * dot(offset, relative_rate), offset)))
-                if energies:
-                    energy += g[K_P] * m * m * inv_d * inv_d
-        return rho, rho_rate, energy, q_min
-
-    @inline_jit
-    def agent_law(g, a, a_rate, a_accel, a_inv, b, origin, origin_rate, x, v, mass_hat, damping_hat, beta_hat,
-                  delta, position, position_rate, rho, rho_rate, disturbance):
-        """Controller (3) and the plant for one agent, given its T, T' and pair sums. Returns
-        (xi, zeta, zeta', xr', xr'', s, v_robust, tau, v', mass_hat', damping_hat', beta_hat', delta', P_G)."""
-        # Ball: f = |T - c|^2 - D^2, grad f = 2 (T - c), Hess f = 2 I; the potential acts where f > 0.
+    def region_terms(g, position, position_rate):
+        """(xi, H_G T', P_G) of the Ball: f = |T - c|^2 - D^2, grad f = 2 (T - c), Hess f = 2 I; the
+        potential acts where f > 0."""
         from_center = sub(position, (g[CENTER_X], g[CENTER_Y], g[CENTER_Z]))
         f = dot(from_center, from_center) - g[RADIUS2]
         xi = ZERO
@@ -232,10 +219,14 @@ def kernels(dim: int):
                 region_energy = k_g * (f + math.log1p(math.exp(-2.0 * f)) - LN2)
             xi = mul(force_coef, grad)
             hess_rate = add(mul(outer_coef * dot(grad, position_rate), grad), mul(2.0 * hess_coef, position_rate))
-        alpha = g[ALPHA]
-        zeta = add(mul(alpha, xi), rho)
-        zeta_rate = add(mul(alpha, hess_rate), rho_rate)
+        return xi, hess_rate, region_energy
 
+    @inline_jit
+    def control_law(g, a, a_rate, a_accel, a_inv, b, origin, origin_rate, x, v, mass_hat, damping_hat, beta_hat,
+                    delta, zeta, zeta_rate, disturbance):
+        """Controller (3) and the plant for one agent, given zeta = alpha xi + rho and zeta'. Returns
+        (xr', xr'', s, v_robust, tau, v', mass_hat', damping_hat', beta_hat', delta'). No branches
+        and no calls (sqrt is an instruction): a loop of it over a chunk's lanes vectorizes."""
         dx = sub(x, origin)
         dx_rate = sub(v, origin_rate)
         w = add(mv(a_rate, dx), zeta)                                       # A' dx + zeta
@@ -245,7 +236,8 @@ def kernels(dim: int):
         s = sub(v, xr_dot)
         s_norm = math.sqrt(dot(s, s))
         denominator = beta_hat * s_norm + delta
-        robust = mul(-beta_hat * beta_hat / denominator, s) if denominator != 0.0 else ZERO
+        robust_coef = -beta_hat * beta_hat / denominator
+        robust = mul(robust_coef if denominator != 0.0 else 0.0, s)
         # tau = -k_s s - A^T zeta + Y theta_hat + v_robust with Y = [xr'', xr'], theta_hat = [M_hat, eta_hat]
         tau = add(add(sub(mul(-g[K_S], s), mtv(a, zeta)), add(mul(mass_hat, xr_ddot), mul(damping_hat, xr_dot))),
                   robust)
@@ -255,9 +247,9 @@ def kernels(dim: int):
                  (tau[1] - damping * v[1] - disturbance) / mass,
                  (tau[2] - damping * v[2] - disturbance) / mass)
         k_theta = g[K_THETA]
-        return (xi, zeta, zeta_rate, xr_dot, xr_ddot, s, robust, tau, v_dot,
+        return (xr_dot, xr_ddot, s, robust, tau, v_dot,
                 -k_theta * dot(xr_ddot, s), -k_theta * dot(xr_dot, s),  # theta_hat' = -k_theta Y^T s
-                g[K_BETA] * s_norm, -g[K_DELTA] * delta, region_energy)
+                g[K_BETA] * s_norm, -g[K_DELTA] * delta)
 
     # ---- RK4 bookkeeping of one state part at stage 1..4: stages 1-3 update the running sum
     # (k1, k1 + 2 k2, k1 + 2 k2 + 2 k3) and return the next stage's state y + (dt/2, dt/2, dt) k;
@@ -284,6 +276,119 @@ def kernels(dim: int):
         rows[i, SUM + part] = rate if stage == 1 else rows[i, SUM + part] + 2.0 * rate
         rows[i, STAGE + part] = y + (0.5 * dt if stage < 3 else dt) * rate
 
+    # ---- a chunk's lanes: field f of lane l at lanes[f * CHUNK + l], so that a loop over the lanes
+    # reads and writes contiguous memory at distances the compiler can see (it vectorizes such a loop)
+
+    @inline_jit
+    def lane(lanes, f, ln):
+        return (lanes[f * CHUNK + ln], lanes[(f + 1) * CHUNK + ln], lanes[(f + 2) * CHUNK + ln] if D == 3 else 0.0)
+
+    @inline_jit
+    def set_lane(lanes, f, ln, u):
+        lanes[f * CHUNK + ln] = u[0]
+        lanes[(f + 1) * CHUNK + ln] = u[1]
+        if D == 3:
+            lanes[(f + 2) * CHUNK + ln] = u[2]
+
+    # ---- the pair terms of a chunk
+
+    @inline_jit
+    def edge_vector(edges, f, k):
+        return (edges[f * EDGE_BLOCK + k], edges[(f + 1) * EDGE_BLOCK + k],
+                edges[(f + 2) * EDGE_BLOCK + k] if D == 3 else 0.0)
+
+    @inline_jit
+    def set_edge_vector(edges, f, k, u):
+        edges[f * EDGE_BLOCK + k] = u[0]
+        edges[(f + 1) * EDGE_BLOCK + k] = u[1]
+        if D == 3:
+            edges[(f + 2) * EDGE_BLOCK + k] = u[2]
+
+    @inline_jit
+    def pair_differences(first, n_edges, tt, owner, neighbours, distances, d_max, edges):
+        """For candidates first .. first + n_edges - 1 (pairs i = owner[e], j = neighbours[e]), at
+        their index from `first`: dT = T_i - T_j, dT' = T_i' - T_j' and whether the build distance is
+        below d_max (1.0 or 0.0; rows are sorted by it, so a scan could end at the first that is not)."""
+        for k in range(n_edges):
+            e = first + k
+            i, j = owner[e], neighbours[e]
+            set_edge_vector(edges, E_OFFSET, k, sub(get(tt, i, 0), get(tt, j, 0)))
+            set_edge_vector(edges, E_RATE, k, sub(get(tt, i, D), get(tt, j, D)))
+            edges[E_NEAR * EDGE_BLOCK + k] = 1.0 if distances[e] < d_max else 0.0
+
+    @inline_jit
+    def pair_terms(n_edges, g, edges):
+        """In place, for each candidate with q = |dT|^2 < R^2 (and near): (dT, dT') becomes
+        (g(q) dT, J_ij (T_i' - T_j')) = (g dT, g dT' + 2 g'(q) (dT . dT') dT), with its q and U_Rij, where
+            g  = 4 k_p (R^2 - r^2) (q - R^2) / (q - r^2)^3,
+            g' = 4 k_p (R^2 - r^2) [1 / (q - r^2)^3 - 3 (q - R^2) / (q - r^2)^4],
+            U  = k_p (q - R^2)^2 / (q - r^2)^2;
+        every other candidate gets zeros and q = inf. One loop without branches or calls over fields at
+        fixed distances in one array: the compiler vectorizes it (4 candidates per instruction with AVX2)."""
+        range2, min2, pair_coef, k_p = g[RANGE2], g[MIN2], g[PAIR_COEF], g[K_P]
+        for k in range(n_edges):
+            offset = edge_vector(edges, E_OFFSET, k)
+            relative_rate = edge_vector(edges, E_RATE, k)
+            q = dot(offset, offset)
+            inside = (q < range2) & (edges[E_NEAR * EDGE_BLOCK + k] != 0.0)
+            m = q - range2
+            inv_d = 1.0 / (q - min2)
+            inv_d3 = inv_d * inv_d * inv_d
+            gq = pair_coef * m * inv_d3 if inside else 0.0
+            g_prime = pair_coef * (inv_d3 - 3.0 * m * inv_d3 * inv_d)
+            h = 2.0 * g_prime * dot(offset, relative_rate) if inside else 0.0
+            # (written out: a loop over the components here would be the loop the compiler vectorizes)
+            set_edge_vector(edges, E_OFFSET, k, mul(gq, offset))
+            set_edge_vector(edges, E_RATE, k, add(mul(gq, relative_rate), mul(h, offset)))
+            edges[E_Q * EDGE_BLOCK + k] = q if inside else INF
+            edges[E_ENERGY * EDGE_BLOCK + k] = k_p * m * m * inv_d * inv_d if inside else 0.0
+
+    @inline_jit
+    def pair_sums(first, n_edges, i0, owner, edges, lanes):
+        """Adds the terms of candidates first .. first + n_edges - 1 to their agents' lanes (L_RHO,
+        L_RHO_RATE, L_ENERGY of lane owner[e] - i0), in the rows' order; returns the nearest q."""
+        q_min = INF
+        ln = owner[first] - i0
+        rho = lane(lanes, L_RHO, ln)
+        rho_rate = lane(lanes, L_RHO_RATE, ln)
+        energy = lanes[L_ENERGY * CHUNK + ln]
+        for k in range(n_edges):
+            now = owner[first + k] - i0
+            if now != ln:  # the next agent's row
+                set_lane(lanes, L_RHO, ln, rho)
+                set_lane(lanes, L_RHO_RATE, ln, rho_rate)
+                lanes[L_ENERGY * CHUNK + ln] = energy
+                ln = now
+                rho = lane(lanes, L_RHO, ln)
+                rho_rate = lane(lanes, L_RHO_RATE, ln)
+                energy = lanes[L_ENERGY * CHUNK + ln]
+            rho = add(rho, edge_vector(edges, E_OFFSET, k))
+            rho_rate = add(rho_rate, edge_vector(edges, E_RATE, k))
+            energy += edges[E_ENERGY * EDGE_BLOCK + k]
+            q_min = min(q_min, edges[E_Q * EDGE_BLOCK + k])
+        set_lane(lanes, L_RHO, ln, rho)
+        set_lane(lanes, L_RHO_RATE, ln, rho_rate)
+        lanes[L_ENERGY * CHUNK + ln] = energy
+        return q_min
+
+    @inline_jit
+    def chunk_pairs(i0, n, tt, offsets, owner, neighbours, distances, d_max, g, edges, lanes):
+        """rho_i = sum_j g(q) dT, its rate sum_j J_ij (T_i' - T_j') and sum_j U_Rij over the pairs with
+        q < R^2 in the rows of agents i0 .. i0 + n - 1, into their lanes (each sum in its row's order,
+        from 0); returns the nearest q among them. The candidates go through `edges` EDGE_BLOCK at a
+        time: gathered from the neighbours' rows, their terms computed, then summed."""
+        for f in range(L_RHO, L_ENERGY + 1):
+            for ln in range(CHUNK):
+                lanes[f * CHUNK + ln] = 0.0
+        q_min = INF
+        end = offsets[i0 + n]
+        for first in range(offsets[i0], end, EDGE_BLOCK):
+            n_edges = min(EDGE_BLOCK, end - first)
+            pair_differences(first, n_edges, tt, owner, neighbours, distances, d_max, edges)
+            pair_terms(n_edges, g, edges)
+            q_min = min(q_min, pair_sums(first, n_edges, i0, owner, edges, lanes))
+        return q_min
+
     # ---- passes over all agents: a prange over chunks whose bodies are inlined
 
     @inline_jit
@@ -303,9 +408,25 @@ def kernels(dim: int):
         for c in prange(-(-rows.shape[0] // CHUNK)):
             transform_chunk(c, frame, origin, rows, tt)
 
+    @jit  # called once per chunk (with one array, the chunk's own): array analysis cannot take its tuples
+    def control_lanes(g, a, a_rate, a_accel, a_inv, b, x_o, x_o_rate, lanes):
+        """control_law on every lane of a chunk: one loop without branches or calls over contiguous
+        fields, which the compiler vectorizes (4 lanes per instruction with AVX2)."""
+        for ln in range(CHUNK):
+            out = control_law(g, a, a_rate, a_accel, a_inv, b, x_o, x_o_rate, lane(lanes, L_STATE, ln),
+                              lane(lanes, L_STATE + V, ln), lanes[(L_STATE + MASS_HAT) * CHUNK + ln],
+                              lanes[(L_STATE + DAMPING_HAT) * CHUNK + ln], lanes[(L_STATE + BETA_HAT) * CHUNK + ln],
+                              lanes[(L_STATE + DELTA) * CHUNK + ln], lane(lanes, L_ZETA, ln),
+                              lane(lanes, L_ZETA_RATE, ln), lanes[L_DISTURBANCE * CHUNK + ln])
+            set_lane(lanes, L_V_DOT, ln, out[5])
+            lanes[L_MASS_HAT_DOT * CHUNK + ln] = out[6]
+            lanes[L_DAMPING_HAT_DOT * CHUNK + ln] = out[7]
+            lanes[L_BETA_HAT_DOT * CHUNK + ln] = out[8]
+            lanes[L_DELTA_DOT * CHUNK + ln] = out[9]
+
     @inline_jit
     def stage_chunk(c, stage, t, dt, frame, origin, next_frame, next_origin, staying, rows, tt, tt_next,
-                    offsets, neighbours, distances, d_max, fresh_disturbance, law, stats):
+                    offsets, owner, neighbours, distances, d_max, fresh_disturbance, law, stats):
         g = scalars(law)
         # (one tuple per statement: the parfor pass's array analysis misreads unpacked tuples of tuples)
         a = block(frame, A)
@@ -320,37 +441,48 @@ def kernels(dim: int):
         x_o_next = origin_row(next_origin, ORIGIN)
         x_o_rate_next = origin_row(next_origin, ORIGIN_RATE)
         m_stay = block(staying, 0)
-        amplitude = g[AMPLITUDE]
+        amplitude, alpha = g[AMPLITUDE], g[ALPHA]
         state = 0 if stage == 1 else STAGE  # this stage's state: y at stage 1, the stage state after
-        finite, q_min = True, INF
-        ride_lo = (INF, INF, INF)
-        ride_hi = (-INF, -INF, -INF)
-        stay_lo = (INF, INF, INF)
-        stay_hi = (-INF, -INF, -INF)
-        for i in range(c * CHUNK, min((c + 1) * CHUNK, rows.shape[0])):
+        i0 = c * CHUNK
+        n = min(CHUNK, rows.shape[0] - i0)
+        lanes = np.empty(N_LANE_FIELDS * CHUNK)
+        edges = np.empty(N_EDGE_FIELDS * EDGE_BLOCK)
+
+        q_min = chunk_pairs(i0, n, tt, offsets, owner, neighbours, distances, d_max, g, edges, lanes)
+        for ln in range(n):
+            i = i0 + ln
             position = get(tt, i, 0)
-            position_rate = get(tt, i, D)
-            pairs = pair_sums(i, position, position_rate, tt, offsets, neighbours, distances, d_max, g, False)
-            rho = pairs[0]
-            rho_rate = pairs[1]
-            q_min = min(q_min, pairs[3])
+            region = region_terms(g, position, get(tt, i, D))
+            set_lane(lanes, L_ZETA, ln, add(mul(alpha, region[0]), lane(lanes, L_RHO, ln)))
+            set_lane(lanes, L_ZETA_RATE, ln, add(mul(alpha, region[1]), lane(lanes, L_RHO_RATE, ln)))
             if fresh_disturbance:
                 disturbance = amplitude * math.sin(rows[i, FREQUENCY] * t)
                 rows[i, DISTURBANCE] = disturbance
             else:
                 disturbance = rows[i, DISTURBANCE]
-            v = get(rows, i, state + V)
-            terms = agent_law(g, a, a_rate, a_accel, a_inv, b, x_o, x_o_rate, get(rows, i, state), v,
-                              rows[i, state + MASS_HAT], rows[i, state + DAMPING_HAT], rows[i, state + BETA_HAT],
-                              rows[i, state + DELTA], position, position_rate, rho, rho_rate, disturbance)
-            v_dot = terms[8]
-            mass_hat_dot, damping_hat_dot, beta_hat_dot, delta_dot = terms[9], terms[10], terms[11], terms[12]
-            x_next = rk4_vector(stage, dt, rows, i, 0, v)
-            v_next = rk4_vector(stage, dt, rows, i, V, v_dot)
-            rk4_number(stage, dt, rows, i, MASS_HAT, mass_hat_dot)
-            rk4_number(stage, dt, rows, i, DAMPING_HAT, damping_hat_dot)
-            rk4_number(stage, dt, rows, i, BETA_HAT, beta_hat_dot)
-            rk4_number(stage, dt, rows, i, DELTA, delta_dot)
+            lanes[L_DISTURBANCE * CHUNK + ln] = disturbance
+            for k in range(WIDTH):
+                lanes[(L_STATE + k) * CHUNK + ln] = rows[i, state + k]
+        for f in range(N_LANE_INPUTS):  # a short last chunk: its empty lanes repeat its first agent
+            for ln in range(n, CHUNK):
+                lanes[f * CHUNK + ln] = lanes[f * CHUNK]
+
+        control_lanes(g, a, a_rate, a_accel, a_inv, b, x_o, x_o_rate, lanes)
+
+        # RK4 bookkeeping, the next stage's T and T', the chunk's partial results
+        finite = True
+        ride_lo = (INF, INF, INF)
+        ride_hi = (-INF, -INF, -INF)
+        stay_lo = (INF, INF, INF)
+        stay_hi = (-INF, -INF, -INF)
+        for ln in range(n):
+            i = i0 + ln
+            x_next = rk4_vector(stage, dt, rows, i, 0, lane(lanes, L_STATE + V, ln))
+            v_next = rk4_vector(stage, dt, rows, i, V, lane(lanes, L_V_DOT, ln))
+            rk4_number(stage, dt, rows, i, MASS_HAT, lanes[L_MASS_HAT_DOT * CHUNK + ln])
+            rk4_number(stage, dt, rows, i, DAMPING_HAT, lanes[L_DAMPING_HAT_DOT * CHUNK + ln])
+            rk4_number(stage, dt, rows, i, BETA_HAT, lanes[L_BETA_HAT_DOT * CHUNK + ln])
+            rk4_number(stage, dt, rows, i, DELTA, lanes[L_DELTA_DOT * CHUNK + ln])
             dx = sub(x_next, x_o_next)
             position = mv(a_next, dx)
             position_rate = add(mv(a_rate_next, dx), mv(a_next, sub(v_next, x_o_rate_next)))
@@ -372,31 +504,36 @@ def kernels(dim: int):
 
     @parallel_jit
     def stage_pass(stage, t, dt, frame, origin, next_frame, next_origin, staying, rows, tt, tt_next,
-                   offsets, neighbours, distances, d_max, fresh_disturbance, law, stats):
+                   offsets, owner, neighbours, distances, d_max, fresh_disturbance, law, stats):
         """RK4 stage `stage` at time t for every agent: pair sums from (T, T') in tt, controller and
         plant, RK4 bookkeeping, then the next stage's (T, T') (at `next_frame`) into tt_next. Chunk c
         writes stats[c] (see N_STATS) for the next stage's T, with M = `staying`."""
         for c in prange(stats.shape[0]):
             stage_chunk(c, stage, t, dt, frame, origin, next_frame, next_origin, staying, rows, tt, tt_next,
-                        offsets, neighbours, distances, d_max, fresh_disturbance, law, stats)
+                        offsets, owner, neighbours, distances, d_max, fresh_disturbance, law, stats)
 
     @jit  # a plain call per chunk: the checks' pass, not a hot one (and array analysis cannot take its tuples)
-    def evaluate_chunk(c, t, frame, origin, rows, tt, offsets, neighbours, distances, d_max, law, out_vectors,
+    def evaluate_chunk(c, t, frame, origin, rows, tt, offsets, owner, neighbours, distances, d_max, law, out_vectors,
                        out_numbers):
         g = scalars(law)
         a, a_rate, a_accel, a_inv, b = (block(frame, A), block(frame, A_RATE), block(frame, A_ACCEL),
                                         block(frame, A_INV), block(frame, B))
         x_o, x_o_rate = origin_row(origin, ORIGIN), origin_row(origin, ORIGIN_RATE)
-        for i in range(c * CHUNK, min((c + 1) * CHUNK, rows.shape[0])):
+        i0, i1 = c * CHUNK, min((c + 1) * CHUNK, rows.shape[0])
+        lanes = np.empty(N_LANE_FIELDS * CHUNK)
+        edges = np.empty(N_EDGE_FIELDS * EDGE_BLOCK)
+        q_min = chunk_pairs(i0, i1 - i0, tt, offsets, owner, neighbours, distances, d_max, g, edges, lanes)
+        for i in range(i0, i1):
+            ln = i - i0
             position, position_rate = get(tt, i, 0), get(tt, i, D)
-            rho, rho_rate, energy, q_min = pair_sums(i, position, position_rate, tt, offsets, neighbours,
-                                                     distances, d_max, g, True)
+            rho, rho_rate, energy = lane(lanes, L_RHO, ln), lane(lanes, L_RHO_RATE, ln), lanes[L_ENERGY * CHUNK + ln]
+            xi, hess_rate, region_energy = region_terms(g, position, position_rate)
+            zeta, zeta_rate = add(mul(g[ALPHA], xi), rho), add(mul(g[ALPHA], hess_rate), rho_rate)
             disturbance = g[AMPLITUDE] * math.sin(rows[i, FREQUENCY] * t)
-            (xi, zeta, zeta_rate, xr_dot, xr_ddot, s, robust, tau, v_dot, mass_hat_dot, damping_hat_dot, beta_hat_dot,
-             delta_dot, region_energy) = agent_law(
-                g, a, a_rate, a_accel, a_inv, b, x_o, x_o_rate, get(rows, i, 0), get(rows, i, V), rows[i, MASS_HAT],
-                rows[i, DAMPING_HAT], rows[i, BETA_HAT], rows[i, DELTA], position, position_rate, rho, rho_rate,
-                disturbance)
+            (xr_dot, xr_ddot, s, robust, tau, v_dot, mass_hat_dot, damping_hat_dot, beta_hat_dot,
+             delta_dot) = control_law(g, a, a_rate, a_accel, a_inv, b, x_o, x_o_rate, get(rows, i, 0), get(rows, i, V),
+                                      rows[i, MASS_HAT], rows[i, DAMPING_HAT], rows[i, BETA_HAT], rows[i, DELTA], zeta,
+                                      zeta_rate, disturbance)
             for k, u in enumerate((position, position_rate, xi, rho, zeta, zeta_rate, xr_dot, xr_ddot, s, robust, tau,
                                    v_dot)):
                 out_vectors[k, i, 0] = u[0]
@@ -408,13 +545,13 @@ def kernels(dim: int):
             out_numbers[6, i], out_numbers[7, i] = disturbance, q_min
 
     @parallel_jit
-    def evaluate_terms(t, frame, origin, rows, tt, offsets, neighbours, distances, d_max, law, out_vectors,
+    def evaluate_terms(t, frame, origin, rows, tt, offsets, owner, neighbours, distances, d_max, law, out_vectors,
                        out_numbers):
         """Every term (TERM_VECTORS, TERM_NUMBERS) of the closed loop at the state y, whose (T, T')
         are in tt (for the checks)."""
         for c in prange(-(-rows.shape[0] // CHUNK)):
-            evaluate_chunk(c, t, frame, origin, rows, tt, offsets, neighbours, distances, d_max, law, out_vectors,
-                           out_numbers)
+            evaluate_chunk(c, t, frame, origin, rows, tt, offsets, owner, neighbours, distances, d_max, law,
+                           out_vectors, out_numbers)
 
     # ---- the Verlet list: a cell grid, agents renumbered into cell order, rows sorted by distance
 
@@ -519,8 +656,8 @@ def kernels(dim: int):
     @jit
     def rebuild(rows, tt, order, frame, reference, law):
         """A fresh list at T (the first D columns of tt), the agents renumbered into cell order;
-        T_ref = T and reference = [A, A^-1] of `frame`. Returns the list (offsets, neighbours,
-        distances)."""
+        T_ref = T and reference = [A, A^-1] of `frame`. Returns the list (offsets, owner,
+        neighbours, distances)."""
         perm, offsets, neighbours, distances = build_list(tt[:, :D].copy(), law[CUTOFF])
         permute(rows, tt, order, perm)
         for i in range(rows.shape[0]):
@@ -528,7 +665,11 @@ def kernels(dim: int):
                 rows[i, REF + k] = tt[i, k]
         reference[0] = frame[A]
         reference[1] = frame[A_INV]
-        return offsets, neighbours, distances
+        owner = np.empty(neighbours.shape[0], dtype=np.int32)  # the agent whose row holds each candidate
+        for i in range(rows.shape[0]):
+            for e in range(offsets[i], offsets[i + 1]):
+                owner[e] = i
+        return offsets, owner, neighbours, distances
 
     @jit
     def box_diagonal(stats, first):
@@ -540,13 +681,13 @@ def kernels(dim: int):
         return math.sqrt(d2)
 
     @jit
-    def advance(first_step, steps, dt, motion, law, rows, tt, tt_other, order, offsets, neighbours, distances,
+    def advance(first_step, steps, dt, motion, law, rows, tt, tt_other, order, offsets, owner, neighbours, distances,
                 reference, stats, fresh_list):
         """RK4 steps first_step .. first_step + steps - 1 (step k at time k dt, stage times t, t + dt/2,
         t + dt/2, (k + 1) dt) from the state y, with its (T, T') in tt and `stats` describing them
         (unless `fresh_list`: then the list is built first); tt_other is the other stage's buffer.
-        Returns (status, steps taken, the buffer now holding (T, T') of y, offsets, neighbours,
-        distances, builds, nearest q)."""
+        Returns (status, steps taken, the buffer now holding (T, T') of y, the list (offsets, owner,
+        neighbours, distances), builds, nearest q)."""
         center_t, center_v, scale_t, scale_v, angle_t, angle_v = motion
         sensing_range = math.sqrt(law[RANGE2])
         cutoff, min2 = law[CUTOFF], law[MIN2]
@@ -568,7 +709,7 @@ def kernels(dim: int):
                 next_fr, next_org = (half_frame, half_origin) if stage < 3 else (end_frame, end_origin)
                 if not fresh_list:
                     if np.min(stats[:, 0]) == 0.0:
-                        return NON_FINITE, step - first_step, tt, offsets, neighbours, distances, builds, INF
+                        return NON_FINITE, step - first_step, tt, offsets, owner, neighbours, distances, builds, INF
                     ride, stay = box_diagonal(stats, RIDE), box_diagonal(stats, STAY)
                     change = matmul(reference[0], fr[A_INV]) - np.eye(D)
                     shrink = 1.0 / (1.0 + math.sqrt(np.sum(change * change)))  # <= sigma_min(A A_ref^-1)
@@ -577,7 +718,7 @@ def kernels(dim: int):
                              or shrink * cutoff - stay >= sensing_range + MARGIN)
                     d_max = min(sensing_range + ride, (sensing_range + stay) / shrink) + MARGIN
                 if fresh_list or not valid:
-                    offsets, neighbours, distances = rebuild(rows, tt, order, fr, reference, law)
+                    offsets, owner, neighbours, distances = rebuild(rows, tt, order, fr, reference, law)
                     builds += 1
                     fresh_list = False
                     d_max = sensing_range + MARGIN
@@ -586,13 +727,13 @@ def kernels(dim: int):
                 # stage 1 has its time), and at the first stage of the run
                 fresh = stage == 2 or stage == 4 or (stage == 1 and step == first_step)
                 stage_pass(stage, stage_t, dt, fr, org, next_fr, next_org, staying, rows, tt, tt_other,
-                           offsets, neighbours, distances, d_max, fresh, law, stats)
+                           offsets, owner, neighbours, distances, d_max, fresh, law, stats)
                 tt, tt_other = tt_other, tt
                 q_min = np.min(stats[:, 1])
                 if q_min <= min2:
-                    return COLLISION, step - first_step, tt, offsets, neighbours, distances, builds, q_min
+                    return COLLISION, step - first_step, tt, offsets, owner, neighbours, distances, builds, q_min
             frame, origin = end_frame, end_origin
-        return OK, steps, tt, offsets, neighbours, distances, builds, INF
+        return OK, steps, tt, offsets, owner, neighbours, distances, builds, INF
 
     return transform_pass, evaluate_terms, rebuild, advance, N_STATS
 
@@ -639,10 +780,10 @@ class NumbaPeer:
         frame, origin = common.frame(*self.p.motion, float(t))
         self._transform(frame, origin, rows, tt)
         reference = np.zeros((2, self.p.dim, self.p.dim))  # rebuild writes [A, A^-1] of the frame here
-        offsets, neighbours, distances = self._rebuild(rows, tt, order, frame, reference, self.law)
+        offsets, owner, neighbours, distances = self._rebuild(rows, tt, order, frame, reference, self.law)
         out_vectors = np.empty((len(TERM_VECTORS), rows.shape[0], self.p.dim))
         out_numbers = np.empty((len(TERM_NUMBERS), rows.shape[0]))
-        self._evaluate(float(t), frame, origin, rows, tt, offsets, neighbours, distances,
+        self._evaluate(float(t), frame, origin, rows, tt, offsets, owner, neighbours, distances,
                        self.p.sensing_range + MARGIN, self.law, out_vectors, out_numbers)
         terms = {}
         for names, values in ((TERM_VECTORS, out_vectors), (TERM_NUMBERS, out_numbers)):
@@ -669,9 +810,10 @@ class NumbaPeer:
         self._transform(frame, origin, rows, tt)
         n_chunks = -(-rows.shape[0] // CHUNK)
         stats = np.zeros((n_chunks, self._n_stats))
-        status, taken, _, _, _, _, self.builds, q_min = self._advance(
+        status, taken, _, _, _, _, _, self.builds, q_min = self._advance(
             0, int(steps), float(dt), p.motion, self.law, rows, tt, np.zeros_like(tt), order,
-            np.zeros(rows.shape[0] + 1, dtype=np.int64), np.empty(0, dtype=np.int32), np.empty(0),
+            np.zeros(rows.shape[0] + 1, dtype=np.int64), np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int32),
+            np.empty(0),
             np.zeros((2, dim, dim)), stats, True)
         if status == COLLISION:
             raise common.Collision(

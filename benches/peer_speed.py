@@ -11,7 +11,8 @@ dt = 0.01 from the scenario's initial state). Each case runs every implementatio
 interleaved, and keeps each one's best rate (N * steps / wall time of the whole run, set-up
 included): on a shared machine noise only ever slows a run down, so only ratios taken in the same
 process and the same rounds mean anything. Numba's compilation is done before any timing. Prints a
-table and, per case, how far each peer's final x is from regiontrack's.
+table and, per case, how far each peer's final x is from regiontrack's and the host's 1-minute load
+average before and after the case's runs.
 """
 from __future__ import annotations
 
@@ -93,14 +94,15 @@ def main() -> int:
           "M agent-steps/s\n")
     header = "| N | dim | steps | " + " | ".join(name for name, _ in runs)
     header += " | peer / baseline" if args.baseline else ""
-    print(header + " | regiontrack / peer | final x vs regiontrack |")
-    print("|---" * (3 + len(runs) + bool(args.baseline) + 2) + "|")
+    print(header + " | regiontrack / peer | final x vs regiontrack | host load (1 min) |")
+    print("|---" * (3 + len(runs) + bool(args.baseline) + 3) + "|")
     for n, dim, steps in cases:
         sc = rt.scenarios.swarm(n, dim)
         for _, run in runs:  # compiles the peers' kernels for this dimension, starts the thread pools
             run(rt.scenarios.swarm(64, dim), 1)
         best = {name: 0.0 for name, _ in runs}
         finals = {}
+        load_before = os.getloadavg()[0]
         for _ in range(args.repeats):
             for name, run in runs:
                 rate, finals[name] = run(sc, steps)
@@ -111,7 +113,8 @@ def main() -> int:
         cells.append(f"{best['regiontrack'] / best['peer']:.2f}")
         agreement = ", ".join(f"{name} {relative_difference(finals[name], finals['regiontrack']):.1e}"
                               for name, _ in runs[1:])
-        print(f"| {n:,} | {dim} | {steps} | " + " | ".join(cells) + f" | {agreement} |")
+        load = f"{load_before:.2f} -> {os.getloadavg()[0]:.2f}"  # how shared the cores were
+        print(f"| {n:,} | {dim} | {steps} | " + " | ".join(cells) + f" | {agreement} | {load} |")
         sys.stdout.flush()
     return 0
 

@@ -1,7 +1,8 @@
 """regiontrack: robust adaptive time-varying region tracking control of robot swarms.
 
-A `Scenario` holds the robots, the moving `Region` they track (`Ball`, `Ellipsoid`, `Ring` and
-`Halfspace` shapes carried by a `Motion` of `Keyframes`) and the controller's gains; `simulate` (or a
+A `Scenario` holds the robots, the moving `Region` they track (`Ball`, `Ellipsoid`, `Ring`,
+`Halfspace` and `Crescent` shapes carried by a `Motion` of `Keyframes`), the static obstacles of the
+room (`obstacles`: spheres, boxes, capsules, convex polygons and hulls) and the controller's gains; `simulate` (or a
 `Simulation`, which can be continued) runs it in the Rust core and returns a `Result`::
 
     import regiontrack as rt
@@ -23,12 +24,12 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from . import scenarios
+from . import obstacles, scenarios
 from ._core import CollisionError, SimulationError, __version__, cpu_path, cpu_paths, set_cpu_path
 from ._live import RobotController, SwarmController
 from ._motion import Keyframes, Motion
 from ._scenario import Scenario
-from ._shapes import Ball, Ellipsoid, Halfspace, Region, Ring
+from ._shapes import Ball, Crescent, Ellipsoid, Halfspace, Region, Ring
 from ._simulation import DIAGNOSTICS, FIELDS, Result, Simulation, Terms, load, simulate
 
 if TYPE_CHECKING:  # the lazy names below, for type checkers and editors
@@ -50,9 +51,10 @@ _LAZY: dict[str, tuple[str, str | None]] = {
 }
 
 __all__ = [
-    "Ball", "CollisionError", "DIAGNOSTICS", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion", "Region",
+    "Ball", "CollisionError", "Crescent", "DIAGNOSTICS", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion", "Region",
     "Result", "Ring", "RobotController", "Scenario", "Simulation", "SimulationError", "SwarmController", "Terms",
-    "__version__", "convergence_study", "convergence_time", "cpu_path", "cpu_paths", "load", "plot", "scenarios",
+    "__version__", "convergence_study", "convergence_time", "cpu_path", "cpu_paths", "load", "obstacles", "plot",
+    "scenarios",
     "set_cpu_path", "simulate", "summary", "sweep", "viewer",
 ]
 

@@ -11,6 +11,7 @@ import numpy.typing as npt
 
 from . import _core
 from . import _validate as v
+from . import obstacles as _obstacles
 from ._shapes import Region
 
 #: Every Scenario keyword's default: the seed's values (Appendix C), defined once in the Rust core.
@@ -27,8 +28,11 @@ AGENT_PARAMETERS = tuple(
 POTENTIALS = ("logcosh", "quadratic")
 #: The parameters of the pair potential, one number each.
 PAIR_PARAMETERS = ("k_p", "sensing_range", "min_distance")
+#: The parameters of the obstacle potential, one number each.
+OBSTACLE_PARAMETERS = ("k_o", "obstacle_range", "clearance")
 #: Every constructor keyword.
-KEYWORDS = ("positions", "region", "velocities", "potential", *PAIR_PARAMETERS, *(p for p, *_ in AGENT_PARAMETERS))
+KEYWORDS = ("positions", "region", "velocities", "potential", *PAIR_PARAMETERS, *(p for p, *_ in AGENT_PARAMETERS),
+            "obstacles", *OBSTACLE_PARAMETERS)
 
 
 class Scenario:
@@ -113,6 +117,21 @@ class Scenario:
         Unit: m/(N·s), so that k_β σ_β is a rate in 1/s.
     delta_min : float or (N,) array_like, default 0.0
         δ_min, the floor δ_i decays to instead of 0; 0 is the seed's law (§8, §10); >= 0. Unit: W.
+    obstacles : sequence of regiontrack.obstacles shapes, default ()
+        Static obstacles in the world frame (not carried by the region): `obstacles.Sphere`, `Box`,
+        `Capsule`, `ConvexPolygon` (2-D), `ConvexHull` (3-D), of the agents' dimension. Each robot i is
+        repelled from each obstacle o by U_O = k_o min(0, d² - R_o²)² / (d² - r_o²)², d the distance
+        from x_i to o, which enters ζ_i as A⁻ᵀ ∇U_O (docs/theory.md, "Static obstacles"). A robot at or
+        inside the clearance ends the run with CollisionError; one there at t = 0 is a ValueError.
+        () is the seed's law exactly.
+    k_o : float, default 0.5
+        k_o, gain of the obstacle potential; >= 0. Unit: J (U_O is an energy in V).
+    obstacle_range : float, default 0.6
+        R_o, the distance from an obstacle within which a robot feels it; > clearance. Unit: m
+        (world lengths).
+    clearance : float, default 0.1
+        r_o, the closest a robot may come to an obstacle (a robot's radius and a margin); a robot at
+        or inside it is a collision; 0 <= r_o < R_o. Unit: m.
 
     The robustness modifications σ_θ, σ_β and δ_min act together (§10): with all three > 0, V is
     ultimately bounded instead of non-increasing, which stops the estimates' drift on long runs;
@@ -146,6 +165,10 @@ class Scenario:
     damping_hat: npt.NDArray[np.float64]
     beta_hat: npt.NDArray[np.float64]
     delta: npt.NDArray[np.float64]
+    obstacles: tuple[_obstacles.Obstacle, ...]
+    k_o: float
+    obstacle_range: float
+    clearance: float
 
     def __init__(
         self,
@@ -173,6 +196,10 @@ class Scenario:
         sigma_theta: float | npt.ArrayLike = DEFAULTS["sigma_theta"],
         sigma_beta: float | npt.ArrayLike = DEFAULTS["sigma_beta"],
         delta_min: float | npt.ArrayLike = DEFAULTS["delta_min"],
+        obstacles: Sequence[_obstacles.Obstacle] = (),
+        k_o: float = DEFAULTS["k_o"],
+        obstacle_range: float = DEFAULTS["obstacle_range"],
+        clearance: float = DEFAULTS["clearance"],
     ):
         positions = v.float_array("positions", positions, (None, None))
         n_agents, dim = positions.shape
@@ -201,6 +228,35 @@ class Scenario:
         estimates = self.core_values(("beta_hat", "delta"))
         _core.check_values(self.core_values(_core.AGENT_PARAM_NAMES), self.k_p, self.sensing_range,
                            self.min_distance, estimates["beta_hat"], estimates["delta"], n_agents)
+        self._set_obstacles(obstacles, k_o, obstacle_range, clearance)
+
+    def _set_obstacles(self, obstacles: Any, k_o: Any, obstacle_range: Any, clearance: Any) -> None:
+        """Checks and keeps the obstacles and their potential's numbers: each obstacle of the agents'
+        dimension, the numbers by the core's rules (k_o >= 0, 0 <= clearance < obstacle_range), and
+        every robot farther than the clearance from every obstacle at t = 0."""
+        if isinstance(obstacles, _obstacles.Obstacle) or not isinstance(obstacles, Sequence):
+            raise TypeError(f"obstacles: expected a sequence of regiontrack.obstacles shapes, "
+                            f"got {type(obstacles).__name__}")
+        for o, obstacle in enumerate(obstacles):
+            if not isinstance(obstacle, _obstacles.Obstacle):
+                raise TypeError(f"obstacles[{o}]: expected a regiontrack.obstacles shape, "
+                                f"got {type(obstacle).__name__}")
+            if obstacle.dim() != self.dim:
+                raise ValueError(f"obstacles[{o}]: expected a {self.dim}-D obstacle (the agents' dimension), "
+                                 f"got {obstacle!r} ({obstacle.dim()}-D)")
+        self.obstacles = tuple(obstacles)
+        self.k_o = v.scalar("k_o", k_o)
+        self.obstacle_range = v.scalar("obstacle_range", obstacle_range)
+        self.clearance = v.scalar("clearance", clearance)
+        # The numbers' rules are the core's: a field of no obstacle at no point checks them.
+        _obstacles.potential_terms([], self.positions[:0], self.k_o, self.obstacle_range, self.clearance)
+        for o, obstacle in enumerate(self.obstacles):
+            d = obstacle.distance(self.positions)
+            i = int(np.argmin(d))
+            if not d[i] > self.clearance:
+                raise ValueError(f"positions: expected every robot farther than clearance = {self.clearance!r} "
+                                 f"from every obstacle at t = 0, got robot {i} at distance {float(d[i])!r} "
+                                 f"from obstacles[{o}] ({obstacle!r})")
 
     def core_values(self, names: Sequence[str]) -> dict[str, float | npt.NDArray[np.float64]]:
         """The per-agent arguments `names` as the compiled core takes them: one number for a value every
@@ -231,12 +287,15 @@ class Scenario:
                                    potential=self.potential, k_p=self.k_p, sensing_range=self.sensing_range,
                                    min_distance=self.min_distance)
         out.update({name: getattr(self, name) for name, *_ in AGENT_PARAMETERS})
+        out.update(obstacles=self.obstacles, k_o=self.k_o, obstacle_range=self.obstacle_range,
+                   clearance=self.clearance)
         return out
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (lists and floats)."""
         out = {k: (val.tolist() if isinstance(val, np.ndarray) else val) for k, val in self.arguments().items()}
         out["region"] = self.region.to_dict()
+        out["obstacles"] = [o.to_dict() for o in self.obstacles]
         return out
 
     @classmethod
@@ -262,6 +321,11 @@ class Scenario:
         for name in (*PAIR_PARAMETERS, *(p for p, *_ in AGENT_PARAMETERS)):
             if name in d:
                 args[name] = v.numeric(place / name, d[name], depth=1)
+        for name in OBSTACLE_PARAMETERS:
+            if name in d:
+                args[name] = v.number(place / name, d[name])
+        if "obstacles" in d:
+            args["obstacles"] = _obstacles_from_list(place / "obstacles", d["obstacles"])
         region = Region.from_dict(d["region"], place / "region", dim=rows[1])
         try:
             return cls(region=region, **args)
@@ -275,4 +339,19 @@ class Scenario:
         return all(np.array_equal(a[k], b[k]) if isinstance(a[k], np.ndarray) else a[k] == b[k] for k in a)
 
     def __repr__(self) -> str:
-        return f"Scenario(N={self.n_agents}, dim={self.dim}, potential={self.potential!r}, region={self.region!r})"
+        more = f", obstacles={len(self.obstacles)}" if self.obstacles else ""
+        return (f"Scenario(N={self.n_agents}, dim={self.dim}, potential={self.potential!r}, "
+                f"region={self.region!r}{more})")
+
+
+def _obstacles_from_list(place: v.Place, items: Any) -> list[_obstacles.Obstacle]:
+    """Obstacles from a list of their `to_dict` forms, each error naming its place."""
+    if not isinstance(items, list):
+        raise place.error(f"expected a list of obstacle tables, got {v.describe(items)}")
+    out = []
+    for k, item in enumerate(items):
+        try:
+            out.append(_obstacles.from_dict(item))
+        except (TypeError, ValueError) as exc:
+            raise (place / k).error(str(exc)) from None
+    return out

@@ -248,7 +248,7 @@ class Halfspace(_Shape):
         return [foot + o * a + w * b for o in offsets] + [foot + o * b + w * a for o in offsets]
 
 
-SHAPES = {cls.kind: cls for cls in (Ball, Ellipsoid, Ring, Halfspace)}
+SHAPES: dict[str, type[_Shape]] = {cls.kind: cls for cls in (Ball, Ellipsoid, Ring, Halfspace)}
 
 
 #: The keys of each shape kind that hold one number per dimension (the others hold one number).
@@ -367,3 +367,9 @@ def boundary(region, t: float, n: int | None = None, points: int = 361, lines: i
     A_inv = np.linalg.inv(A)
     m = points if n == 2 else max(points // 5, 25)
     return [x_o + T @ A_inv.T for T in region_outline(region, n, m, lines)]
+
+
+# The crescent lives in its own module, which reads this one's helpers: registered once both exist.
+from ._crescent import Crescent  # noqa: E402
+
+SHAPES[Crescent.kind] = Crescent

@@ -27,7 +27,9 @@ class Terms:
     """The closed loop evaluated at one state; all arrays are per agent.
 
     zeta, xr_dot, xr_ddot, s, tau, v_dot: (N, n); theta_hat_dot: (N, 2) [M_hat', eta_hat'];
-    beta_hat_dot, delta_dot: (N,); region_energy: (N,) the region potential P_G^i.
+    beta_hat_dot, delta_dot: (N,); region_energy: (N,) the region potential P_G^i; obstacle: (N, n)
+    g_O,i = sum_o dU_O/dx_i, the obstacle potential's gradient in the world frame (zeros without
+    obstacles), obstacle_energy: (N,) sum_o U_O(x_i) (docs/theory.md, "Static obstacles").
     """
 
     zeta: np.ndarray
@@ -40,6 +42,8 @@ class Terms:
     beta_hat_dot: np.ndarray
     delta_dot: np.ndarray
     region_energy: np.ndarray
+    obstacle: np.ndarray
+    obstacle_energy: np.ndarray
 
     def __init__(self, arrays: dict[str, np.ndarray]):
         self.__dict__.update(arrays)
@@ -73,9 +77,12 @@ class Result:
     #: The run's extremes over every step (every accepted step for dopri5), whatever is recorded:
     #: peak |tau_i| with its time and agent, the closest pair's T-distance with its time and pair
     #: (i, j), the largest constraint value max_l f_l(T_i) with its time; and the closed-loop
-    #: evaluations the integrator made, with dopri5's accepted and rejected steps.
+    #: evaluations the integrator made, with dopri5's accepted and rejected steps. With obstacles,
+    #: the closest approach of a robot to an obstacle (world distance d, 0 inside) with its time,
+    #: robot and obstacle (None without obstacles).
     RUN_INFO = ("peak_tau", "peak_tau_time", "peak_tau_agent", "closest_distance", "closest_time", "closest_pair",
-                "worst_violation", "worst_violation_time", "evaluations", "accepted_steps", "rejected_steps")
+                "worst_violation", "worst_violation_time", "evaluations", "accepted_steps", "rejected_steps",
+                "closest_obstacle_distance", "closest_obstacle_time", "closest_obstacle_robot", "closest_obstacle")
 
     def __getattr__(self, name: str) -> Any:
         # Only called for names not found otherwise: the run-wide scalars live in `info`.
@@ -136,6 +143,10 @@ def core_arguments(scenario: Scenario) -> dict[str, Any]:
     # Scenario resolves its region (Region.resolved fills every missing part of the motion).
     motion = sc.region.motion.core_keyframes()
     params = sc.core_values(_core.AGENT_PARAM_NAMES)
+    extra: dict[str, Any] = {}
+    if sc.obstacles:
+        extra = dict(obstacles=[o._spec() for o in sc.obstacles], k_o=sc.k_o, obstacle_range=sc.obstacle_range,
+                     clearance=sc.clearance)
     return dict(
         positions=sc.positions,
         velocities=sc.velocities,
@@ -152,6 +163,7 @@ def core_arguments(scenario: Scenario) -> dict[str, Any]:
         theta_hat=np.column_stack([sc.mass_hat, sc.damping_hat]),
         beta_hat=sc.beta_hat,
         delta=sc.delta,
+        **extra,
     )
 
 

@@ -5,6 +5,7 @@
 
 use crate::lanes::{dot, Lanes, Real};
 use crate::motion::Frame;
+use crate::obstacles::ObstacleTerms;
 use crate::plant::{self, PlantParams};
 use crate::potentials::{CollisionPotential, RegionPotential, RegionTerms};
 use crate::shapes::Shape;
@@ -228,6 +229,13 @@ pub struct AgentTerms<const D: usize> {
     pub nearest_index: usize,
     /// max_l f_l(T_i): how far outside the region the agent is (<= 0 inside)
     pub violation: f64,
+    /// g_O,i = sum_o dU_O/dx_i, the obstacle potential's gradient in the world frame (0 without
+    /// obstacles)
+    pub obstacle_gradient: SVector<f64, D>,
+    /// sum_o U_O(x_i)
+    pub obstacle_energy: f64,
+    /// min_o d_o(x_i) and its o (infinite and usize::MAX without obstacles)
+    pub nearest_obstacle: (f64, usize),
 }
 
 impl<const D: usize> AgentTerms<D> {
@@ -250,6 +258,9 @@ impl<const D: usize> AgentTerms<D> {
             nearest_squared: f64::INFINITY,
             nearest_index: usize::MAX,
             violation: f64::INFINITY,
+            obstacle_gradient: SVector::zeros(),
+            obstacle_energy: 0.0,
+            nearest_obstacle: (f64::INFINITY, usize::MAX),
         }
     }
 }
@@ -270,6 +281,8 @@ pub struct AgentInputs<'a, const D: usize> {
     pub position_rate: SVector<f64, D>,
     /// d in tau_d,i = d 1_n
     pub disturbance: f64,
+    /// sum_o U_O at x_i with its gradient and Hessian (None without obstacles)
+    pub obstacle: Option<&'a ObstacleTerms<D>>,
 }
 
 /// What the law needs of one agent (or of W agents, one per lane) besides its state and the frame.
@@ -293,6 +306,18 @@ pub struct LawInputs<'a, R, const D: usize> {
     pub disturbance: R,
     /// theta_hat_i(0), the anchor of the sigma-modification (read only where sigma_theta != 0)
     pub theta_hat0: Vector2<R>,
+    /// the obstacle potential's world-frame terms at x_i (None without obstacles)
+    pub obstacle: Option<ObstacleInputs<R, D>>,
+}
+
+/// What the law reads of the obstacle potential sum_o U_O at x_i: g_O = dU_O/dx_i and its rate
+/// g_O' = H_O x_i', with H_O = d^2 U_O/dx_i^2 (docs/theory.md, section "Static obstacles").
+#[derive(Debug, Clone, Copy)]
+pub struct ObstacleInputs<R, const D: usize> {
+    /// g_O
+    pub gradient: SVector<R, D>,
+    /// H_O x_i'
+    pub gradient_rate: SVector<R, D>,
 }
 
 /// The law's outputs for one agent (or W agents, one per lane).
@@ -316,7 +341,7 @@ pub struct LawOutputs<R, const D: usize> {
 /// in SIMD lanes (`R = Lanes<W>`, bitwise the same per agent):
 ///
 /// ```text
-/// zeta = alpha xi + rho,                 zeta' = alpha xi' + rho',  xi' = H_G T'
+/// zeta = alpha xi + rho [+ A^-T g_O],    zeta' = alpha xi' + rho' [+ A^-T (H_O x' - A'^T A^-T g_O)]
 /// w = A' dx + zeta,                      w' = A'' dx + A' dx' + zeta'
 /// xr' = x_o' - A^-1 w,                   xr'' = x_o'' + A^-1 (A' A^-1 w - w')
 /// s = x' - xr',                          v = -beta_hat^2 s / (beta_hat |s| + delta)
@@ -325,8 +350,11 @@ pub struct LawOutputs<R, const D: usize> {
 /// beta_hat'  = k_beta (|s| - sigma_beta beta_hat),   delta' = -k_delta (delta - delta_min)
 /// ```
 ///
-/// with dx = x - x_o. A term whose sigma is 0 is left out exactly (not added as 0), and so is x_o''
-/// unless the frame is `full` ([`Frame::full`]: x_o'' = 0 for piecewise-linear centre keyframes).
+/// with dx = x - x_o and xi' = H_G T'. The bracketed obstacle terms (g_O = sum_o dU_O/dx, H_O its
+/// Hessian, in the world frame) are there only when `inputs.obstacle` is: A^T zeta then gains g_O,
+/// and d(A^-T)/dt = -A^-T A'^T A^-T. A term whose sigma is 0 is left out exactly (not added as 0),
+/// and so is x_o'' unless the frame is `full` ([`Frame::full`]: x_o'' = 0 for piecewise-linear
+/// centre keyframes).
 #[inline(always)]
 pub fn closed_loop<R: Real, const D: usize>(
     frame: &Frame<D, R>,
@@ -357,9 +385,25 @@ fn closed_loop_with<R: Real, const D: usize, const FULL: bool>(
             plane_block_mat_vec(m, v)
         }
     };
+    let mat_t_vec = |m: &nalgebra::SMatrix<R, D, D>, v: &SVector<R, D>| {
+        if FULL {
+            full_mat_t_vec(m, v)
+        } else {
+            plane_block_mat_t_vec(m, v)
+        }
+    };
     let gains = inputs.gains;
     let zeta = inputs.region_force * gains.alpha + inputs.rho;
     let zeta_rate = inputs.region_force_rate * gains.alpha + inputs.rho_rate;
+    // The obstacle potential lives in the world frame: A^-T g_O in zeta puts g_O into A^T zeta.
+    let (zeta, zeta_rate) = match &inputs.obstacle {
+        None => (zeta, zeta_rate),
+        Some(o) => {
+            let pulled = mat_t_vec(&frame.a_inv, &o.gradient);
+            let pulled_rate = mat_t_vec(&frame.a_inv, &(o.gradient_rate - mat_t_vec(&frame.a_rate, &pulled)));
+            (zeta + pulled, zeta_rate + pulled_rate)
+        }
+    };
 
     let dx = agent.x - frame.center;
     let dx_rate = agent.v - frame.center_rate;
@@ -377,7 +421,7 @@ fn closed_loop_with<R: Real, const D: usize, const FULL: bool>(
     let denominator = agent.beta_hat * s_norm + agent.delta;
     let robust_factor = -agent.beta_hat * agent.beta_hat / denominator;
     let robust = sliding_variable.map(|s| denominator.select_nonzero(s * robust_factor, R::zero()));
-    let a_t_zeta = if FULL { full_mat_t_vec(&frame.a, &zeta) } else { plane_block_mat_t_vec(&frame.a, &zeta) };
+    let a_t_zeta = mat_t_vec(&frame.a, &zeta);
     let tau = -sliding_variable * gains.k_s - a_t_zeta
         + plant::regressor_product(&reference_acceleration, &reference_velocity, &agent.theta_hat)
         + robust;
@@ -419,6 +463,9 @@ pub fn agent_terms<const D: usize>(
         position_rate: inputs.position_rate,
         disturbance: inputs.disturbance,
         theta_hat0: *theta_hat0,
+        obstacle: inputs
+            .obstacle
+            .map(|o| ObstacleInputs { gradient: o.gradient, gradient_rate: o.hessian * agent.v }),
     };
     let out = closed_loop(frame, agent, &law_inputs);
     AgentTerms {
@@ -433,13 +480,17 @@ pub fn agent_terms<const D: usize>(
         nearest_squared: inputs.pairs.nearest_squared,
         nearest_index: inputs.pairs.nearest_index,
         violation: *violation,
+        obstacle_gradient: inputs.obstacle.map_or_else(SVector::zeros, |o| o.gradient),
+        obstacle_energy: inputs.obstacle.map_or(0.0, |o| o.potential),
+        nearest_obstacle: inputs.obstacle.map_or((f64::INFINITY, usize::MAX), |o| (o.nearest, o.nearest_index)),
     }
 }
 
 /// Agent i's part of the Lyapunov function (B5):
 /// 1/2 M |s|^2 + |theta_hat - theta|^2/(2 k_theta) + alpha P_G + (beta_hat - beta)^2/(2 k_beta)
-/// `+ (delta - delta_min)/k_delta + 1/2 sum_j U_Rij`, with beta = a sqrt(n). A term whose gain is 0
-/// (adaptation switched off) is left out.
+/// `+ (delta - delta_min)/k_delta + 1/2 sum_j U_Rij + sum_o U_O(x_i)`, with beta = a sqrt(n). A term
+/// whose gain is 0 (adaptation switched off) is left out, and so is the obstacle term without
+/// obstacles.
 pub fn lyapunov_part<const D: usize>(
     gains: &Gains,
     plant: &PlantParams,
@@ -455,4 +506,5 @@ pub fn lyapunov_part<const D: usize>(
         + over(0.5 * (agent.beta_hat - beta).powi(2), gains.k_beta)
         + over(agent.delta - gains.delta_min, gains.k_delta)
         + 0.5 * terms.pair_energy
+        + terms.obstacle_energy
 }

@@ -182,6 +182,8 @@ enum Refusal {
     Collision { source: usize, q: f64 },
     /// tau or an estimate's rate is not finite
     NonFinite,
+    /// the robot is at or inside an obstacle's clearance
+    Obstacle(crate::obstacles::Violation),
 }
 
 impl<const D: usize> CanonicalPairs<D> {
@@ -244,7 +246,8 @@ struct Robot<'a, const D: usize> {
 }
 
 /// tau_i and the estimates' rates of one robot (with `pairs` filled): the region terms at T_i, the
-/// pair sums in canonical order and [`law::agent_terms`]. The controller does not know the
+/// pair sums in canonical order, the obstacle potential at the measured x_i (if the scenario has
+/// obstacles) and [`law::agent_terms`]. The controller does not know the
 /// disturbance; it enters the law only through the plant's acceleration (unused here), so it is 0.
 fn robot_command<const D: usize>(
     closed_loop: &ClosedLoop<D>,
@@ -260,6 +263,10 @@ fn robot_command<const D: usize>(
         &robot.position,
         &robot.position_rate,
     );
+    let obstacle = match closed_loop.obstacles() {
+        None => None,
+        Some(field) => Some(field.terms(&robot.x).map_err(Refusal::Obstacle)?),
+    };
     let inputs = AgentInputs {
         gains: robot.gains,
         plant: robot.plant,
@@ -267,6 +274,7 @@ fn robot_command<const D: usize>(
         pairs: &sums,
         position_rate: robot.position_rate,
         disturbance: 0.0,
+        obstacle: obstacle.as_ref(),
     };
     let agent = AgentState {
         x: robot.x,
@@ -350,6 +358,7 @@ impl<const D: usize> Measured<'_, D> {
                 min_distance: collision.min_distance(),
             },
             Refusal::NonFinite => Error::NonFinite { what: "control input", agent: i, time: self.t },
+            Refusal::Obstacle(v) => v.error(i, self.t, self.closed_loop.obstacles().map_or(0.0, |f| f.clearance())),
         })
     }
 }
@@ -641,6 +650,9 @@ impl<const D: usize> RobotController<D> {
                     min_distance: collision.min_distance(),
                 },
                 Refusal::NonFinite => Error::NonFinite { what: "control input", agent: self.index, time: t },
+                Refusal::Obstacle(v) => {
+                    v.error(self.index, t, self.closed_loop.obstacles().map_or(0.0, |f| f.clearance()))
+                }
             })?;
         self.rates = rates;
         self.commanded_at = Some(t);

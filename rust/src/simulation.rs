@@ -162,6 +162,11 @@ impl<const D: usize> Simulation<D> {
                         format!("agents farther apart than min_distance = {min_distance} in T-space at t = 0"),
                         format!("agents {first} and {second} at T-distance {distance}"),
                     ),
+                    Error::ObstacleCollision { robot, obstacle, distance, clearance, .. } => Error::invalid(
+                        "positions",
+                        format!("robots farther than clearance = {clearance} from every obstacle at t = 0"),
+                        format!("robot {robot} at distance {distance} from obstacle {obstacle}"),
+                    ),
                     Error::NonFinite { agent, what, .. } => Error::invalid(
                         "initial state",
                         "finite control terms at t = 0 (check the gains, masses and the region's size)",

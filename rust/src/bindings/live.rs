@@ -47,6 +47,12 @@ fn spec_of<'py>(kwargs: Option<&Bound<'py, PyDict>>) -> PyResult<(Spec<'py>, usi
         theta_hat: array("theta_hat")?,
         beta_hat: array("beta_hat")?,
         delta: array("delta")?,
+        obstacles: obstacle_spec(
+            kwargs.get_item("obstacles")?.as_ref(),
+            kwargs.get_item("k_o")?.as_ref(),
+            kwargs.get_item("obstacle_range")?.as_ref(),
+            kwargs.get_item("clearance")?.as_ref(),
+        )?,
     };
     Ok((spec, shape[0], shape[1]))
 }

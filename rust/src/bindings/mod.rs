@@ -184,6 +184,35 @@ pub(crate) struct Spec<'py> {
     pub(crate) theta_hat: PyReadonlyArrayDyn<'py, f64>,
     pub(crate) beta_hat: PyReadonlyArrayDyn<'py, f64>,
     pub(crate) delta: PyReadonlyArrayDyn<'py, f64>,
+    /// the obstacles with k_o, obstacle_range and clearance (None: no obstacles)
+    pub(crate) obstacles: Option<ObstacleSpec<'py>>,
+}
+
+/// Static obstacles as Python passes them, with (k_o, obstacle_range, clearance).
+pub(crate) type ObstacleSpec<'py> = (Vec<obstacles::Spec<'py>>, (f64, f64, f64));
+
+/// The `obstacles`, `k_o`, `obstacle_range` and `clearance` keywords (None when `obstacles` is
+/// None or empty: the numbers are then not read).
+pub(crate) fn obstacle_spec<'py>(
+    obstacles: Option<&Bound<'py, PyAny>>,
+    k_o: Option<&Bound<'py, PyAny>>,
+    obstacle_range: Option<&Bound<'py, PyAny>>,
+    clearance: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Option<ObstacleSpec<'py>>> {
+    let Some(obstacles) = obstacles.filter(|o| !o.is_none()) else {
+        return Ok(None);
+    };
+    let list: Vec<obstacles::Spec<'py>> = obstacles.extract().map_err(|e: PyErr| {
+        PyTypeError::new_err(format!("obstacles: expected a sequence of (kind, parameters, points), got {e}"))
+    })?;
+    if list.is_empty() {
+        return Ok(None);
+    }
+    let number = |name: &str, value: Option<&Bound<'py, PyAny>>| -> PyResult<f64> {
+        real(name, value.ok_or_else(|| PyTypeError::new_err(format!("missing keyword argument {name:?}")))?)
+    };
+    let numbers = (number("k_o", k_o)?, number("obstacle_range", obstacle_range)?, number("clearance", clearance)?);
+    Ok(Some((list, numbers)))
 }
 
 /// The closed loop and initial state of a [`Spec`] of `n` agents.
@@ -198,7 +227,17 @@ pub(crate) fn build_closed_loop<const D: usize>(
     let (k_p, range, min_distance) = spec.collision;
     let collision = CollisionPotential::new(k_p, range, min_distance)?;
     let params = AgentParams::new(spec.params.clone(), n)?;
-    let closed_loop = ClosedLoop::new(region, RegionPotential::from_name(&spec.potential)?, collision, params, n)?;
+    let mut closed_loop = ClosedLoop::new(region, RegionPotential::from_name(&spec.potential)?, collision, params, n)?;
+    if let Some((list, (k_o, range, clearance))) = &spec.obstacles {
+        let mut built = vec![];
+        for (o, item) in list.iter().enumerate() {
+            built.push(obstacles::obstacle::<D>(item).map_err(|e| {
+                let kind = &item.0;
+                Error::invalid(format!("obstacles[{o}] ({kind})"), "a valid obstacle", e.to_string())
+            })?);
+        }
+        closed_loop = closed_loop.with_obstacles(crate::obstacles::ObstacleField::new(built, *k_o, *range, *clearance)?);
+    }
     let initial = states::<D>(
         ["positions", "velocities"],
         n,
@@ -256,6 +295,10 @@ pub(crate) fn scenario_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
         ("disturbance_amplitude", p.disturbance_amplitude),
         ("disturbance_frequency", p.disturbance_frequency),
     ];
+    let (k_o, obstacle_range, clearance) = crate::obstacles::ObstacleField::<2>::DEFAULTS;
+    d.set_item("k_o", k_o)?;
+    d.set_item("obstacle_range", obstacle_range)?;
+    d.set_item("clearance", clearance)?;
     d.set_item("potential", RegionPotential::LogCosh.name())?;
     for (name, value) in numbers {
         d.set_item(name, value)?;

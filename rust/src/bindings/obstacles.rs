@@ -22,9 +22,10 @@ fn points<const D: usize>(name: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> Py
     Ok(flat.chunks_exact(D).map(SVector::from_column_slice).collect())
 }
 
-type Spec<'py> = (String, Vec<f64>, PyReadonlyArrayDyn<'py, f64>);
+/// One obstacle as Python passes it: (kind, fixed parameters, points).
+pub(crate) type Spec<'py> = (String, Vec<f64>, PyReadonlyArrayDyn<'py, f64>);
 
-fn obstacle<const D: usize>((kind, parameters, vertices): &Spec<'_>) -> PyResult<Obstacle<D>> {
+pub(crate) fn obstacle<const D: usize>((kind, parameters, vertices): &Spec<'_>) -> PyResult<Obstacle<D>> {
     let vertices = if vertices.len() == 0 { vec![] } else { points::<D>(&format!("{kind} points"), vertices)? };
     Obstacle::from_parameters(kind, parameters, &vertices).py()
 }
@@ -94,7 +95,7 @@ fn field_terms<const D: usize>(
     let x = points::<D>("points", at)?;
     let (mut u, mut g, mut h) = (vec![], vec![], vec![]);
     for (i, x) in x.iter().enumerate() {
-        let ObstacleTerms { potential, gradient, hessian } = field.terms(x).map_err(|v| {
+        let ObstacleTerms { potential, gradient, hessian, .. } = field.terms(x).map_err(|v| {
             let kind = field.obstacles()[v.obstacle].kind();
             super::CollisionError::new_err(format!(
                 "point {i} is {:?} from obstacle {} ({kind}), at or inside clearance = {clearance:?}",

@@ -66,6 +66,8 @@ fn terms_dict<'py, const D: usize>(py: Python<'py>, terms: &[AgentTerms<D>]) -> 
     d.set_item("beta_hat_dot", flat_scalars(py, terms.iter().map(|t| t.rate.beta_hat).collect(), &[n])?)?;
     d.set_item("delta_dot", flat_scalars(py, terms.iter().map(|t| t.rate.delta).collect(), &[n])?)?;
     d.set_item("region_energy", flat_scalars(py, terms.iter().map(|t| t.region_energy).collect(), &[n])?)?;
+    d.set_item("obstacle", flat_vectors(py, pick(|t| t.obstacle_gradient), &[n])?)?;
+    d.set_item("obstacle_energy", flat_scalars(py, terms.iter().map(|t| t.obstacle_energy).collect(), &[n])?)?;
     Ok(d)
 }
 
@@ -122,6 +124,13 @@ fn run_info<'py, const D: usize>(py: Python<'py>, sim: &Simulation<D>) -> PyResu
     d.set_item("closest_pair", known(e.closest.2 .0).map(|i| (i, e.closest.2 .1)))?;
     d.set_item("worst_violation", finite(e.worst_violation.0))?;
     d.set_item("worst_violation_time", finite(e.worst_violation.1))?;
+    if sim.closed_loop().obstacles().is_some() {
+        let (distance, time, (robot, obstacle)) = e.closest_obstacle;
+        d.set_item("closest_obstacle_distance", finite(distance))?;
+        d.set_item("closest_obstacle_time", finite(time))?;
+        d.set_item("closest_obstacle_robot", known(robot))?;
+        d.set_item("closest_obstacle", known(obstacle))?;
+    }
     d.set_item("evaluations", sim.evaluations())?;
     if let Some(Method::Dopri5 { .. }) = sim.plan().map(|p| p.method()) {
         let (accepted, rejected) = sim.adaptive_steps();
@@ -135,7 +144,8 @@ fn run_info<'py, const D: usize>(py: Python<'py>, sim: &Simulation<D>) -> PyResu
 impl Core {
     #[new]
     #[pyo3(signature = (*, positions, velocities, potential, shapes, center, scale, angle, k_p, sensing_range,
-                        min_distance, params, theta_hat, beta_hat, delta, rotation=None))]
+                        min_distance, params, theta_hat, beta_hat, delta, rotation=None, obstacles=None,
+                        k_o=None, obstacle_range=None, clearance=None))]
     #[allow(clippy::too_many_arguments)]
     fn new<'py>(
         positions: PyReadonlyArrayDyn<'py, f64>,
@@ -153,6 +163,10 @@ impl Core {
         beta_hat: PyReadonlyArrayDyn<'py, f64>,
         delta: PyReadonlyArrayDyn<'py, f64>,
         rotation: Option<&Bound<'py, PyAny>>,
+        obstacles: Option<&Bound<'py, PyAny>>,
+        k_o: Option<&Bound<'py, PyAny>>,
+        obstacle_range: Option<&Bound<'py, PyAny>>,
+        clearance: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Self> {
         let shape = positions.shape().to_vec();
         if shape.len() != 2 || !(shape[1] == 2 || shape[1] == 3) || shape[0] == 0 {
@@ -173,6 +187,7 @@ impl Core {
             theta_hat,
             beta_hat,
             delta,
+            obstacles: obstacle_spec(obstacles, k_o, obstacle_range, clearance)?,
         };
         let inner = match shape[1] {
             2 => Inner::Two(simulation_of::<2>(&spec, shape[0]).py()?),

@@ -74,7 +74,7 @@ impl<const D: usize> ClosedLoop<D> {
         let Evaluation { ws, frame, t, state } = *evaluation;
         let mut outcome = ChunkOutcome::<D>::new();
         let mut k = 0;
-        if LANES {
+        if LANES && self.lanes_apply() {
             let frame_lanes: Frame<D, Lanes<BLOCK>> = frame.splat();
             let uniform = self.params.uniform.map(|(g, p)| (g.splat(), p.splat()));
             while k + BLOCK <= out.len() {
@@ -167,6 +167,9 @@ impl<const D: usize> ClosedLoop<D> {
             nearest_squared: pairs.nearest_squared.lane(l),
             nearest_index: pairs.nearest_index[l],
             violation: violation.lane(l),
+            obstacle_gradient: SVector::zeros(),
+            obstacle_energy: 0.0,
+            nearest_obstacle: (f64::INFINITY, usize::MAX),
         }))
     }
 
@@ -244,6 +247,10 @@ impl<const D: usize> ClosedLoop<D> {
         let region =
             law::region_terms(self.region.shapes(), self.potential, gains.k_g, &ws.transformed[slot], &position_rate);
         let pairs = self.pair_sums(ws, t, slot)?;
+        let obstacle = match &self.obstacles {
+            None => None,
+            Some(field) => Some(field.terms(&agent.x).map_err(|v| v.error(i, t, field.clearance()))?),
+        };
         let anchor = self.anchor(i);
         let inputs = AgentInputs {
             gains: &gains,
@@ -252,6 +259,7 @@ impl<const D: usize> ClosedLoop<D> {
             pairs: &pairs,
             position_rate,
             disturbance,
+            obstacle: obstacle.as_ref(),
         };
         let terms = law::agent_terms(frame, agent, &anchor, &inputs);
         if !terms.rate.is_finite() {
@@ -261,6 +269,8 @@ impl<const D: usize> ClosedLoop<D> {
                 "region force xi or its rate xi' = H_G T' (the region potential overflowed)"
             } else if !finite(&pairs.rho) || !finite(&pairs.rho_rate) {
                 "pair force rho (the collision potential overflowed)"
+            } else if obstacle.is_some_and(|o| !finite(&o.gradient) || !o.hessian.iter().all(|h| h.is_finite())) {
+                "obstacle force g_O or its Hessian (the obstacle potential overflowed)"
             } else if !finite(&terms.reference_acceleration) || !finite(&terms.reference_velocity) {
                 "reference velocity or acceleration xr', xr'' (A(t) or zeta overflowed)"
             } else if !finite(&terms.tau) {

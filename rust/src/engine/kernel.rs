@@ -148,6 +148,8 @@ impl<const D: usize> ClosedLoop<D> {
             } else {
                 lanes::gather(|l| self.theta_anchor[agents[l]])
             },
+            // Blocks in lanes run only without obstacles (`ClosedLoop::lanes_apply`).
+            obstacle: None,
         }
     }
 

@@ -41,6 +41,7 @@ pub use workspace::Workspace;
 
 use crate::error::{Error, Result};
 use crate::law::{self, AgentTerms, Gains};
+use crate::obstacles::ObstacleField;
 use crate::plant::PlantParams;
 use crate::potentials::{CollisionPotential, RegionPotential};
 use crate::region::Region;
@@ -57,6 +58,9 @@ pub struct ClosedLoop<const D: usize> {
     n: usize,
     /// theta_hat(0) of each agent, the anchor of the sigma-modification (empty while no agent uses it)
     theta_anchor: Vec<Vector2<f64>>,
+    /// the static obstacles and their potential U_O (None when there are none: the law is then the
+    /// seed's, bit for bit)
+    obstacles: Option<ObstacleField<D>>,
 }
 
 impl<const D: usize> ClosedLoop<D> {
@@ -71,7 +75,39 @@ impl<const D: usize> ClosedLoop<D> {
         if let Some(name) = params.name_of_other_count(n) {
             return Err(Error::invalid(name, format!("{n} values, one per agent"), "another count"));
         }
-        Ok(Self { region, potential, collision, params, n, theta_anchor: vec![] })
+        Ok(Self { region, potential, collision, params, n, theta_anchor: vec![], obstacles: None })
+    }
+
+    /// This closed loop with the static obstacles of `field` and their potential U_O in the law
+    /// (docs/theory.md, section "Static obstacles"); a field without obstacles leaves the law as it
+    /// was.
+    pub fn with_obstacles(self, field: ObstacleField<D>) -> Self {
+        let obstacles = (!field.obstacles().is_empty()).then_some(field);
+        Self { obstacles, ..self }
+    }
+
+    /// The obstacles and their potential, if there are any.
+    pub fn obstacles(&self) -> Option<&ObstacleField<D>> {
+        self.obstacles.as_ref()
+    }
+
+    /// Whether blocks of agents run in SIMD lanes: only without obstacles, whose parry queries are
+    /// per agent (with obstacles every agent takes the scalar law, with the same results).
+    #[inline(always)]
+    fn lanes_apply(&self) -> bool {
+        self.obstacles.is_none()
+    }
+
+    /// The first agent of `state` at or inside an obstacle's clearance, as the collision error at
+    /// time `t` (Ok without obstacles).
+    pub fn check_obstacles(&self, t: f64, state: &[AgentState<D>]) -> Result<()> {
+        let Some(field) = &self.obstacles else {
+            return Ok(());
+        };
+        for (i, agent) in state.iter().enumerate() {
+            field.terms(&agent.x).map_err(|v| v.error(i, t, field.clearance()))?;
+        }
+        Ok(())
     }
 
     /// A closed loop from one [`Gains`] and one [`PlantParams`] per agent.

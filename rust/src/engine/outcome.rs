@@ -19,6 +19,8 @@ pub struct Extremes {
     pub closest_squared: (f64, (usize, usize)),
     /// max_i max_l f_l(T_i) and its i
     pub worst_violation: (f64, usize),
+    /// min over agents and obstacles of d_o(x_i) and (i, o) (infinite without obstacles)
+    pub closest_obstacle: (f64, (usize, usize)),
 }
 
 impl Extremes {
@@ -28,6 +30,7 @@ impl Extremes {
             peak_tau: (f64::NEG_INFINITY, usize::MAX),
             closest_squared: (f64::INFINITY, (usize::MAX, usize::MAX)),
             worst_violation: (f64::NEG_INFINITY, usize::MAX),
+            closest_obstacle: (f64::INFINITY, (usize::MAX, usize::MAX)),
         }
     }
 
@@ -37,6 +40,11 @@ impl Extremes {
         // |tau| as sqrt(tau . tau), the lanes' way (nalgebra's norm is the same value).
         let tau = lanes::dot(&terms.tau, &terms.tau).sqrt();
         self.observe_norm(i, tau, (terms.nearest_squared, terms.nearest_index), terms.violation);
+        let (distance, o) = terms.nearest_obstacle;
+        let closest = &self.closest_obstacle;
+        if distance < closest.0 || (distance == closest.0 && (i, o) < closest.1) {
+            self.closest_obstacle = (distance, (i, o));
+        }
     }
 
     /// Observes agent i's |tau_i|, its nearest listed neighbour (q, j) and max_l f_l(T_i).
@@ -70,6 +78,7 @@ impl Extremes {
             peak_tau: pick(self.peak_tau, other.peak_tau, true),
             closest_squared: pick(self.closest_squared, other.closest_squared, false),
             worst_violation: pick(self.worst_violation, other.worst_violation, true),
+            closest_obstacle: pick(self.closest_obstacle, other.closest_obstacle, false),
         }
     }
 }

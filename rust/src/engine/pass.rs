@@ -324,7 +324,7 @@ impl<const D: usize> ClosedLoop<D> {
         let mut outcome = ChunkOutcome::new();
         let n = chunk.next_t.len();
         let mut k = 0;
-        if LANES {
+        if LANES && self.lanes_apply() {
             let lanes = LaneConstants::<D, BLOCK>::new(self, pass);
             // The blocks' drift, lane by lane: folded into the outcome's once, at the chunk's end.
             // Reached through `black_box`, so that the boxes stay whole lane values in memory: as a

@@ -299,7 +299,7 @@ impl Dopri5 {
                     continue;
                 }
                 Ok(_) => self.non_finite_trial(t_new),
-                Err(e @ (Error::Collision { .. } | Error::NonFinite { .. })) => e,
+                Err(e @ (Error::Collision { .. } | Error::ObstacleCollision { .. } | Error::NonFinite { .. })) => e,
                 Err(e) => return Err(e),
             };
             self.rejected += 1;

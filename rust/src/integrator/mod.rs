@@ -103,6 +103,8 @@ pub struct RunExtremes {
     pub closest: (f64, f64, (usize, usize)),
     /// max over agents and steps of max_l f_l(T_i), and its time
     pub worst_violation: (f64, f64),
+    /// min over agents, obstacles and steps of d_o(x_i), its time and (robot, obstacle)
+    pub closest_obstacle: (f64, f64, (usize, usize)),
 }
 
 impl RunExtremes {
@@ -112,6 +114,7 @@ impl RunExtremes {
             peak_tau: (f64::NEG_INFINITY, f64::NAN, usize::MAX),
             closest: (f64::INFINITY, f64::NAN, (usize::MAX, usize::MAX)),
             worst_violation: (f64::NEG_INFINITY, f64::NAN),
+            closest_obstacle: (f64::INFINITY, f64::NAN, (usize::MAX, usize::MAX)),
         }
     }
 
@@ -126,6 +129,9 @@ impl RunExtremes {
         }
         if e.worst_violation.0 > self.worst_violation.0 {
             self.worst_violation = (e.worst_violation.0, t);
+        }
+        if e.closest_obstacle.0 < self.closest_obstacle.0 {
+            self.closest_obstacle = (e.closest_obstacle.0, t, e.closest_obstacle.1);
         }
     }
 }

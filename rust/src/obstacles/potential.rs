@@ -33,6 +33,10 @@ pub struct ObstacleTerms<const D: usize> {
     pub gradient: SVector<f64, D>,
     /// sum_o d^2 U_O / dx^2
     pub hessian: SMatrix<f64, D, D>,
+    /// min_o d_o(x), the distance to the nearest obstacle (infinite when there is none)
+    pub nearest: f64,
+    /// the o of `nearest`, the first of equals (usize::MAX when there is none)
+    pub nearest_index: usize,
 }
 
 /// A point at or inside the clearance of an obstacle: the lowest-numbered such obstacle.
@@ -52,6 +56,10 @@ impl Violation {
 }
 
 impl<const D: usize> ObstacleField<D> {
+    /// The defaults of (k_o, obstacle_range, clearance): the seed's pair potential's gain, a range
+    /// of 0.6 m and a clearance of 0.1 m (a robot's radius plus a margin, world lengths).
+    pub const DEFAULTS: (f64, f64, f64) = (0.5, 0.6, 0.1);
+
     /// A field of `obstacles` with gain k_o >= 0, range R_o > 0 and clearance 0 <= r_o < R_o.
     pub fn new(obstacles: Vec<Obstacle<D>>, gain: f64, range: f64, clearance: f64) -> Result<Self> {
         check_non_negative("k_o", gain)?;
@@ -73,6 +81,16 @@ impl<const D: usize> ObstacleField<D> {
         self.clearance
     }
 
+    /// k_o
+    pub fn gain(&self) -> f64 {
+        self.gain
+    }
+
+    /// R_o
+    pub fn range(&self) -> f64 {
+        self.range
+    }
+
     /// (U_O, U_O', U_O'') at s = d^2 for r_o^2 < s < R_o^2 (module doc).
     pub fn energy(&self, s: f64) -> (f64, f64, f64) {
         let (range2, clear2) = (self.range * self.range, self.clearance * self.clearance);
@@ -90,12 +108,22 @@ impl<const D: usize> ObstacleField<D> {
     /// The sum of U_O, its gradient and its Hessian over the obstacles within R_o of x, or the
     /// first obstacle whose clearance x is at or inside.
     pub fn terms(&self, x: &SVector<f64, D>) -> std::result::Result<ObstacleTerms<D>, Violation> {
-        let mut terms = ObstacleTerms { potential: 0.0, gradient: SVector::zeros(), hessian: SMatrix::zeros() };
+        let mut terms = ObstacleTerms {
+            potential: 0.0,
+            gradient: SVector::zeros(),
+            hessian: SMatrix::zeros(),
+            nearest: f64::INFINITY,
+            nearest_index: usize::MAX,
+        };
         for (o, obstacle) in self.obstacles.iter().enumerate() {
             let near = obstacle.proximity(x);
             let d = near.distance;
             if !(d > self.clearance) {
                 return Err(Violation { obstacle: o, distance: d });
+            }
+            if d < terms.nearest {
+                terms.nearest = d;
+                terms.nearest_index = o;
             }
             if d >= self.range {
                 continue;

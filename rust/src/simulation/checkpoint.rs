@@ -19,14 +19,17 @@
 //!            method u8 (0 rk4 | 1 dopri5 rtol atol | 2 sampled period_steps u64 noise f64 latency u64 seed u64),
 //! state      vector of N (2D + 4),
 //! extremes   peak_tau f64 t f64 agent u64, closest f64 t f64 i u64 j u64, worst f64 t f64,
-//! evaluations u64, last_recorded? u64, deferred? t f64 + an evaluation's extremes (7 values),
+//!            closest_obstacle f64 t f64 robot u64 obstacle u64 (version 2 on),
+//! evaluations u64, last_recorded? u64, deferred? t f64 + an evaluation's extremes (7 values;
+//!            10 from version 2 on: closest_obstacle f64 robot u64 obstacle u64),
 //! dopri5?    7 f64 (rtol atol t t_prev h h_last err_prev), 3 u64 (accepted rejected evaluations),
 //!            5 vectors (y y_prev k_1 f_prev r5),
 //! sampled?   last_tick? u64, held input vector (N D), rates vector (N 3), queue vector (latency N D),
 //! neighbours builds u64, cutoff f64, A_ref and A_ref^-1 (D^2 f64 each, column-major), T_ref vector,
 //! END
 //! ```
-//! where `x?` is a byte 0 (absent) or 1 followed by x.
+//! where `x?` is a byte 0 (absent) or 1 followed by x. Version 1 (before obstacles) is still read:
+//! its runs had no obstacles, so their closest obstacle is "none".
 
 use super::{Method, Plan, RunExtremes, Simulation, MAX_STEPS};
 use crate::engine::Extremes;
@@ -41,8 +44,8 @@ use nalgebra::{SMatrix, SVector, Vector2};
 pub const MAGIC: &[u8; 8] = b"RTSTATE\0";
 /// The last bytes.
 pub const END: &[u8; 8] = b"RTEND\0\0\0";
-/// The layout's version; a reader refuses any other.
-pub const VERSION: u32 = 1;
+/// The layout's version written; a reader reads it and version 1, and refuses any other.
+pub const VERSION: u32 = 2;
 /// Bytes written or read at a time.
 pub const CHUNK: usize = 1 << 20;
 
@@ -260,15 +263,27 @@ fn write_extremes(s: &mut Sink<'_>, e: &Extremes) -> Result<()> {
     s.f64(closest)?;
     [i, j].into_iter().try_for_each(|k| s.index(k))?;
     s.f64(worst)?;
-    s.index(whose)
+    s.index(whose)?;
+    let (distance, (robot, obstacle)) = e.closest_obstacle;
+    s.f64(distance)?;
+    s.index(robot)?;
+    s.index(obstacle)
 }
 
-fn read_extremes(r: &mut Source<'_>, n: usize) -> Result<Extremes> {
+/// The extremes of one evaluation; `obstacles`: the obstacles' count, None for a version 1 layout
+/// (which has no closest obstacle).
+fn read_extremes(r: &mut Source<'_>, n: usize, obstacles: Option<usize>) -> Result<Extremes> {
     let mut e = Extremes::none();
     e.peak_tau = (r.f64()?, r.agent("the deferred peak |tau|", n)?);
     e.closest_squared =
         (r.f64()?, (r.agent("the deferred closest pair", n)?, r.agent("the deferred closest pair", n)?));
     e.worst_violation = (r.f64()?, r.agent("the deferred worst violation", n)?);
+    if let Some(count) = obstacles {
+        e.closest_obstacle = (
+            r.f64()?,
+            (r.agent("the deferred closest obstacle's robot", n)?, r.agent("the deferred closest obstacle", count)?),
+        );
+    }
     Ok(e)
 }
 
@@ -307,13 +322,16 @@ impl<const D: usize> Simulation<D> {
             }
         }
         s.f64s(state::as_flat(&self.state))?;
-        let RunExtremes { peak_tau: (peak, t_peak, who), closest: (closest, t_closest, (i, j)), worst_violation } =
+        let RunExtremes { peak_tau: (peak, t_peak, who), closest: (closest, t_closest, (i, j)), worst_violation, .. } =
             self.extremes;
         [peak, t_peak].into_iter().try_for_each(|v| s.f64(v))?;
         s.index(who)?;
         [closest, t_closest].into_iter().try_for_each(|v| s.f64(v))?;
         [i, j].into_iter().try_for_each(|k| s.index(k))?;
         [worst_violation.0, worst_violation.1].into_iter().try_for_each(|v| s.f64(v))?;
+        let (distance, t_obstacle, (robot, obstacle)) = self.extremes.closest_obstacle;
+        [distance, t_obstacle].into_iter().try_for_each(|v| s.f64(v))?;
+        [robot, obstacle].into_iter().try_for_each(|k| s.index(k))?;
         s.u64(self.evaluations as u64)?;
         s.flag(self.last_recorded.is_some())?;
         if let Some(step) = self.last_recorded {
@@ -378,9 +396,11 @@ impl<const D: usize> Simulation<D> {
             return Err(malformed("the engine's part to start with its magic bytes", "other bytes"));
         }
         let version = u32::from_le_bytes(r.array()?);
-        if version != VERSION {
-            return Err(malformed(format!("layout version {VERSION} (this version reads that one)"), version));
+        if version != VERSION && version != 1 {
+            return Err(malformed(format!("layout version 1 or {VERSION} (this version reads those)"), version));
         }
+        let obstacle_count = self.closed_loop.obstacles().map_or(0, |f| f.obstacles().len());
+        let obstacles = (version >= 2).then_some(obstacle_count);
         let (dim, agents) = (r.u64()?, r.u64()?);
         if dim != D as u64 || agents != n as u64 {
             return Err(malformed(format!("{n} agents in {D}-D (this scenario's)"), format!("{agents} in {dim}-D")));
@@ -428,15 +448,23 @@ impl<const D: usize> Simulation<D> {
         if let Some(i) = states.iter().position(|a| !a.is_finite()) {
             return Err(malformed("a finite state", format!("a non-finite value at agent {i}")));
         }
-        let extremes = RunExtremes {
+        let mut extremes = RunExtremes {
             peak_tau: (r.f64()?, r.f64()?, r.agent("the peak |tau|", n)?),
             closest: (r.f64()?, r.f64()?, (r.agent("the closest pair", n)?, r.agent("the closest pair", n)?)),
             worst_violation: (r.f64()?, r.f64()?),
+            closest_obstacle: RunExtremes::none().closest_obstacle,
         };
+        if let Some(count) = obstacles {
+            extremes.closest_obstacle = (
+                r.f64()?,
+                r.f64()?,
+                (r.agent("the closest obstacle's robot", n)?, r.agent("the closest obstacle", count)?),
+            );
+        }
         let evaluations = r.count("the evaluations", u64::MAX)?;
         let last_recorded =
             if r.flag("the last record")? { Some(r.count("the last record", step as u64)?) } else { None };
-        let deferred = if r.flag("the deferred step")? { Some((r.f64()?, read_extremes(&mut r, n)?)) } else { None };
+        let deferred = if r.flag("the deferred step")? { Some((r.f64()?, read_extremes(&mut r, n, obstacles)?)) } else { None };
         let method = plan.map(|p| p.method);
         let dopri5 = if r.flag("the Dormand-Prince state")? {
             let mut scalars = [0.0; 7];

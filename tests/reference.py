@@ -379,6 +379,16 @@ def evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
     alpha = P["alpha"][:, None]
     zeta = alpha * xi + rho
     zeta_dot = alpha * HTd + JdTd
+    # Static obstacles (docs/theory.md, "Static obstacles"): zeta gains A^-T g_O, so that A^T zeta gains
+    # g_O = dU_O/dx, and zeta' gains d/dt (A^-T g_O) = A^-T (H_O x' - A'^T A^-T g_O).
+    obstacles = scenario_obstacles(scenario)
+    U_O, g_O = np.zeros(N), np.zeros((N, n))
+    if obstacles:
+        U_O, g_O, H_O = obstacle_terms(obstacles, x, float(scenario.k_o), float(scenario.obstacle_range),
+                                       float(scenario.clearance))
+        pulled = g_O @ A_inv
+        zeta = zeta + pulled
+        zeta_dot = zeta_dot + (np.einsum("ijk,ik->ij", H_O, v) - pulled @ A_dot) @ A_inv
 
     w = dx @ A_dot.T + zeta
     w_dot = dx @ A_ddot.T + dxd @ A_dot.T + zeta_dot
@@ -412,7 +422,7 @@ def evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
 
     return dict(zeta=zeta, zeta_dot=zeta_dot, xr_dot=xr_dot, xr_ddot=xr_ddot, s=s, tau=tau,
                 v_dot=v_dot, theta_hat_dot=theta_hat_dot, beta_hat_dot=beta_hat_dot,
-                delta_dot=delta_dot, xi=xi, rho=rho, T=T, T_dot=T_dot, P_G=P_G, U=U,
+                delta_dot=delta_dot, xi=xi, rho=rho, T=T, T_dot=T_dot, P_G=P_G, U=U, U_O=U_O, obstacle=g_O,
                 v_robust=v_rob, tau_d=tau_d, Y=Y, transform=tr)
 
 
@@ -488,7 +498,7 @@ def lyapunov_split(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense")
     """The three parts of V (B5) of docs/theory.md section 10.2, as floats:
 
     error     = V_e = sum_i [M|s|^2/2 + |theta_tilde|^2/(2 k_theta) + beta_tilde^2/(2 k_beta)]
-    potential = V_p = sum_i alpha P_G + sum_{i<j} U_Rij
+    potential = V_p = sum_i alpha P_G + sum_{i<j} U_Rij + sum_i sum_o U_O(x_i)
     delta     = V_delta = sum_i delta/k_delta
     with theta_tilde = theta_hat - theta, beta_tilde = beta_hat - beta and beta_i = |a_i| sqrt(n).
     """
@@ -501,7 +511,7 @@ def lyapunov_split(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense")
     error = 0.5 * M * np.einsum("ij,ij->i", s, s) \
         + np.sum((np.asarray(theta_hat) - theta) ** 2, axis=1) / (2.0 * _agent(scenario, "k_theta", N)) \
         + (np.asarray(beta_hat) - beta) ** 2 / (2.0 * _agent(scenario, "k_beta", N))
-    potential = float(np.sum(_agent(scenario, "alpha", N) * e["P_G"])) + e["U"]
+    potential = float(np.sum(_agent(scenario, "alpha", N) * e["P_G"])) + e["U"] + float(np.sum(e["U_O"]))
     return dict(error=float(error.sum()), potential=potential,
                 delta=float(np.sum(np.asarray(delta) / _agent(scenario, "k_delta", N))))
 
@@ -805,3 +815,112 @@ def obstacle_potential_and_gradient(obstacles, points, k_o, obstacle_range, clea
     gradient = np.stack([(potential(points + h * e) - potential(points - h * e)) / (2 * h)
                          for e in np.eye(points.shape[1])], axis=1)
     return potential(points), gradient
+
+
+def _nearest_on_segment(points, a, b):
+    """(z, interior): the point of the segment [a, b] nearest each row x, and whether it lies strictly
+    inside the segment (then dz/dx = e e^T, e the segment's direction; at an end dz/dx = 0)."""
+    ab = b - a
+    t = (points - a) @ ab / max(ab @ ab, 1e-300)
+    interior = (t > 0.0) & (t < 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    return a + t[:, None] * ab, interior
+
+
+def _rounded_terms(points, z, radius, projector):
+    """d = |x - z| - radius with its gradient u = (x - z)/|x - z| and Hessian (I - P - u u^T)/|x - z|,
+    P = dz/dx (N, n, n), at each row x of `points` (nearest core point z). Inside: 0, 0, 0."""
+    offset = points - z
+    rho = np.linalg.norm(offset, axis=1)
+    d = rho - radius
+    outside = d > 0.0
+    safe = np.where(rho > 0.0, rho, 1.0)
+    u = offset / safe[:, None]
+    n = points.shape[1]
+    hess = (np.eye(n) - projector - u[:, :, None] * u[:, None, :]) / safe[:, None, None]
+    return (np.where(outside, d, 0.0), np.where(outside[:, None], u, 0.0),
+            np.where(outside[:, None, None], hess, 0.0))
+
+
+def obstacle_distance_terms(obstacle, points):
+    """(d, grad d, Hess d) at each row of `points` (m, n) for an obstacle in its `to_dict()` form, in
+    closed form, independently of the core: a sphere's centre, a capsule's or a polygon's edge
+    segments, a box's clamped local coordinates give the nearest point z of the obstacle's core and
+    P = dz/dx (0 at a vertex, e e^T inside an edge, I - n n^T inside a face), from which
+    grad d = u and Hess d = (I - P - u u^T)/|x - z| (docs/obstacles.md). 3-D hulls are not covered."""
+    points = np.asarray(points, float)
+    m, n = points.shape
+    kind = obstacle["kind"]
+    if kind == "sphere":
+        return _rounded_terms(points, np.broadcast_to(np.asarray(obstacle["center"], float), points.shape),
+                              obstacle["radius"], np.zeros((m, n, n)))
+    if kind == "capsule":
+        a, b = np.asarray(obstacle["a"], float), np.asarray(obstacle["b"], float)
+        z, interior = _nearest_on_segment(points, a, b)
+        e = (b - a) / np.linalg.norm(b - a)
+        projector = np.where(interior[:, None, None], np.outer(e, e), 0.0)
+        return _rounded_terms(points, z, obstacle["radius"], projector)
+    if kind == "box":
+        angle = obstacle.get("angle", 0.0)
+        rot = np.eye(n)
+        if n == 2:
+            c, s = math.cos(angle), math.sin(angle)
+            rot = np.array([[c, -s], [s, c]])
+        center, half = np.asarray(obstacle["center"], float), np.asarray(obstacle["half_extents"], float)
+        local = (points - center) @ rot
+        free = np.abs(local) < half  # the axes along which z moves with x
+        z = center + np.clip(local, -half, half) @ rot.T
+        projector = np.einsum("ij,mj,kj->mik", rot, free.astype(float), rot)
+        return _rounded_terms(points, z, 0.0, projector)
+    if kind == "convex_polygon":
+        import shapely
+
+        vertices = np.asarray(obstacle["vertices"], float)
+        best = (np.full(m, np.inf), np.zeros((m, n)), np.zeros((m, n, n)))
+        for k in range(len(vertices)):
+            a, b = vertices[k], vertices[(k + 1) % len(vertices)]
+            z, interior = _nearest_on_segment(points, a, b)
+            e = (b - a) / np.linalg.norm(b - a)
+            projector = np.where(interior[:, None, None], np.outer(e, e), 0.0)
+            terms = _rounded_terms(points, z, 0.0, projector)
+            rho = np.linalg.norm(points - z, axis=1)
+            closer = rho < best[0]
+            best = (np.where(closer, rho, best[0]), np.where(closer[:, None], terms[1], best[1]),
+                    np.where(closer[:, None, None], terms[2], best[2]))
+        inside = shapely.contains_xy(shapely.Polygon(vertices), points[:, 0], points[:, 1])
+        return (np.where(inside, 0.0, best[0]), np.where(inside[:, None], 0.0, best[1]),
+                np.where(inside[:, None, None], 0.0, best[2]))
+    raise NotImplementedError(f"reference obstacle terms for {kind!r}")
+
+
+def obstacle_terms(obstacles, points, k_o, obstacle_range, clearance):
+    """(sum_o U_O, sum_o dU_O/dx, sum_o d^2U_O/dx^2) at each row of `points`, with
+    U_O = k_o min(0, s - R^2)^2 / (s - r^2)^2, s = d^2: dU/dx = U'(s) 2 d grad d and
+    d^2U/dx^2 = U''(s) (2 d grad d)(2 d grad d)^T + U'(s) (2 grad d grad d^T + 2 d Hess d).
+    Raises ReferenceCollision for a point at or inside the clearance."""
+    points = np.asarray(points, float)
+    m, n = points.shape
+    U, g, H = np.zeros(m), np.zeros((m, n)), np.zeros((m, n, n))
+    R2, r2 = obstacle_range ** 2, clearance ** 2
+    for o in obstacles:
+        d, grad, hess = obstacle_distance_terms(o, points)
+        if np.any(d <= clearance):
+            raise ReferenceCollision(f"a point within the clearance of {o}")
+        s = d * d
+        active = s < R2
+        gap = s - r2
+        u = k_o * (s - R2) ** 2 / gap ** 2
+        du = 2 * k_o * (s - R2) * (R2 - r2) / gap ** 3
+        ddu = 2 * k_o * (R2 - r2) * (3 * R2 - r2 - 2 * s) / gap ** 4
+        grad_s = 2 * d[:, None] * grad
+        hess_s = 2 * grad[:, :, None] * grad[:, None, :] + 2 * d[:, None, None] * hess
+        U += np.where(active, u, 0.0)
+        g += np.where(active[:, None], du[:, None] * grad_s, 0.0)
+        H += np.where(active[:, None, None],
+                      ddu[:, None, None] * grad_s[:, :, None] * grad_s[:, None, :] + du[:, None, None] * hess_s, 0.0)
+    return U, g, H
+
+
+def scenario_obstacles(scenario):
+    """The scenario's obstacles as `to_dict()` forms (none for a scenario without any)."""
+    return [o.to_dict() if hasattr(o, "to_dict") else o for o in getattr(scenario, "obstacles", ())]

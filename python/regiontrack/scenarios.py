@@ -8,12 +8,13 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
+from . import obstacles as _obstacles
 from ._motion import INTERPOLATIONS, Keyframes, Motion
 from ._scenario import DEFAULTS, Scenario
 from ._shapes import Ball, Region
 
-__all__ = ["LONG_HORIZON", "LOW_GAINS", "SEED_PARAMETERS", "T1", "T2", "grid", "mission_time", "paper_2d", "paper_3d",
-           "paper_motion", "seed_motion", "swarm"]
+__all__ = ["DOORWAY_T_END", "LONG_HORIZON", "LOW_GAINS", "PILLARS_T_END", "SEED_PARAMETERS", "T1", "T2", "doorway",
+           "grid", "mission_time", "paper_2d", "paper_3d", "paper_motion", "pillars_3d", "seed_motion", "swarm"]
 
 #: Appendix C's common gains, plant and initial estimates: the Scenario defaults (one copy, in Rust).
 SEED_PARAMETERS = {k: val for k, val in DEFAULTS.items() if k != "potential"}
@@ -115,6 +116,50 @@ def swarm(n: int, dim: int = 2, seed: int = 0) -> Scenario:
 def mission_time(n: int, dim: int = 2) -> float:
     """The length 40c s of `swarm(n, dim)`'s mission (the seed's 40 s, slowed c-fold)."""
     return 40.0 * _core.mission_scales(v.count("n", n), v.count("dim", dim, minimum=2))[1]
+
+
+#: The length of `doorway()`'s mission: squeeze on [0, 10], through the gap on [10, 40], widen on
+#: [40, 48], then at rest (where the obstacle term's Lyapunov argument holds, docs/theory.md section 18).
+DOORWAY_T_END = 60.0
+
+#: The length of `pillars_3d()`'s mission: at rest on [0, 5], across the pillars on [5, 35], then at rest.
+PILLARS_T_END = 50.0
+
+
+def doorway(**overrides: Any) -> Scenario:
+    """The seed's 2-D swarm (49 robots on the 7 x 7 grid of `paper_2d`, Ball(4), the seed's gains)
+    squeezing through a doorway: two walls (Capsules of radius 0.15 along x = 6, from |y| = 2.15 out to
+    |y| = 12) leave a gap 4 m wide. The region squeezes to semi-axes (8, 2) m (scale (2, 0.5)) while its
+    centre waits at (-4, 0) on [0, 10] s, moves to (16, 0) on [10, 40] s, widens back to Ball(4) on
+    [40, 48] s and then rests, until `DOORWAY_T_END` = 60 s. Its edge meets the walls, so the robots
+    nearest them feel the obstacle term (k_o = 0.5, obstacle_range = 0.6 m, clearance = 0.1 m: the
+    defaults) while the pair term keeps them apart; the run is collision-free at dt = 0.01 and ends
+    with every robot inside, past the walls. Any Scenario keyword in `overrides` replaces the preset's."""
+    center = Keyframes([0.0, 10.0, 40.0, DOORWAY_T_END], [[-4.0, 0.0], [-4.0, 0.0], [16.0, 0.0], [16.0, 0.0]])
+    scale = Keyframes([0.0, 10.0, 40.0, 48.0, DOORWAY_T_END],
+                      [[1.0, 1.0], [2.0, 0.5], [2.0, 0.5], [1.0, 1.0], [1.0, 1.0]])
+    radius, wall_x, half_gap = 0.15, 6.0, 2.0
+    walls = [_obstacles.Capsule([wall_x, sign * (half_gap + radius)], [wall_x, sign * 12.0], radius)
+             for sign in (1.0, -1.0)]
+    params: dict[str, Any] = dict(region=Region([Ball(4.0)], Motion(center=center, scale=scale)), obstacles=walls)
+    params.update(overrides)
+    return paper_2d(**params)
+
+
+def pillars_3d(**overrides: Any) -> Scenario:
+    """The seed's 3-D swarm (125 robots on the 5 x 5 x 5 grid of `paper_3d`, Ball(4), the seed's gains)
+    crossing a room of three vertical pillars (Capsules of radius 0.3 along z, at (5, +-2) and (9, 0),
+    from z = -10 to 10). The region's centre rests at (-4, 0, 0) on [0, 5] s, moves to (16, 0, 0) on
+    [5, 35] s and rests until `PILLARS_T_END` = 50 s; the region passes over the pillars, the robots go
+    round them (the obstacle defaults: k_o = 0.5, obstacle_range = 0.6 m, clearance = 0.1 m). The run is
+    collision-free at dt = 0.01 and ends with every robot inside. Any Scenario keyword in `overrides`
+    replaces the preset's."""
+    center = Keyframes([0.0, 5.0, 35.0, PILLARS_T_END],
+                       [[-4.0, 0.0, 0.0], [-4.0, 0.0, 0.0], [16.0, 0.0, 0.0], [16.0, 0.0, 0.0]])
+    pillars = [_obstacles.Capsule([x, y, -10.0], [x, y, 10.0], 0.3) for x, y in ((5.0, 2.0), (5.0, -2.0), (9.0, 0.0))]
+    params: dict[str, Any] = dict(region=Region([Ball(4.0)], Motion(center=center)), obstacles=pillars)
+    params.update(overrides)
+    return paper_3d(**params)
 
 
 def __dir__() -> list:

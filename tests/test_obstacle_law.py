@@ -9,7 +9,7 @@ import pytest
 import reference as ref
 import regiontrack as rt
 from regiontrack import obstacles as ob
-from test_against_reference import assert_close, heterogeneous_scenario, lively_motion
+from test_against_reference import assert_close, heterogeneous_scenario
 
 TERMS = ("zeta", "xr_dot", "xr_ddot", "s", "tau", "v_dot", "theta_hat_dot", "beta_hat_dot", "delta_dot")
 

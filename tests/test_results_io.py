@@ -54,8 +54,11 @@ def rewrite(src, dst, meta=None, arrays=None, meta_text=None):
 
 
 def old_format_save(res, path):
-    """The format-1 writer of regiontrack 0.1.0: the scenario expanded to JSON lists in a unicode array."""
-    meta = json.dumps({"format": 1, "scenario": res.scenario.to_dict(), "dt": res.dt, "complete": res.complete},
+    """The format-1 writer of regiontrack 0.1.0: the scenario expanded to JSON lists in a unicode array
+    (without the obstacles' keys, which came later)."""
+    scenario = {k: val for k, val in res.scenario.to_dict().items()
+                if k not in ("obstacles", "k_o", "obstacle_range", "clearance")}
+    meta = json.dumps({"format": 1, "scenario": scenario, "dt": res.dt, "complete": res.complete},
                       allow_nan=False)
     np.savez(path, __meta__=np.array(meta), **res.arrays())
 

@@ -51,11 +51,10 @@ _LAZY: dict[str, tuple[str, str | None]] = {
 }
 
 __all__ = [
-    "Ball", "CollisionError", "Crescent", "DIAGNOSTICS", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion", "Region",
-    "Result", "Ring", "RobotController", "Scenario", "Simulation", "SimulationError", "SwarmController", "Terms",
-    "__version__", "convergence_study", "convergence_time", "cpu_path", "cpu_paths", "load", "obstacles", "plot",
-    "scenarios",
-    "set_cpu_path", "simulate", "summary", "sweep", "viewer",
+    "Ball", "CollisionError", "Crescent", "DIAGNOSTICS", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion",
+    "Region", "Result", "Ring", "RobotController", "Scenario", "Simulation", "SimulationError", "SwarmController",
+    "Terms", "__version__", "convergence_study", "convergence_time", "cpu_path", "cpu_paths", "load", "obstacles",
+    "plot", "scenarios", "set_cpu_path", "simulate", "summary", "sweep", "viewer",
 ]
 
 

@@ -161,6 +161,10 @@ class _CoreArguments(TypedDict):
         meanings and units as the `regiontrack.Scenario` keywords of the same names.
     theta_hat: (N, 2), the initial estimates [M_hat_i(0) in kg, eta_hat_i(0) in N s/m].
     beta_hat, delta: (N,), the initial beta_hat_i(0) in N and delta_i(0) in W.
+    obstacles: optional, static obstacles [(kind, parameters, points)] as `obstacle_terms` takes them
+        (world lengths in m), with their potential's k_o, obstacle_range R_o (m) and clearance r_o (m),
+        0 <= r_o < R_o: the three numbers are required with a non-empty list. None or [] is no
+        obstacle, the seed's law.
     """
 
     positions: _Array
@@ -178,6 +182,10 @@ class _CoreArguments(TypedDict):
     theta_hat: _Array
     beta_hat: _Array
     delta: _Array
+    obstacles: NotRequired[Sequence[tuple[str, Sequence[float], _Array]] | None]
+    k_o: NotRequired[float | None]
+    obstacle_range: NotRequired[float | None]
+    clearance: NotRequired[float | None]
 
 @final
 class Core:

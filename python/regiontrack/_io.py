@@ -12,7 +12,9 @@ Layout (format 2). Every member is an uncompressed .npy:
 
 The JSON holds only the structure (region, potential, pair parameters) and each per-agent parameter
 that is one value for all agents as that number; a per-agent parameter stored as a member appears
-in the JSON as {"array": "scenario/<param>"}. A file is then its arrays plus a few kB.
+in the JSON as {"array": "scenario/<param>"}. A file is then its arrays plus a few kB. A scenario
+with static obstacles adds "obstacles" (their `to_dict()` forms), "k_o", "obstacle_range" and
+"clearance" to the JSON; a file without them has no obstacles.
 
 Format 1 (until 0.1.0) held the whole scenario, every parameter expanded to N values, as JSON in a
 unicode array; it still loads.
@@ -35,7 +37,7 @@ from typing import Any, BinaryIO, NamedTuple
 import numpy as np
 
 from . import _fields
-from ._scenario import AGENT_PARAMETERS, PAIR_PARAMETERS, Scenario
+from ._scenario import AGENT_PARAMETERS, OBSTACLE_PARAMETERS, PAIR_PARAMETERS, Scenario
 from ._validate import DocumentError, Place, describe, is_number
 
 __all__ = ["FORMAT", "ResultParts", "load_parts", "save_result"]
@@ -55,6 +57,9 @@ _SCENARIO_KEYS_1 = (
     frozenset({"positions", "velocities", "region", "potential", *PAIR_PARAMETERS, *_PER_AGENT}) - _NEW_IN_2
 )
 _SCENARIO_KEYS_2 = _SCENARIO_KEYS_1 - {"positions", "velocities"} | _NEW_IN_2
+# The static obstacles and their potential's numbers: in format 2, written only for a scenario with
+# obstacles (a file without them is a scenario without obstacles, as before they existed).
+_OBSTACLE_KEYS = frozenset({"obstacles", *OBSTACLE_PARAMETERS})
 _META_KEYS = {1: ({"format", "scenario", "dt"}, {"complete"}),
               2: ({"format", "scenario", "dt", "complete", "info"}, set())}
 
@@ -105,6 +110,9 @@ def _members(result) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     sc = result.scenario
     scenario_json: dict[str, Any] = {"region": sc.region.to_dict(), "potential": sc.potential}
     scenario_json.update({name: float(getattr(sc, name)) for name in PAIR_PARAMETERS})
+    if getattr(sc, "obstacles", ()):
+        scenario_json["obstacles"] = [o.to_dict() for o in sc.obstacles]
+        scenario_json.update({name: float(getattr(sc, name)) for name in OBSTACLE_PARAMETERS})
     arrays: dict[str, np.ndarray] = dict(result.arrays())
     arrays[_SCENARIO_PREFIX + "positions"] = sc.positions
     arrays[_SCENARIO_PREFIX + "velocities"] = sc.velocities
@@ -402,7 +410,7 @@ def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
     fmt = _check_meta(meta)
     scenario_json = meta["scenario"]
     keys = _SCENARIO_KEYS_1 if fmt == 1 else _SCENARIO_KEYS_2
-    given = set(scenario_json) - (_NEW_IN_2 if fmt == 1 else set())  # format 1 may hold them or not
+    given = set(scenario_json) - (_NEW_IN_2 if fmt == 1 else _OBSTACLE_KEYS)  # format 1 may hold them or not
     if given != keys:
         raise _Malformed(f"scenario (format {fmt}): missing keys {sorted(keys - set(scenario_json))}, "
                          f"unexpected {sorted(set(scenario_json) - keys)}")
@@ -468,6 +476,8 @@ def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
         args["velocities"] = _read_member(zf, by_name[_SCENARIO_PREFIX + "velocities"])
     for name in ("region", "potential", *PAIR_PARAMETERS):
         args[name] = scenario_json[name]
+    if fmt == 2:
+        args.update({name: scenario_json[name] for name in _OBSTACLE_KEYS if name in scenario_json})
     try:
         scenario = Scenario.from_dict(args, Place("scenario"))
     except DocumentError as exc:

@@ -372,4 +372,4 @@ def boundary(region, t: float, n: int | None = None, points: int = 361, lines: i
 # The crescent lives in its own module, which reads this one's helpers: registered once both exist.
 from ._crescent import Crescent  # noqa: E402
 
-SHAPES[Crescent.kind] = Crescent
+SHAPES["crescent"] = Crescent

@@ -8,7 +8,8 @@ Schema (every table but [agents] and [[region.shapes]] is optional):
                                   #  k_theta 0.05); keys below override it
     k_g = 0.2                     # also k_p, sensing_range, min_distance, k_s, k_theta, k_beta, k_delta,
                                   # alpha, mass, damping, mass_hat, damping_hat, beta_hat, delta,
-                                  # disturbance_amplitude, disturbance_frequency
+                                  # disturbance_amplitude, disturbance_frequency, and the obstacle
+                                  # potential's k_o, obstacle_range, clearance
 
     [agents]                      # exactly one of grid / positions
     grid = { shape = [7, 7], spacing = 1.5, center = [-4, 0] }
@@ -18,6 +19,13 @@ Schema (every table but [agents] and [[region.shapes]] is optional):
     [[region.shapes]]             # one table per shape; the region is their intersection
     kind = "ball"                 # ball: radius, center | ellipsoid: semi_axes, center
     radius = 4.0                  # ring: inner, outer, center | halfspace: normal, offset
+                                  # crescent: radius, center, hole_radius, hole_center
+
+    [[obstacles]]                 # optional, one table per static obstacle (world frame, m)
+    kind = "capsule"              # sphere: radius, center | box: half_extents, center, angle (2-D)
+    a = [6, 2.15]                 # capsule: a, b, radius | convex_polygon: vertices (2-D)
+    b = [6, 12]                   # convex_hull: points (3-D)
+    radius = 0.15
 
     [region.motion.center]        # keyframes; each part optional
     times = [0, 40]
@@ -53,7 +61,7 @@ from . import scenarios
 from ._scenario import KEYWORDS, Scenario
 
 #: The keys of [scenario]: the Scenario keywords other than the agents and the region, and gains.
-SCENARIO_KEYS = {*KEYWORDS, "gains"} - {"positions", "velocities", "region"}
+SCENARIO_KEYS = {*KEYWORDS, "gains"} - {"positions", "velocities", "region", "obstacles"}
 RUN_DEFAULTS = {"t_end": 40.0, "dt": 0.01, "record_every": 1}
 # Bytes per robot a scenario needs beyond its positions and velocities (the per-agent parameters,
 # copies while building): a grid needing more than the available memory is refused up front.
@@ -110,6 +118,9 @@ def _place_text(path: Sequence[str | int]) -> str:
         table, rest = f"[{head}]", path[1:]
     elif head in ("positions", "velocities"):
         table, rest = "[agents]", path
+    elif head == "obstacles":
+        number = f" #{int(path[1]) + 1}" if len(path) > 1 else ""  # counted from 1, as the file's tables
+        table, rest = f"[[obstacles]]{number}", path[2:]
     elif head != "region":
         table, rest = "[scenario]", path
     elif path[1:2] == ("shapes",):
@@ -184,7 +195,7 @@ def scenario_from_dict(doc: dict[str, Any]) -> tuple[Scenario, dict[str, Any]]:
     (no silent coercion: a boolean is not a number, 2.5 is not a count, "1.5" is not a spacing);
     errors name the table and the key. A grid too large for the available memory is a MemoryError
     naming it."""
-    v.table(_FILE, doc, ("scenario", "agents", "region", "run"))
+    v.table(_FILE, doc, ("scenario", "agents", "region", "obstacles", "run"))
     sc_table = dict(v.table(_FILE / "scenario", doc.get("scenario", {}), SCENARIO_KEYS))
     gains = sc_table.pop("gains", "default")
     if gains not in ("default", "low"):
@@ -201,6 +212,8 @@ def scenario_from_dict(doc: dict[str, Any]) -> tuple[Scenario, dict[str, Any]]:
     if "velocities" in agents:
         described["velocities"] = agents["velocities"]
     described["region"] = doc.get("region", {})
+    if "obstacles" in doc:
+        described["obstacles"] = doc["obstacles"]
     return Scenario.from_dict(described, _FILE), run
 
 

@@ -93,3 +93,43 @@ def test_the_crescent_is_a_registered_shape():
     T_hole = np.array([[3.0, 0.0]])
     assert crescent.constraints(T_hole)[0, 1] > 0
     assert np.isfinite(res.lyapunov).all()
+
+
+@pytest.fixture(scope="module")
+def doorway_run():
+    return rt.simulate(rt.scenarios.doorway(), t_end=12.0, dt=0.02, record_every=50)
+
+
+def test_the_trajectory_figures_draw_the_obstacles(doorway_run):
+    pytest.importorskip("matplotlib")
+    from regiontrack import plot
+
+    fig = plot.trajectories(doorway_run)
+    ax = [a for a in fig.axes if a.get_label() != "<colorbar>"][0]
+    patches = [p for p in ax.patches if p.get_gid() == "obstacle"]
+    assert len(patches) == 2  # one filled outline per wall
+    for patch, wall in zip(patches, doorway_run.scenario.obstacles):
+        xy = patch.get_xy()
+        # The outline is the wall's boundary: at distance 0 from it, and its radius from its axis.
+        np.testing.assert_allclose(wall.distance(xy), 0.0, atol=1e-9)
+        assert np.abs(xy[:, 0] - wall.a[0]).max() == pytest.approx(wall.radius, rel=1e-6)
+
+
+def test_the_viewer_embeds_the_obstacles(doorway_run, tmp_path):
+    import base64
+    import json
+    import re
+
+    from regiontrack import viewer
+
+    page = open(viewer.to_html(doorway_run, tmp_path / "door.html"), encoding="utf-8").read()
+    blob = re.search(r'id="rt-obstacles"[^>]*>([^<]*)<', page)
+    assert blob is not None
+    points = np.frombuffer(base64.b64decode(blob.group(1).strip()), "<f4").reshape(-1, 2).astype(float)
+    points = points[np.isfinite(points).all(axis=1)]
+    walls = doorway_run.scenario.obstacles
+    np.testing.assert_allclose(np.min([w.distance(points) for w in walls], axis=0), 0.0, atol=1e-5)
+    assert json.loads(re.search(r'id="rt-meta"[^>]*>([^<]*)<', page).group(1))["dim"] == 2
+    # A scenario without obstacles has no such blob.
+    plain = rt.simulate(rt.scenarios.paper_2d(), t_end=0.1, dt=0.02)
+    assert 'id="rt-obstacles"' not in open(viewer.to_html(plain, tmp_path / "plain.html"), encoding="utf-8").read()

@@ -237,10 +237,29 @@ def _snapshot_legend(fig, res, idx, outline_colors, robot_colors, ncol: int) -> 
                handler_map={tuple: HandlerTuple(ndivide=None, pad=0.6)}, handlelength=3.2)
 
 
+#: The colour of the static obstacles (filled in 2-D, a wireframe in 3-D).
+OBSTACLE_COLOR = "0.45"
+
+
+def _draw_obstacles(ax, sc) -> None:
+    """The scenario's static obstacles (gid "obstacle", one legend entry "obstacles"): their outlines
+    filled in 2-D, their wireframes in 3-D, in the world frame (they do not move with the region)."""
+    for o, obstacle in enumerate(getattr(sc, "obstacles", ())):
+        label = "obstacles" if o == 0 else None
+        for j, curve in enumerate(obstacle.outline(lines=5)):
+            if sc.dim == 2:
+                ax.fill(curve[:, 0], curve[:, 1], color=OBSTACLE_COLOR, alpha=0.55, lw=0.8, gid="obstacle",
+                        label=label if j == 0 else None, zorder=2)
+            else:
+                ax.plot(curve[:, 0], curve[:, 1], curve[:, 2], color=OBSTACLE_COLOR, lw=0.6, alpha=0.7,
+                        gid="obstacle", label=label if j == 0 else None, clip_on=False)
+
+
 @_styled
 def trajectories(res, times: Sequence[float] | None = None, colors: str = "snapshot") -> Figure:
-    """Trajectories (green dotted, one line per agent, gid "agent") with the region's boundary
-    (gid "boundary", label "region at t = ... s") and the robots (circles, gid "robots") at snapshot
+    """Trajectories (green dotted, one line per agent, gid "agent") with the static obstacles (grey,
+    gid "obstacle"), the region's boundary (gid "boundary", label "region at t = ... s") and the
+    robots (circles, gid "robots") at snapshot
     times (default 0, 10, 20, 30, 40 s for a 40 s 2-D run; three for 3-D), each snapshot labelled
     with its time beside its cluster. colors="snapshot" (the seed's Fig. C1: blue outlines, red
     robots, in shades that darken with time, one legend entry per snapshot) or "time" (outlines and
@@ -263,6 +282,7 @@ def trajectories(res, times: Sequence[float] | None = None, colors: str = "snaps
         ax = fig.add_subplot()
         for i in range(sc.n_agents):
             ax.plot(x[:, i, 0], x[:, i, 1], lw=0.6, alpha=0.85, **trajectory_style)
+        _draw_obstacles(ax, sc)
         for oc, rc, k in zip(outline_colors, robot_colors, idx):
             for j, curve in enumerate(curves[k]):
                 ax.plot(curve[:, 0], curve[:, 1], color=oc, lw=1.5, gid="boundary",
@@ -287,6 +307,7 @@ def trajectories(res, times: Sequence[float] | None = None, colors: str = "snaps
         ax = fig.add_axes((0.0, 0.1, 1.0, 0.84), projection="3d", computed_zorder=False)
         for i in range(sc.n_agents):
             ax.plot(x[:, i, 0], x[:, i, 1], x[:, i, 2], lw=0.4, alpha=0.45, clip_on=False, **trajectory_style)
+        _draw_obstacles(ax, sc)
         for oc, rc, k in zip(outline_colors, robot_colors, idx):
             # A light wireframe: 5 meridians and 3 parallels, so the robots stay visible through it.
             for j, curve in enumerate(boundary(sc.region, res.t[k], 3, lines=5)):

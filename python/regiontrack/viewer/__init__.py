@@ -98,6 +98,10 @@ def _page_data(res, max_frames: int, max_agents: int):
 
     blobs: dict[str, str] = {"t": _b64(t), "x": _b64(x), "A_inv": _b64(A_inv), "x_o": _b64(x_o),
                              "outline": _b64(outline), "agents": _b64(agents, "<i4")}
+    # The static obstacles' outlines in the world frame, curves separated by a NaN point as above.
+    obstacle_curves = [c for o in getattr(sc, "obstacles", ()) for c in o.outline(lines=5)]
+    if obstacle_curves:
+        blobs["obstacles"] = _b64(np.concatenate([np.vstack([c, np.full((1, n), np.nan)]) for c in obstacle_curves]))
     hover = []
     if res.tau is not None:
         blobs["tau"] = _b64(np.linalg.norm(res.tau[frames][:, agents], axis=-1))

@@ -18,8 +18,10 @@
     return { key: s[0], label: s[1], unit: s[2], t: f32("series_" + s[0] + "_t"), v: f32("series_" + s[0]) };
   });
   var P = OUT.length / n;  // outline points (NaN rows separate the curves)
+  var OBST = has("obstacles") ? f32("obstacles") : new Float32Array(0);  // world frame, NaN-separated
 
   var REGION = "#1f4e9c", ROBOT = "#c62828", TRAIL = "rgba(46,125,50,0.55)";
+  var OBSTACLE = "#555", OBSTACLE_FILL = "rgba(120,120,120,0.45)";
   var main = document.getElementById("main"), ctx = main.getContext("2d");
   var slider = document.getElementById("slider"), timeLabel = document.getElementById("time");
   var playButton = document.getElementById("play"), speedSelect = document.getElementById("speed");
@@ -130,6 +132,23 @@
     ctx.globalAlpha = 1.0;
   }
 
+  function drawObstacles() {
+    if (!OBST.length) return;
+    ctx.strokeStyle = OBSTACLE; ctx.fillStyle = OBSTACLE_FILL;
+    ctx.lineWidth = n === 3 ? 0.7 : 1.2;
+    ctx.beginPath();
+    var pen = false, w = [0, 0, 0];
+    for (var p = 0; p < OBST.length / n; p++) {
+      if (isNaN(OBST[p * n])) { pen = false; continue; }
+      for (var r = 0; r < n; r++) w[r] = OBST[p * n + r] - center[r];
+      toScreen(w, tmp);
+      if (pen) ctx.lineTo(tmp[0], tmp[1]); else ctx.moveTo(tmp[0], tmp[1]);
+      pen = true;
+    }
+    if (n === 2) ctx.fill();
+    ctx.stroke();
+  }
+
   function drawTrails(k) {
     var t0 = T[k] - 3.0, k0 = k;
     while (k0 > 0 && T[k0 - 1] >= t0) k0--;
@@ -217,6 +236,7 @@
     if (followBox.checked) fit();
     ctx.clearRect(0, 0, W, H);
     ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, W, H);
+    drawObstacles();
     if (trailBox.checked) drawTrails(k);
     drawOutline(k);
     state.drawn = drawRobots(k);

@@ -606,3 +606,87 @@ fn the_record_of_step_0_is_the_evaluation_of_the_state_it_records() {
     first_record(&restored, 0.0, &moved);
     assert_ne!(restored.recording().tau, once.tau);
 }
+
+/// [`swarm`] with a small sphere between agents 0 and 1 and a capsule beside agent 2: both within
+/// range of some agents at the start.
+fn swarm_among_obstacles<const D: usize>(gain: f64) -> (ClosedLoop<D>, Vec<AgentState<D>>) {
+    use crate::obstacles::{Obstacle, ObstacleField};
+    let (closed_loop, state) = swarm::<D>(RegionPotential::LogCosh, 4, 0.83);
+    let middle = (state[0].x + state[1].x) / 2.0;
+    let beside = state[2].x + SVector::<f64, D>::from_fn(|c, _| if c == 1 { 0.41 } else { 0.0 });
+    // Agent 2 projects inside the capsule's segment (away from the feature boundaries at its ends).
+    let half = SVector::<f64, D>::from_fn(|c, _| if c == 0 { 0.15 } else { 0.0 });
+    let obstacles = vec![
+        Obstacle::sphere(0.1, middle.as_slice()).unwrap(),
+        Obstacle::capsule((beside - half).as_slice(), (beside + half).as_slice(), 0.05).unwrap(),
+    ];
+    (closed_loop.with_obstacles(ObstacleField::new(obstacles, gain, 0.6, 0.05).unwrap()), state)
+}
+
+#[test]
+fn with_obstacles_reference_acceleration_is_the_time_derivative_of_reference_velocity() {
+    for t in [5.0, 20.0] {
+        let (closed_loop, state) = swarm_among_obstacles::<2>(0.05);
+        let mut sim = Simulation::new(closed_loop.clone(), state.clone()).unwrap();
+        assert!(terms(&mut sim, t, &state).iter().filter(|tm| tm.obstacle_energy > 0.0).count() >= 3);
+        assert_reference_acceleration_is_derivative(closed_loop, state, t);
+        let (closed_loop, state) = swarm_among_obstacles::<3>(0.05);
+        assert_reference_acceleration_is_derivative(closed_loop, state, t);
+    }
+}
+
+#[test]
+fn with_obstacles_a_s_equals_t_rate_plus_zeta_and_a_t_zeta_gains_the_obstacle_force() {
+    // zeta = alpha xi + rho + A^-T g_O: A^T zeta - A^T zeta_without = g_O, and the sliding identity holds.
+    let (with, state) = swarm_among_obstacles::<3>(0.05);
+    let (without, _) = swarm::<3>(RegionPotential::LogCosh, 4, 0.83);
+    let motion = with.region().motion().clone();
+    let t = 22.0;
+    let frame = motion.frame(t);
+    let got = terms(&mut Simulation::new(with, state.clone()).unwrap(), t, &state);
+    let plain = terms(&mut Simulation::new(without, state.clone()).unwrap(), t, &state);
+    let mut active = 0;
+    for ((a, tm), p) in state.iter().zip(&got).zip(&plain) {
+        let t_rate = frame.a_rate * (a.x - frame.center) + frame.a * (a.v - frame.center_rate);
+        assert!((frame.a * tm.sliding_variable - (t_rate + tm.zeta)).norm() < 1e-12);
+        let pulled = frame.a.transpose() * (tm.zeta - p.zeta);
+        assert!((pulled - tm.obstacle_gradient).norm() <= 1e-12 * (1.0 + tm.obstacle_gradient.norm()));
+        active += usize::from(tm.obstacle_gradient.norm() > 0.0);
+    }
+    assert!(active >= 3);
+}
+
+#[test]
+fn an_empty_obstacle_field_leaves_the_law_as_it_was() {
+    let (closed_loop, state) = swarm::<2>(RegionPotential::LogCosh, 3, 0.83);
+    let field = crate::obstacles::ObstacleField::new(vec![], 0.5, 0.6, 0.1).unwrap();
+    assert!(closed_loop.clone().with_obstacles(field).obstacles().is_none());
+    let mut sim = Simulation::new(closed_loop, state.clone()).unwrap();
+    assert!(terms(&mut sim, 1.0, &state).iter().all(|tm| tm.nearest_obstacle.1 == usize::MAX));
+}
+
+#[test]
+fn an_obstacle_collision_names_the_robot_and_the_obstacle_and_a_start_inside_is_refused() {
+    use crate::obstacles::{Obstacle, ObstacleField};
+    // A sparse swarm in Ball(4), which the region carries into a wall that repels nothing (k_o = 0).
+    let (closed_loop, state) = swarm_with::<2>(RegionPotential::LogCosh, 3, 1.5, |_, _, shapes, _| {
+        *shapes = vec![Shape::ball(4.0, SVector::zeros()).unwrap()];
+    });
+    let wall = Obstacle::capsule(&[-2.0, -10.0], &[-2.0, 10.0], 0.2).unwrap();
+    let field = ObstacleField::new(vec![Obstacle::sphere(0.1, &[50.0, 50.0]).unwrap(), wall], 0.0, 0.6, 0.1).unwrap();
+    let mut sim = Simulation::new(closed_loop.clone().with_obstacles(field), state.clone()).unwrap();
+    match sim.run(Plan::new(20.0, 0.01, 10, Fields::NONE).unwrap()).unwrap_err() {
+        Error::ObstacleCollision { obstacle, distance, clearance, .. } => {
+            assert_eq!(obstacle, 1);
+            assert!(distance <= clearance);
+        }
+        other => panic!("expected an obstacle collision, got {other:?}"),
+    }
+    assert!(sim.state().iter().all(|a| a.is_finite()));
+    let on_robot = Obstacle::sphere(0.2, state[4].x.as_slice()).unwrap();
+    let field = ObstacleField::new(vec![on_robot], 0.5, 0.6, 0.1).unwrap();
+    match Simulation::new(closed_loop.with_obstacles(field), state) {
+        Err(Error::InvalidArgument { .. }) => {}
+        other => panic!("expected the start inside to be refused, got {other:?}"),
+    }
+}

@@ -463,9 +463,7 @@ pub fn agent_terms<const D: usize>(
         position_rate: inputs.position_rate,
         disturbance: inputs.disturbance,
         theta_hat0: *theta_hat0,
-        obstacle: inputs
-            .obstacle
-            .map(|o| ObstacleInputs { gradient: o.gradient, gradient_rate: o.hessian * agent.v }),
+        obstacle: inputs.obstacle.map(|o| ObstacleInputs { gradient: o.gradient, gradient_rate: o.hessian * agent.v }),
     };
     let out = closed_loop(frame, agent, &law_inputs);
     AgentTerms {

@@ -236,7 +236,8 @@ pub(crate) fn build_closed_loop<const D: usize>(
                 Error::invalid(format!("obstacles[{o}] ({kind})"), "a valid obstacle", e.to_string())
             })?);
         }
-        closed_loop = closed_loop.with_obstacles(crate::obstacles::ObstacleField::new(built, *k_o, *range, *clearance)?);
+        closed_loop =
+            closed_loop.with_obstacles(crate::obstacles::ObstacleField::new(built, *k_o, *range, *clearance)?);
     }
     let initial = states::<D>(
         ["positions", "velocities"],

@@ -322,8 +322,9 @@ impl<const D: usize> Simulation<D> {
             }
         }
         s.f64s(state::as_flat(&self.state))?;
-        let RunExtremes { peak_tau: (peak, t_peak, who), closest: (closest, t_closest, (i, j)), worst_violation, .. } =
-            self.extremes;
+        let RunExtremes {
+            peak_tau: (peak, t_peak, who), closest: (closest, t_closest, (i, j)), worst_violation, ..
+        } = self.extremes;
         [peak, t_peak].into_iter().try_for_each(|v| s.f64(v))?;
         s.index(who)?;
         [closest, t_closest].into_iter().try_for_each(|v| s.f64(v))?;
@@ -464,7 +465,8 @@ impl<const D: usize> Simulation<D> {
         let evaluations = r.count("the evaluations", u64::MAX)?;
         let last_recorded =
             if r.flag("the last record")? { Some(r.count("the last record", step as u64)?) } else { None };
-        let deferred = if r.flag("the deferred step")? { Some((r.f64()?, read_extremes(&mut r, n, obstacles)?)) } else { None };
+        let deferred =
+            if r.flag("the deferred step")? { Some((r.f64()?, read_extremes(&mut r, n, obstacles)?)) } else { None };
         let method = plan.map(|p| p.method);
         let dopri5 = if r.flag("the Dormand-Prince state")? {
             let mut scalars = [0.0; 7];

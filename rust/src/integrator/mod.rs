@@ -114,7 +114,9 @@ impl RunExtremes {
             peak_tau: (f64::NEG_INFINITY, f64::NAN, usize::MAX),
             closest: (f64::INFINITY, f64::NAN, (usize::MAX, usize::MAX)),
             worst_violation: (f64::NEG_INFINITY, f64::NAN),
-            closest_obstacle: (f64::INFINITY, f64::NAN, (usize::MAX, usize::MAX)),
+            // Its time is infinite, not NaN, while nothing is observed: a run without obstacles
+            // never observes one, and its extremes must still compare equal to themselves.
+            closest_obstacle: (f64::INFINITY, f64::INFINITY, (usize::MAX, usize::MAX)),
         }
     }
 

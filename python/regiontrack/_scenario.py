@@ -123,7 +123,7 @@ class Scenario:
         repelled from each obstacle o by U_O = k_o min(0, d² - R_o²)² / (d² - r_o²)², d the distance
         from x_i to o, which enters ζ_i as A⁻ᵀ ∇U_O (docs/theory.md, "Static obstacles"). A robot at or
         inside the clearance ends the run with CollisionError; one there at t = 0 is a ValueError.
-        () is the seed's law exactly.
+        () is the seed's law exactly. Unit: m (the obstacles' lengths, world frame).
     k_o : float, default 0.5
         k_o, gain of the obstacle potential; >= 0. Unit: J (U_O is an energy in V).
     obstacle_range : float, default 0.6

@@ -98,18 +98,6 @@ impl<const D: usize> ClosedLoop<D> {
         self.obstacles.is_none()
     }
 
-    /// The first agent of `state` at or inside an obstacle's clearance, as the collision error at
-    /// time `t` (Ok without obstacles).
-    pub fn check_obstacles(&self, t: f64, state: &[AgentState<D>]) -> Result<()> {
-        let Some(field) = &self.obstacles else {
-            return Ok(());
-        };
-        for (i, agent) in state.iter().enumerate() {
-            field.terms(&agent.x).map_err(|v| v.error(i, t, field.clearance()))?;
-        }
-        Ok(())
-    }
-
     /// A closed loop from one [`Gains`] and one [`PlantParams`] per agent.
     pub fn from_rows(
         region: Region<D>,

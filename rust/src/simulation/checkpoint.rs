@@ -599,6 +599,42 @@ mod tests {
     /// 12,000 evaluations for the whole run), which the debug build runs for minutes. What the test
     /// needs (many accepted and rejected steps, the controller's state across the checkpoint) it
     /// has at either tolerance.
+    /// A layout-1 stream (before obstacles) of an RK4 run: the layout-2 bytes with version 1 and
+    /// without the run's closest obstacle (the four words after the worst violation).
+    fn as_version_1<const D: usize>(sim: &Simulation<D>, bytes: &[u8]) -> Vec<u8> {
+        let n = sim.state().len();
+        // magic, version, D, N, step; the plan (flag, dt, steps, record_every, fields, method rk4);
+        // the state (its length, then values); peak_tau (3), closest (4), worst (2) words.
+        let extremes_end = 8 + 4 + 3 * 8 + (1 + 4 * 8 + 1) + 8 * (1 + n * state::width(D)) + 8 * 9;
+        let mut old = bytes[..extremes_end].to_vec();
+        old[8..12].copy_from_slice(&1u32.to_le_bytes());
+        old.extend_from_slice(&bytes[extremes_end + 32..]);
+        old
+    }
+
+    #[test]
+    fn a_layout_1_checkpoint_is_still_read_and_another_version_is_refused() {
+        let mut whole = crate::presets::swarm::<2>(40, 1).unwrap();
+        whole.run(plan(0.2, Method::Rk4)).unwrap();
+        let mut first = crate::presets::swarm::<2>(40, 1).unwrap();
+        first.run(plan(0.1, Method::Rk4)).unwrap();
+        let bytes = saved(&first);
+        let old = as_version_1(&first, &bytes);
+        let mut second = crate::presets::swarm::<2>(40, 1).unwrap();
+        read_into(&mut second, &old).unwrap();
+        // Read as layout 1, written as layout 2: the same bytes as the original's.
+        assert_eq!(saved(&second), bytes);
+        second.run(plan(0.2, Method::Rk4)).unwrap();
+        assert_eq!(state::as_flat(second.state()), state::as_flat(whole.state()));
+        assert_eq!(second.extremes(), whole.extremes());
+        let mut future = bytes.clone();
+        future[8..12].copy_from_slice(&3u32.to_le_bytes());
+        let mut third = crate::presets::swarm::<2>(40, 1).unwrap();
+        let err = read_into(&mut third, &future).unwrap_err().to_string();
+        assert!(err.contains("layout version 1 or 2"), "{err}");
+        assert_eq!(third.step_index(), 0, "a refused stream changes nothing");
+    }
+
     #[test]
     fn a_restored_simulation_continues_bitwise_for_every_method() {
         let methods = [

@@ -11,7 +11,10 @@ all agents is written ``X @ A.T``.
 
 Scenarios are duck-typed: the builders below, or a ``regiontrack.Scenario``. The robustness gains
 ``sigma_theta``, ``sigma_beta`` and ``delta_min`` (docs/theory.md section 8) are read when present and
-are 0 (the seed's law) otherwise.
+are 0 (the seed's law) otherwise. A scenario's ``plant`` (docs/theory.md section 18) is read from its
+attributes (kind, per_axis, drag, gravity, hills); without one it is Appendix C's M x'' + eta x'. The
+plants are written here as dense matrices M(x), C(x, x'), D(x') and g(x) and a dense regressor
+Y (N, n, p), with x'' = M^-1 (tau - C x' - D x' - g - tau_d) solved by ``np.linalg.solve``.
 """
 from __future__ import annotations
 
@@ -346,8 +349,117 @@ def _robustness(scenario, N):
 
 
 def initial_estimates(scenario, N):
-    """theta_hat(0) = [M_hat(0), eta_hat(0)] per agent (N, 2): the anchor of the sigma-modification."""
-    return np.stack([_agent(scenario, "mass_hat", N), _agent(scenario, "damping_hat", N)], axis=1)
+    """theta_hat(0) per agent (N, p) ([M_hat(0), eta_hat(0)] for Appendix C's plant): the anchor of
+    the sigma-modification."""
+    model = plant_model(scenario)
+    if model is None:
+        return np.stack([_agent(scenario, "mass_hat", N), _agent(scenario, "damping_hat", N)], axis=1)
+    n = np.asarray(scenario.positions).shape[1]
+    return _stacked(scenario, model, "_hat", N, n)
+
+
+# ----------------------------------------------------------------------------------------------
+# The plants of eq. (1): docs/theory.md section 18
+# ----------------------------------------------------------------------------------------------
+
+def plant_model(scenario):
+    """The scenario's plant as a plain dict (kind, per_axis, drag, gravity, hills, a0); None for
+    Appendix C's plant (no plant, or MassDamper() without per_axis, drag or gravity)."""
+    plant = getattr(scenario, "plant", None)
+    if plant is None:
+        return None
+    kind = getattr(plant, "kind")
+    if kind == "terrain":
+        return dict(kind=kind, per_axis=False, drag=False, gravity=None,
+                    hills=[(float(a), np.asarray(c, float), float(w)) for a, c, w in plant.hills],
+                    a0=float(plant.gravity_constant))
+    if not (plant.per_axis or plant.drag or plant.gravity is not None):
+        return None
+    return dict(kind=kind, per_axis=bool(plant.per_axis), drag=bool(plant.drag),
+                gravity=None if plant.gravity is None else np.asarray(plant.gravity, float), hills=[], a0=0.0)
+
+
+def _group_counts(model, n):
+    if model is None or model["kind"] == "terrain":
+        return [("mass", 1), ("damping", 1)]
+    k = n if model["per_axis"] else 1
+    return [("mass", k), ("damping", k)] + ([("drag", k)] if model["drag"] else [])
+
+
+def _stacked(scenario, model, suffix, N, n):
+    """theta (suffix "") or theta_hat(0) (suffix "_hat") (N, p), read from the scenario's mass, damping,
+    drag (N,) or, per axis, (N, n)."""
+    cols = []
+    for group, k in _group_counts(model, n):
+        a = np.asarray(getattr(scenario, group + suffix), float)
+        cols.append(np.broadcast_to(a, (N, n)) if k == n and k > 1 else np.broadcast_to(a, (N,))[:, None])
+    return np.concatenate(cols, axis=1)
+
+
+def terrain_geometry(hills, x):
+    """h (N,), grad h (N, 2) and the Hessian H_h (N, 2, 2) of h = sum_k a_k exp(-|x - c_k|^2/(2 w_k^2))."""
+    N = x.shape[0]
+    h = np.zeros(N)
+    grad = np.zeros((N, 2))
+    hess = np.zeros((N, 2, 2))
+    for a, c, w in hills:
+        d = x - c
+        e = a * np.exp(-np.einsum("ij,ij->i", d, d) / (2.0 * w * w))
+        h += e
+        grad += -(e / w**2)[:, None] * d
+        hess += e[:, None, None] * (np.einsum("ij,ik->ijk", d, d) / w**4 - np.eye(2) / w**2)
+    return h, grad, hess
+
+
+def plant_matrices(model, theta, x, v):
+    """M(x), C(x, x'), D(x') (N, n, n) and g(x) (N, n) of the true plant theta (N, p)."""
+    N, n = x.shape
+    eye = np.broadcast_to(np.eye(n), (N, n, n))
+    if model is not None and model["kind"] == "terrain":
+        m, eta = theta[:, 0], theta[:, 1]
+        _, gr, H = terrain_geometry(model["hills"], x)
+        M = m[:, None, None] * (eye + np.einsum("ij,ik->ijk", gr, gr))
+        Hv = np.einsum("ijk,ik->ij", H, v)
+        C = m[:, None, None] * np.einsum("ij,ik->ijk", gr, Hv)
+        D = eta[:, None, None] * eye
+        g = (m * model["a0"])[:, None] * gr
+        return M, C, D, g
+    counts = dict(_group_counts(model, n))
+    k = counts["mass"]
+    m = np.broadcast_to(theta[:, 0:k], (N, n))
+    eta = np.broadcast_to(theta[:, k:2 * k], (N, n))
+    speed = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+    c = np.broadcast_to(theta[:, 2 * k:3 * k], (N, n)) if counts.get("drag") else np.zeros((N, n))
+    M = m[:, :, None] * eye
+    D = (eta + c * speed)[:, :, None] * eye
+    a = np.zeros(n) if model is None or model["gravity"] is None else model["gravity"]
+    g = -m * a
+    return M, np.zeros((N, n, n)), D, g
+
+
+def regressor(model, x, v, xr_dot, xr_ddot):
+    """Y(x, x', xr', xr'') (N, n, p): Y theta = M(x) xr'' + C(x, x') xr' + D(x') xr' + g(x)."""
+    N, n = x.shape
+    if model is not None and model["kind"] == "terrain":
+        _, gr, H = terrain_geometry(model["hills"], x)
+        curvature = np.einsum("ij,ijk,ik->i", v, H, xr_dot)
+        mass = xr_ddot + gr * (np.einsum("ij,ij->i", gr, xr_ddot) + curvature + model["a0"])[:, None]
+        return np.stack([mass, xr_dot], axis=-1)
+    a = np.zeros(n) if model is None or model["gravity"] is None else model["gravity"]
+    speed = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+    columns = [xr_ddot - a, xr_dot] + ([speed * xr_dot] if model is not None and model["drag"] else [])
+    if model is None or not model["per_axis"]:
+        return np.stack(columns, axis=-1)
+    Y = np.zeros((N, n, len(columns) * n))
+    for g, col in enumerate(columns):
+        for k in range(n):
+            Y[:, k, g * n + k] = col[:, k]
+    return Y
+
+
+def true_theta(scenario, N, n):
+    """theta_i (N, p) in the plant's layout [mass, damping, drag]."""
+    return _stacked(scenario, plant_model(scenario), "", N, n)
 
 
 def evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
@@ -387,9 +499,14 @@ def evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
     xr_ddot = tr["x_o_ddot"] + w @ B.T - w_dot @ A_inv.T
     s = v - xr_dot
 
-    # Y_i = [xr_i'', xr_i'], theta_i = [M_i, eta_i]
-    Y = np.stack([xr_ddot, xr_dot], axis=-1)  # (N, n, 2)
-    Ytheta = xr_ddot * theta_hat[:, 0:1] + xr_dot * theta_hat[:, 1:2]
+    # Y_i = [xr_i'', xr_i'], theta_i = [M_i, eta_i] for Appendix C's plant; the plant's Y otherwise.
+    model = plant_model(scenario)
+    if model is None:
+        Y = np.stack([xr_ddot, xr_dot], axis=-1)  # (N, n, 2)
+        Ytheta = xr_ddot * theta_hat[:, 0:1] + xr_dot * theta_hat[:, 1:2]
+    else:
+        Y = regressor(model, x, v, xr_dot, xr_ddot)
+        Ytheta = np.einsum("ijk,ik->ij", Y, theta_hat)
     ns = np.sqrt(np.einsum("ij,ij->i", s, s))
     den = beta_hat * ns + delta
     safe = den != 0.0
@@ -408,7 +525,12 @@ def evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
     idx = np.arange(1, N + 1, dtype=float)
     tau_d = (P["disturbance_amplitude"] * np.sin(P["disturbance_frequency"] * idx * t))[:, None] \
         * np.ones(n)
-    v_dot = (tau - P["damping"][:, None] * v - tau_d) / P["mass"][:, None]
+    if model is None:
+        v_dot = (tau - P["damping"][:, None] * v - tau_d) / P["mass"][:, None]
+    else:
+        M, C, D, g = plant_matrices(model, true_theta(scenario, N, n), x, v)
+        rhs = tau - np.einsum("ijk,ik->ij", C + D, v) - g - tau_d
+        v_dot = np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
 
     return dict(zeta=zeta, zeta_dot=zeta_dot, xr_dot=xr_dot, xr_ddot=xr_ddot, s=s, tau=tau,
                 v_dot=v_dot, theta_hat_dot=theta_hat_dot, beta_hat_dot=beta_hat_dot,
@@ -480,7 +602,7 @@ def rk4(scenario, t_end, dt, record_every=1, pairs="dense"):
 
 def _true_parameters(scenario, N, n):
     """theta_i = [M_i, eta_i] (N, 2) and the disturbance bound beta_i = |a_i| sqrt(n) (N,)."""
-    theta = np.stack([_agent(scenario, "mass", N), _agent(scenario, "damping", N)], axis=1)
+    theta = true_theta(scenario, N, n)
     return theta, np.abs(_agent(scenario, "disturbance_amplitude", N)) * math.sqrt(n)
 
 
@@ -495,10 +617,11 @@ def lyapunov_split(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense")
     x = np.asarray(x, float)
     N, n = x.shape
     e = evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs=pairs)
-    M = _agent(scenario, "mass", N)
     theta, beta = _true_parameters(scenario, N, n)
     s = e["s"]
-    error = 0.5 * M * np.einsum("ij,ij->i", s, s) \
+    # s^T M(x) s / 2 (M = M_i I for Appendix C's plant)
+    M = plant_matrices(plant_model(scenario), theta, x, np.asarray(v, float))[0]
+    error = 0.5 * np.einsum("ij,ijk,ik->i", s, M, s) \
         + np.sum((np.asarray(theta_hat) - theta) ** 2, axis=1) / (2.0 * _agent(scenario, "k_theta", N)) \
         + (np.asarray(beta_hat) - beta) ** 2 / (2.0 * _agent(scenario, "k_beta", N))
     potential = float(np.sum(_agent(scenario, "alpha", N) * e["P_G"])) + e["U"]

@@ -23,7 +23,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from . import scenarios
+from . import plants, scenarios
 from ._core import CollisionError, SimulationError, __version__, cpu_path, cpu_paths, set_cpu_path
 from ._live import RobotController, SwarmController
 from ._motion import Keyframes, Motion
@@ -52,7 +52,8 @@ _LAZY: dict[str, tuple[str, str | None]] = {
 __all__ = [
     "Ball", "CollisionError", "DIAGNOSTICS", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion", "Region",
     "Result", "Ring", "RobotController", "Scenario", "Simulation", "SimulationError", "SwarmController", "Terms",
-    "__version__", "convergence_study", "convergence_time", "cpu_path", "cpu_paths", "load", "plot", "scenarios",
+    "__version__", "convergence_study", "convergence_time", "cpu_path", "cpu_paths", "load", "plants", "plot",
+    "scenarios",
     "set_cpu_path", "simulate", "summary", "sweep", "viewer",
 ]
 

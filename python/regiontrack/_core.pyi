@@ -17,11 +17,13 @@ __all__ = [
     "Core",
     "check_shape",
     "check_values",
+    "plant_parameters",
     "LiveRobot",
     "LiveSwarm",
     "SimulationError",
     "CollisionError",
     "AGENT_PARAM_NAMES",
+    "FIXED_PARAM_NAMES",
     "FIELDS",
     "DIAGNOSTICS",
     "SHAPE_LAYOUTS",
@@ -54,10 +56,17 @@ _InfoValue = float | int | tuple[int, int] | None
 
 __version__: str
 
-#: The per-agent gains and plant parameters, in the column order of `Core(params=...)`:
+#: The per-agent gains and plant parameters of Appendix C's plant:
 #: k_g, k_s, k_theta, k_beta, k_delta, alpha, sigma_theta, sigma_beta, delta_min, mass, damping,
 #: disturbance_amplitude, disturbance_frequency.
 AGENT_PARAM_NAMES: list[str]
+#: The per-agent gains and the disturbance's parameters of every plant (`Core(params=...)` holds these
+#: and the plant's theta, one column per name of `plant_parameters`).
+FIXED_PARAM_NAMES: list[str]
+#: The plant argument of the core: (kind "mass_damper" or "terrain", per_axis, drag, gravity (None or
+#: its n components in m/s^2; the terrain's [a0]), hills [(height, centre x, centre y, width)] in m);
+#: None is Appendix C's plant.
+_PlantSpec = tuple[str, bool, bool, Sequence[float] | None, Sequence[tuple[float, float, float, float]]] | None
 #: The per-agent fields a run can record (`regiontrack._fields.RECORDED` gives each one's shape and unit).
 FIELDS: list[str]
 #: The diagnostics every run records at each recorded step (docs/theory.md section 14; shapes and units
@@ -118,9 +127,18 @@ def check_values(
     beta_hat: float | _Array,
     delta: float | _Array,
     n: int,
+    plant: _PlantSpec = None,
+    dim: int = 2,
 ) -> None:
-    """The core's value rules for a Scenario's numbers (gains and plant per AGENT_PARAM_NAMES, the pair
-    potential, beta_hat >= 0 and delta >= 0); ValueError naming the argument and agent."""
+    """The core's value rules for a Scenario's numbers (gains per FIXED_PARAM_NAMES and the plant's
+    theta per `plant_parameters(plant, dim)`: masses > 0, dampings and drags >= 0; the pair potential,
+    beta_hat >= 0 and delta >= 0); ValueError naming the argument and agent."""
+
+def plant_parameters(plant: _PlantSpec, dim: int) -> list[str]:
+    """The names of theta's parameters of `plant` in dimension `dim`, in its layout [mass (1 or n),
+    damping (1 or n), drag (0, 1 or n)]: "mass", "damping", "drag", per axis "mass_x", ...; ValueError
+    naming the argument for a plant that does not exist there (hills in 3-D, gravity of another
+    length)."""
 
 def check_shape(kind: str, parameters: Sequence[float], dim: int) -> None:
     """The core's rules for one shape, its parameters laid out as SHAPE_LAYOUTS[kind] says."""
@@ -157,9 +175,11 @@ class _CoreArguments(TypedDict):
         rad (axis times angle), R = exp([r]x).
     k_p, sensing_range, min_distance: the pair potential's gain k_p (m^2/s), sensing range R (m) and
         minimum distance r (m), 0 < r < R, one number each.
-    params: every name of `AGENT_PARAM_NAMES` -> a float (shared by every agent) or an (N,) array;
-        meanings and units as the `regiontrack.Scenario` keywords of the same names.
-    theta_hat: (N, 2), the initial estimates [M_hat_i(0) in kg, eta_hat_i(0) in N s/m].
+    params: every name of `FIXED_PARAM_NAMES` and of `plant_parameters(plant, n)` -> a float (shared by
+        every agent) or an (N,) array; meanings and units as the `regiontrack.Scenario` keywords.
+    theta_hat: (N, p), the initial estimates in the plant's layout ([M_hat_i(0) in kg, eta_hat_i(0) in
+        N s/m] for Appendix C's plant).
+    plant: optional, the plant (`_PlantSpec`); None is Appendix C's.
     beta_hat, delta: (N,), the initial beta_hat_i(0) in N and delta_i(0) in W.
     """
 
@@ -178,6 +198,7 @@ class _CoreArguments(TypedDict):
     theta_hat: _Array
     beta_hat: _Array
     delta: _Array
+    plant: NotRequired[_PlantSpec]
 
 @final
 class Core:
@@ -213,7 +234,7 @@ class Core:
     ) -> dict[str, _Array]:
         """Every controller term at the state (t, x, v, theta_hat, beta_hat, delta), shaped as in
         `Core.state()`; the simulation's own state is not changed. Keys: zeta, xr_dot, xr_ddot, s, tau,
-        v_dot (N, n); theta_hat_dot (N, 2); beta_hat_dot, delta_dot, region_energy (N,)."""
+        v_dot (N, n); theta_hat_dot (N, p); beta_hat_dot, delta_dot, region_energy (N,)."""
     def lyapunov(
         self, t: float, x: _Array, v: _Array, theta_hat: _Array, beta_hat: _Array, delta: _Array
     ) -> float:
@@ -253,7 +274,10 @@ class Core:
         closest_pair (i, j), worst_violation, worst_violation_time, evaluations, and for dopri5
         accepted_steps and rejected_steps. None before anything has been recorded."""
     def state(self) -> dict[str, _Array]:
-        """The current state: x, v (N, n), theta_hat (N, 2), beta_hat, delta (N,)."""
+        """The current state: x, v (N, n), theta_hat (N, p), beta_hat, delta (N,)."""
+    @property
+    def parameter_names(self) -> list[str]:
+        """The names of theta's p parameters, in its layout."""
     def restore(
         self, dt: float, step: int, x: _Array, v: _Array, theta_hat: _Array, beta_hat: _Array, delta: _Array
     ) -> None:
@@ -290,7 +314,7 @@ class LiveSwarm:
         """Advances the estimates over one control period dt (s) with the last command's rates.
         RuntimeError when there was no command since the last update."""
     def estimates(self) -> dict[str, _Array]:
-        """The estimates: theta_hat (N, 2) [kg, N s/m], beta_hat (N,) in N, delta (N,) in W."""
+        """The estimates: theta_hat (N, p) in the plant's layout, beta_hat (N,) in N, delta (N,) in W."""
     def set_estimates(self, theta_hat: _Array, beta_hat: _Array, delta: _Array) -> None:
         """Replaces every robot's estimates, shaped as `estimates()` returns them."""
 
@@ -315,9 +339,9 @@ class LiveRobot:
         """Advances the estimates over one control period dt (s) with the last command's rates.
         RuntimeError when there was no command since the last update."""
     def estimates(self) -> dict[str, _Array | float]:
-        """The estimates: theta_hat (2,) [kg, N s/m], beta_hat in N and delta in W (floats)."""
+        """The estimates: theta_hat (p,) in the plant's layout, beta_hat in N and delta in W (floats)."""
     def set_estimates(self, theta_hat: _Array, beta_hat: _Array, delta: _Array) -> None:
-        """Replaces the estimates: theta_hat (2,), beta_hat and delta as arrays of shape ()."""
+        """Replaces the estimates: theta_hat (p,), beta_hat and delta as arrays of shape ()."""
 
 
 #: Each obstacle kind's fixed parameters, kind -> [(name, width)], width 0 meaning "the dimension n"

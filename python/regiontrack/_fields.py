@@ -40,7 +40,9 @@ RECORDED: tuple[Recorded, ...] = (
     Recorded("tau", ("K", "N", "n"), "N", "control inputs tau_i", "field"),
     Recorded("zeta", ("K", "N", "n"), "m/s", "zeta_i = alpha_i xi_i + rho_i, the T-space velocity the law asks for",
              "field"),
-    Recorded("theta_hat", ("K", "N", 2), "kg, N s/m", "the estimates [M_hat_i, eta_hat_i]", "field"),
+    Recorded("theta_hat", ("K", "N", "p"), "kg, N s/m, kg/m",
+             "the estimates theta_hat_i in the plant's layout (Scenario.parameter_names; [M_hat_i, eta_hat_i] "
+             "for Appendix C's plant)", "field"),
     Recorded("beta_hat", ("K", "N"), "N", "beta_hat_i, the estimate of the disturbance bound", "field"),
     Recorded("delta", ("K", "N"), "W", "delta_i, the robust term's smoothing", "field"),
     Recorded("lyapunov", ("K",), "", "the Lyapunov function V (B5); +inf where it overflows", "diagnostic",
@@ -67,10 +69,10 @@ DIAGNOSTICS = tuple(r.name for r in RECORDED if r.role == "diagnostic")
 REQUIRED = tuple(r.name for r in RECORDED if r.role != "field")
 
 
-def shape(name: str, records: int, n_agents: int, dim: int) -> tuple[int, ...]:
+def shape(name: str, records: int, n_agents: int, dim: int, parameters: int = 2) -> tuple[int, ...]:
     """The shape of the array `name` in a recording of `records` records of `n_agents` agents in
-    dimension `dim`."""
-    sizes = {"K": records, "N": n_agents, "n": dim}
+    dimension `dim` whose plant has `parameters` parameters (p)."""
+    sizes = {"K": records, "N": n_agents, "n": dim, "p": parameters}
     return tuple(sizes[s] if isinstance(s, str) else s for s in BY_NAME[name].shape)
 
 

@@ -35,8 +35,9 @@ from typing import Any, BinaryIO, NamedTuple
 import numpy as np
 
 from . import _fields
-from ._scenario import AGENT_PARAMETERS, PAIR_PARAMETERS, Scenario
-from ._validate import DocumentError, Place, describe, is_number
+from ._scenario import AGENT_PARAMETERS, PAIR_PARAMETERS, PLANT_PARAMETERS, Scenario
+from ._validate import DocumentError, Place, describe, is_number, number_list
+from .plants import MassDamper, Plant, plant_from_dict
 
 __all__ = ["FORMAT", "ResultParts", "load_parts", "save_result"]
 
@@ -51,8 +52,12 @@ _PER_AGENT = tuple(name for name, *_ in AGENT_PARAMETERS)
 # state arrays (members).
 # The robustness gains came after format 1: such files have the seed's law (0).
 _NEW_IN_2 = frozenset({"sigma_theta", "sigma_beta", "delta_min"})
+# The plant (regiontrack.plants) and its drag came later still: written only for a plant other than
+# Appendix C's, whose files are as before.
+_PLANT_KEYS = frozenset({"plant", "drag", "drag_hat"})
 _SCENARIO_KEYS_1 = (
     frozenset({"positions", "velocities", "region", "potential", *PAIR_PARAMETERS, *_PER_AGENT}) - _NEW_IN_2
+    - _PLANT_KEYS
 )
 _SCENARIO_KEYS_2 = _SCENARIO_KEYS_1 - {"positions", "velocities"} | _NEW_IN_2
 _META_KEYS = {1: ({"format", "scenario", "dt"}, {"complete"}),
@@ -108,9 +113,17 @@ def _members(result) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     arrays: dict[str, np.ndarray] = dict(result.arrays())
     arrays[_SCENARIO_PREFIX + "positions"] = sc.positions
     arrays[_SCENARIO_PREFIX + "velocities"] = sc.velocities
+    if not sc.plant.is_seed():
+        scenario_json["plant"] = sc.plant.to_dict()
     for name in _PER_AGENT:
         values = getattr(sc, name)
-        if _is_one_value(values):
+        if name in _PLANT_KEYS and sc.plant.is_seed():
+            continue
+        if values.ndim == 2 and values.strides[0] == 0 and np.all(values == values[0, 0]):
+            scenario_json[name] = float(values[0, 0])
+        elif values.ndim == 2 and values.strides[0] == 0:
+            scenario_json[name] = [float(x) for x in values[0]]  # one row for every agent
+        elif values.ndim == 1 and _is_one_value(values):
             scenario_json[name] = float(values[0])
         else:
             scenario_json[name] = {"array": _SCENARIO_PREFIX + name}
@@ -333,15 +346,16 @@ def _allowed_member(name: str) -> bool:
     return rest in ("positions", "velocities", *_PER_AGENT)
 
 
-def _expected_shapes(n_agents: int, dim: int, records: int) -> dict[str, tuple[tuple[int, ...], str]]:
-    """Member name -> (shape, kind) that N agents in dimension n with K records imply."""
+def _expected_shapes(n_agents: int, dim: int, records: int, plant: Plant) -> dict[str, tuple[tuple[int, ...], str]]:
+    """Member name -> (shape, kind) that N agents in dimension n with K records of `plant` imply."""
     N, n = n_agents, dim
-    shapes = {r.name: (_fields.shape(r.name, records, N, n), r.kind) for r in _fields.RECORDED}
+    p = len(plant.parameter_names(dim))
+    shapes = {r.name: (_fields.shape(r.name, records, N, n, p), r.kind) for r in _fields.RECORDED}
     shapes[_LEGACY_NEAREST] = shapes["nearest_distance"]
     shapes[_SCENARIO_PREFIX + "positions"] = ((N, n), "float")
     shapes[_SCENARIO_PREFIX + "velocities"] = ((N, n), "float")
     for name in _PER_AGENT:
-        shapes[_SCENARIO_PREFIX + name] = ((N,), "float")
+        shapes[_SCENARIO_PREFIX + name] = ((N, n) if plant.per_axis and name in PLANT_PARAMETERS else (N,), "float")
     return shapes
 
 
@@ -402,7 +416,7 @@ def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
     fmt = _check_meta(meta)
     scenario_json = meta["scenario"]
     keys = _SCENARIO_KEYS_1 if fmt == 1 else _SCENARIO_KEYS_2
-    given = set(scenario_json) - (_NEW_IN_2 if fmt == 1 else set())  # format 1 may hold them or not
+    given = set(scenario_json) - (_NEW_IN_2 if fmt == 1 else _PLANT_KEYS)  # format 1 may hold them or not
     if given != keys:
         raise _Malformed(f"scenario (format {fmt}): missing keys {sorted(keys - set(scenario_json))}, "
                          f"unexpected {sorted(set(scenario_json) - keys)}")
@@ -433,7 +447,13 @@ def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
     if len(tshape) != 1:
         raise _Malformed(f"member 't': expected shape (K,), got {tshape}")
     records = tshape[0]
-    expected = _expected_shapes(n_agents, dim, records)
+    try:
+        plant = MassDamper() if "plant" not in scenario_json else \
+            plant_from_dict(scenario_json["plant"], Place("scenario") / "plant")
+        plant.parameter_names(dim)
+    except (DocumentError, TypeError, ValueError) as exc:
+        raise _Malformed(str(exc)) from None
+    expected = _expected_shapes(n_agents, dim, records, plant)
     for name, (shape, _, dtype, header) in headers.items():
         if name != _META:
             _check_member(name, shape, dtype, header, by_name[name], *expected[name])
@@ -447,13 +467,15 @@ def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
 
     args: dict[str, Any] = {}
     for name in _PER_AGENT:
-        value = scenario_json[name] if name in scenario_json else 0.0  # only _NEW_IN_2, in format 1
+        value = scenario_json[name] if name in scenario_json else 0.0  # _NEW_IN_2 in format 1, drag
         if fmt == 2 and isinstance(value, dict):
             member = _SCENARIO_PREFIX + name
             if value != {"array": member} or member not in by_name:
                 raise _Malformed(f"scenario.{name}: expected a number or {{'array': {member!r}}} naming a member, "
                                  f"got {describe(value)}")
             value = _read_member(zf, by_name[member])
+        elif fmt == 2 and name in PLANT_PARAMETERS and plant.per_axis and isinstance(value, list):
+            value = number_list(Place("scenario") / name, value, dim)
         elif fmt == 2 and not is_number(value):
             raise _Malformed(f"scenario.{name}: expected a number or {{'array': ...}}, got {describe(value)}")
         args[name] = value
@@ -468,6 +490,8 @@ def _load(zf: zipfile.ZipFile, file_size: int) -> ResultParts:
         args["velocities"] = _read_member(zf, by_name[_SCENARIO_PREFIX + "velocities"])
     for name in ("region", "potential", *PAIR_PARAMETERS):
         args[name] = scenario_json[name]
+    if "plant" in scenario_json:
+        args["plant"] = scenario_json["plant"]
     try:
         scenario = Scenario.from_dict(args, Place("scenario"))
     except DocumentError as exc:

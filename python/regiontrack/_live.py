@@ -100,16 +100,18 @@ class SwarmController:
         self._core.update(checks.scalar("dt", dt, minimum=0.0, strict=True))
 
     def estimates(self) -> dict[str, np.ndarray]:
-        """Copies of the estimates: theta_hat (N, 2) [mass, damping], beta_hat (N,), delta (N,)."""
+        """Copies of the estimates: theta_hat (N, p) in the plant's layout (`Scenario.parameter_names`,
+        [mass, damping] for Appendix C's plant), beta_hat (N,), delta (N,)."""
         return dict(self._core.estimates())
 
     def set_estimates(self, theta_hat: Any = None, beta_hat: Any = None, delta: Any = None) -> None:
-        """Replaces the estimates given (None keeps one): theta_hat (N, 2) finite, beta_hat (N,) >= 0,
+        """Replaces the estimates given (None keeps one): theta_hat (N, p) finite, beta_hat (N,) >= 0,
         delta (N,) >= 0 (each also as one number for every robot). The next `update` needs a new
         `command`, the last one's rates belonging to the old estimates."""
         n = self.n_agents
         now = self.estimates()
-        theta_hat = now["theta_hat"] if theta_hat is None else _broadcast("theta_hat", theta_hat, (n, 2))
+        p = len(self.scenario.parameter_names)
+        theta_hat = now["theta_hat"] if theta_hat is None else _broadcast("theta_hat", theta_hat, (n, p))
         beta_hat = now["beta_hat"] if beta_hat is None else checks.per_agent("beta_hat", beta_hat, n, minimum=0.0)
         delta = now["delta"] if delta is None else checks.per_agent("delta", delta, n, minimum=0.0)
         self._core.set_estimates(np.ascontiguousarray(theta_hat), np.ascontiguousarray(beta_hat),
@@ -170,14 +172,15 @@ class RobotController:
         self._core.update(checks.scalar("dt", dt, minimum=0.0, strict=True))
 
     def estimates(self) -> dict[str, Any]:
-        """Copies of the estimates: theta_hat (2,) [mass, damping], beta_hat and delta (floats)."""
+        """Copies of the estimates: theta_hat (p,) in the plant's layout, beta_hat and delta (floats)."""
         return dict(self._core.estimates())
 
     def set_estimates(self, theta_hat: Any = None, beta_hat: Any = None, delta: Any = None) -> None:
-        """Replaces the estimates given (None keeps one): theta_hat (2,) finite, beta_hat >= 0,
+        """Replaces the estimates given (None keeps one): theta_hat (p,) finite, beta_hat >= 0,
         delta >= 0. The next `update` needs a new `command`."""
         now = self.estimates()
-        theta_hat = now["theta_hat"] if theta_hat is None else checks.float_array("theta_hat", theta_hat, (2,))
+        p = len(self.scenario.parameter_names)
+        theta_hat = now["theta_hat"] if theta_hat is None else checks.float_array("theta_hat", theta_hat, (p,))
         beta_hat = now["beta_hat"] if beta_hat is None else checks.scalar("beta_hat", beta_hat, minimum=0.0)
         delta = now["delta"] if delta is None else checks.scalar("delta", delta, minimum=0.0)
         self._core.set_estimates(np.ascontiguousarray(theta_hat), np.array(beta_hat, dtype=np.float64),

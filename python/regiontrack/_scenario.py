@@ -12,6 +12,7 @@ import numpy.typing as npt
 from . import _core
 from . import _validate as v
 from ._shapes import Region
+from .plants import GROUPS, MassDamper, Plant, parameter_values, plant_from_dict
 
 #: Every Scenario keyword's default: the seed's values (Appendix C), defined once in the Rust core.
 DEFAULTS: dict[str, Any] = dict(_core.SCENARIO_DEFAULTS)
@@ -20,15 +21,18 @@ DEFAULTS: dict[str, Any] = dict(_core.SCENARIO_DEFAULTS)
 # column order, then the initial estimates.
 AGENT_PARAMETERS = tuple(
     (name, *{"mass": (0.0, True), "disturbance_amplitude": (None, False), "disturbance_frequency": (None, False),
-             "mass_hat": (None, False), "damping_hat": (None, False)}.get(name, (0.0, False)))
-    for name in (*_core.AGENT_PARAM_NAMES, "mass_hat", "damping_hat", "beta_hat", "delta")
+             "mass_hat": (None, False), "damping_hat": (None, False), "drag_hat": (None, False)}.get(name, (0.0, False)))
+    for name in (*_core.AGENT_PARAM_NAMES, "drag", "mass_hat", "damping_hat", "drag_hat", "beta_hat", "delta")
 )
+#: The plant's parameters and their initial estimates: (N,), or (N, n) with a per-axis plant.
+PLANT_PARAMETERS = (*GROUPS, *(f"{g}_hat" for g in GROUPS))
 
 POTENTIALS = ("logcosh", "quadratic")
 #: The parameters of the pair potential, one number each.
 PAIR_PARAMETERS = ("k_p", "sensing_range", "min_distance")
 #: Every constructor keyword.
-KEYWORDS = ("positions", "region", "velocities", "potential", *PAIR_PARAMETERS, *(p for p, *_ in AGENT_PARAMETERS))
+KEYWORDS = ("positions", "region", "velocities", "potential", "plant", *PAIR_PARAMETERS,
+            *(p for p, *_ in AGENT_PARAMETERS))
 
 
 class Scenario:
@@ -87,14 +91,25 @@ class Scenario:
     alpha : float or (N,) array_like, default 1.0
         α_i, weight of the region force in ζ_i = α_i ξ_i + ρ_i: how hard agent i is pulled into the
         region against its neighbours' repulsion (§7); >= 0. Unit: 1 (dimensionless).
+    plant : regiontrack.plants.Plant, default MassDamper()
+        The robots' plant (§1, §18): `MassDamper()` is Appendix C's M_i ẍ_i + η_i ẋ_i + τ_d,i = τ_i;
+        `MassDamper(per_axis=True, drag=True, gravity=a)` and `Terrain(hills)` are the seed's
+        Euler-Lagrange robots. It sets θ_i's layout [mass (1 or n), damping (1 or n), drag (0, 1 or
+        n)], named by `plant.parameter_names(n)`.
     mass : float or (N,) array_like, default 1.0
-        M_i, the robot's true mass in the plant M_i ẍ_i + η_i ẋ_i + τ_d,i = τ_i (§1); > 0. Unit: kg.
+        M_i, the robot's true mass (§1); > 0; with a per-axis plant also (n,) or (N, n), one per axis.
+        Unit: kg.
     damping : float or (N,) array_like, default 0.5
-        η_i, the plant's true damping (§1); >= 0. Unit: N·s/m.
+        η_i, the plant's true damping (§1); >= 0; per axis as `mass`. Unit: N·s/m.
+    drag : float or (N,) array_like, default 0.0
+        c_i, the quadratic drag coefficient of a `MassDamper(drag=True)` (force c |ẋ| ẋ); >= 0; per
+        axis as `mass`; must be 0 for a plant without drag. Unit: kg/m.
     mass_hat : float or (N,) array_like, default 0.5
-        M̂_i(0), the initial estimate of the mass (§1, §8). Unit: kg.
+        M̂_i(0), the initial estimate of the mass (§1, §8); per axis as `mass`. Unit: kg.
     damping_hat : float or (N,) array_like, default 0.0
-        η̂_i(0), the initial estimate of the damping (§1, §8). Unit: N·s/m.
+        η̂_i(0), the initial estimate of the damping (§1, §8); per axis as `mass`. Unit: N·s/m.
+    drag_hat : float or (N,) array_like, default 0.0
+        ĉ_i(0), the initial estimate of the drag (§18); per axis as `mass`; 0 without drag. Unit: kg/m.
     beta_hat : float or (N,) array_like, default 0.0
         β̂_i(0), the initial estimate of β_i = |a| √n, the bound on |τ_d,i| (§8); >= 0. Unit: N.
     delta : float or (N,) array_like, default 10.0
@@ -138,12 +153,17 @@ class Scenario:
     sigma_theta: npt.NDArray[np.float64]
     sigma_beta: npt.NDArray[np.float64]
     delta_min: npt.NDArray[np.float64]
+    plant: Plant
+    #: the names of θ's parameters in the plant's layout (`Plant.parameter_names`)
+    parameter_names: tuple[str, ...]
     mass: npt.NDArray[np.float64]
     damping: npt.NDArray[np.float64]
+    drag: npt.NDArray[np.float64]
     disturbance_amplitude: npt.NDArray[np.float64]
     disturbance_frequency: npt.NDArray[np.float64]
     mass_hat: npt.NDArray[np.float64]
     damping_hat: npt.NDArray[np.float64]
+    drag_hat: npt.NDArray[np.float64]
     beta_hat: npt.NDArray[np.float64]
     delta: npt.NDArray[np.float64]
 
@@ -173,6 +193,9 @@ class Scenario:
         sigma_theta: float | npt.ArrayLike = DEFAULTS["sigma_theta"],
         sigma_beta: float | npt.ArrayLike = DEFAULTS["sigma_beta"],
         delta_min: float | npt.ArrayLike = DEFAULTS["delta_min"],
+        plant: Plant | None = None,
+        drag: float | npt.ArrayLike = DEFAULTS["drag"],
+        drag_hat: float | npt.ArrayLike = DEFAULTS["drag_hat"],
     ):
         positions = v.float_array("positions", positions, (None, None))
         n_agents, dim = positions.shape
@@ -190,23 +213,67 @@ class Scenario:
         self.k_p = v.uniform("k_p", k_p, n_agents)
         self.sensing_range = v.uniform("sensing_range", sensing_range, n_agents)
         self.min_distance = v.uniform("min_distance", min_distance, n_agents)
+        if plant is None:
+            plant = MassDamper()
+        if not isinstance(plant, Plant):
+            raise TypeError(f"plant: expected a regiontrack.plants.Plant (MassDamper or Terrain), "
+                            f"got {type(plant).__name__}")
+        self.plant = plant
+        # The core checks the plant in this dimension (hills in 3-D, gravity of another length).
+        self.parameter_names = plant.parameter_names(dim)
 
         given = dict(k_g=k_g, k_s=k_s, k_theta=k_theta, k_beta=k_beta, k_delta=k_delta, alpha=alpha, mass=mass,
-                     damping=damping, mass_hat=mass_hat, damping_hat=damping_hat, beta_hat=beta_hat, delta=delta,
+                     damping=damping, drag=drag, mass_hat=mass_hat, damping_hat=damping_hat, drag_hat=drag_hat,
+                     beta_hat=beta_hat, delta=delta,
                      disturbance_amplitude=disturbance_amplitude, disturbance_frequency=disturbance_frequency,
                      sigma_theta=sigma_theta, sigma_beta=sigma_beta, delta_min=delta_min)
         for name, _minimum, _strict in AGENT_PARAMETERS:
-            setattr(self, name, v.per_agent(name, given[name], n_agents))
+            if name in PLANT_PARAMETERS:
+                setattr(self, name, parameter_values(name, given[name], n_agents, dim, plant.per_axis))
+            else:
+                setattr(self, name, v.per_agent(name, given[name], n_agents))
+        if not plant.drag:
+            for name in ("drag", "drag_hat"):
+                if np.any(getattr(self, name) != 0.0):
+                    raise ValueError(f"{name}: expected 0 for a plant without drag (MassDamper(drag=True) has "
+                                     f"one), got {float(np.max(np.abs(getattr(self, name))))}")
         # Python checked types and shapes; the value rules are the core's (one owner).
         estimates = self.core_values(("beta_hat", "delta"))
-        _core.check_values(self.core_values(_core.AGENT_PARAM_NAMES), self.k_p, self.sensing_range,
-                           self.min_distance, estimates["beta_hat"], estimates["delta"], n_agents)
+        _core.check_values(self.core_params(), self.k_p, self.sensing_range, self.min_distance,
+                           estimates["beta_hat"], estimates["delta"], n_agents, plant.core_spec(), dim)
 
     def core_values(self, names: Sequence[str]) -> dict[str, float | npt.NDArray[np.float64]]:
         """The per-agent arguments `names` as the compiled core takes them: one number for a value every
         agent shares (a read-only broadcast view, stride 0), else a C-contiguous (N,) array."""
         return {name: (float(a[0]) if a.strides == (0,) else np.ascontiguousarray(a))
                 for name in names for a in [getattr(self, name)]}
+
+    def core_params(self) -> dict[str, float | npt.NDArray[np.float64]]:
+        """The `params` of the compiled core: the gains' and the disturbance's columns and the true
+        theta's, one column per parameter named as `parameter_names`."""
+        return {**self.core_values(_core.FIXED_PARAM_NAMES), **self._theta_columns("")}
+
+    def _theta_columns(self, suffix: str) -> dict[str, float | npt.NDArray[np.float64]]:
+        names = iter(self.parameter_names)
+        out: dict[str, float | npt.NDArray[np.float64]] = {}
+        for group, count in self.plant.layout(self.dim).items():
+            values = getattr(self, group + suffix)
+            for k in range(count):
+                column = values[:, k] if values.ndim == 2 else values
+                out[next(names)] = float(column[0]) if column.strides == (0,) else np.ascontiguousarray(column)
+        return out
+
+    def theta(self) -> npt.NDArray[np.float64]:
+        """The true θ_i (N, p) in the plant's layout [mass, damping, drag]."""
+        return self._stack("")
+
+    def theta_hat0(self) -> npt.NDArray[np.float64]:
+        """θ̂_i(0) (N, p), the initial estimates in the plant's layout."""
+        return self._stack("_hat")
+
+    def _stack(self, suffix: str) -> npt.NDArray[np.float64]:
+        columns = self._theta_columns(suffix)
+        return np.column_stack([np.broadcast_to(c, (self.n_agents,)) for c in columns.values()])
 
     @property
     def n_agents(self) -> int:
@@ -228,8 +295,8 @@ class Scenario:
     def arguments(self) -> dict[str, Any]:
         """The constructor arguments that rebuild this scenario."""
         out: dict[str, Any] = dict(positions=self.positions, region=self.region, velocities=self.velocities,
-                                   potential=self.potential, k_p=self.k_p, sensing_range=self.sensing_range,
-                                   min_distance=self.min_distance)
+                                   potential=self.potential, plant=self.plant, k_p=self.k_p,
+                                   sensing_range=self.sensing_range, min_distance=self.min_distance)
         out.update({name: getattr(self, name) for name, *_ in AGENT_PARAMETERS})
         return out
 
@@ -237,6 +304,11 @@ class Scenario:
         """JSON-ready description (lists and floats)."""
         out = {k: (val.tolist() if isinstance(val, np.ndarray) else val) for k, val in self.arguments().items()}
         out["region"] = self.region.to_dict()
+        if self.plant.is_seed():
+            # Appendix C's plant, and no drag: the seed's document, as before plants existed.
+            del out["plant"], out["drag"], out["drag_hat"]
+        else:
+            out["plant"] = self.plant.to_dict()
         return out
 
     @classmethod
@@ -261,7 +333,9 @@ class Scenario:
                                               f"got {v.describe(d['positions'])}")
         for name in (*PAIR_PARAMETERS, *(p for p, *_ in AGENT_PARAMETERS)):
             if name in d:
-                args[name] = v.numeric(place / name, d[name], depth=1)
+                args[name] = v.numeric(place / name, d[name], depth=2 if name in PLANT_PARAMETERS else 1)
+        if d.get("plant") is not None:
+            args["plant"] = plant_from_dict(d["plant"], place / "plant")
         region = Region.from_dict(d["region"], place / "region", dim=rows[1])
         try:
             return cls(region=region, **args)
@@ -275,4 +349,6 @@ class Scenario:
         return all(np.array_equal(a[k], b[k]) if isinstance(a[k], np.ndarray) else a[k] == b[k] for k in a)
 
     def __repr__(self) -> str:
-        return f"Scenario(N={self.n_agents}, dim={self.dim}, potential={self.potential!r}, region={self.region!r})"
+        plant = "" if self.plant.is_seed() else f", plant={self.plant!r}"
+        return (f"Scenario(N={self.n_agents}, dim={self.dim}, potential={self.potential!r}, "
+                f"region={self.region!r}{plant})")

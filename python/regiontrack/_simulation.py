@@ -26,7 +26,8 @@ _CHUNK_SECONDS = 0.1
 class Terms:
     """The closed loop evaluated at one state; all arrays are per agent.
 
-    zeta, xr_dot, xr_ddot, s, tau, v_dot: (N, n); theta_hat_dot: (N, 2) [M_hat', eta_hat'];
+    zeta, xr_dot, xr_ddot, s, tau, v_dot: (N, n); theta_hat_dot: (N, p) in the plant's layout
+    (`Scenario.parameter_names`; [M_hat', eta_hat'] for Appendix C's plant);
     beta_hat_dot, delta_dot: (N,); region_energy: (N,) the region potential P_G^i.
     """
 
@@ -135,7 +136,7 @@ def core_arguments(scenario: Scenario) -> dict[str, Any]:
     sc = scenario
     # Scenario resolves its region (Region.resolved fills every missing part of the motion).
     motion = sc.region.motion.core_keyframes()
-    params = sc.core_values(_core.AGENT_PARAM_NAMES)
+    params = sc.core_params()
     return dict(
         positions=sc.positions,
         velocities=sc.velocities,
@@ -149,9 +150,10 @@ def core_arguments(scenario: Scenario) -> dict[str, Any]:
         sensing_range=sc.sensing_range,
         min_distance=sc.min_distance,
         params=params,
-        theta_hat=np.column_stack([sc.mass_hat, sc.damping_hat]),
+        theta_hat=sc.theta_hat0(),
         beta_hat=sc.beta_hat,
         delta=sc.delta,
+        plant=sc.plant.core_spec(),
     )
 
 
@@ -223,13 +225,15 @@ class Simulation:
         return self._core.neighbour_builds
 
     def state(self) -> dict[str, np.ndarray]:
-        """The current state: x, v (N, n), theta_hat (N, 2), beta_hat, delta (N,)."""
+        """The current state: x, v (N, n), theta_hat (N, p) (the plant's layout, `Scenario.parameter_names`),
+        beta_hat, delta (N,)."""
         return dict(self._core.state())
 
     def _state_arrays(self, x, v_, theta_hat, beta_hat, delta):
         n, d = self.scenario.n_agents, self.scenario.dim
         return (v.float_array("x", x, (n, d)), v.float_array("v", v_, (n, d)),
-                v.float_array("theta_hat", theta_hat, (n, 2)), v.float_array("beta_hat", beta_hat, (n,)),
+                v.float_array("theta_hat", theta_hat, (n, len(self.scenario.parameter_names))),
+                v.float_array("beta_hat", beta_hat, (n,)),
                 v.float_array("delta", delta, (n,)))
 
     def evaluate(self, t: float, x: Any, v: Any, theta_hat: Any, beta_hat: Any, delta: Any) -> Terms:

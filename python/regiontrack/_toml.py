@@ -9,6 +9,11 @@ Schema (every table but [agents] and [[region.shapes]] is optional):
     k_g = 0.2                     # also k_p, sensing_range, min_distance, k_s, k_theta, k_beta, k_delta,
                                   # alpha, mass, damping, mass_hat, damping_hat, beta_hat, delta,
                                   # disturbance_amplitude, disturbance_frequency
+                                  # drag, drag_hat (a plant with drag); with per_axis, mass, damping,
+                                  # drag and their _hat may be per axis: [m_x, m_y(, m_z)]
+    [scenario.plant]              # the robots' plant (regiontrack.plants); default Appendix C's
+    kind = "mass_damper"          # per_axis = false, drag = false, gravity = [0, 0, -9.81] (n values)
+    # kind = "terrain"            # 2-D: hills = [[0.6, [4, 1], 3.0]] (height, centre, width), gravity = 9.81
 
     [agents]                      # exactly one of grid / positions
     grid = { shape = [7, 7], spacing = 1.5, center = [-4, 0] }

@@ -400,22 +400,35 @@ def _uniform(values) -> float | None:
     return float(values[0]) if np.allclose(values, values[0]) else None
 
 
+def _first(res, group: str) -> tuple[np.ndarray, np.ndarray, str]:
+    """The estimates (K, N) and true values (N,) of the first parameter of `group` (per axis: the x
+    axis), and its name (Scenario.parameter_names)."""
+    sc = res.scenario
+    k = sc.plant.columns(group, sc.dim)[0]
+    true = np.asarray(getattr(sc, group))
+    return res.theta_hat[:, :, k], (true[:, 0] if true.ndim == 2 else true), sc.parameter_names[k]
+
+
 @_styled
 def mass_hat(res) -> Figure:
-    """The mass estimates M_hat_i(t) and the true mass (dashed, when all agents share it)."""
+    """The mass estimates M_hat_i(t) and the true mass (dashed, when all agents share it); per axis,
+    those of the x axis (`mass_x`)."""
     _need(res, "theta_hat")
-    sc = res.scenario
-    return _estimate(res, res.theta_hat[:, :, 0], _uniform(sc.mass), r"$\hat M_i$ (kg)",
-                     r"Mass estimates $\hat M_i$", f"true $M_i = {_uniform(sc.mass) or 0:g}$ kg", loc="center right")
+    values, true, name = _first(res, "mass")
+    suffix = "" if name == "mass" else f" ({name})"
+    return _estimate(res, values, _uniform(true), r"$\hat M_i$ (kg)",
+                     r"Mass estimates $\hat M_i$" + suffix, f"true $M_i = {_uniform(true) or 0:g}$ kg",
+                     loc="center right")
 
 
 @_styled
 def damping_hat(res) -> Figure:
     """The damping estimates eta_hat_i(t) and the true damping (dashed)."""
     _need(res, "theta_hat")
-    sc = res.scenario
-    return _estimate(res, res.theta_hat[:, :, 1], _uniform(sc.damping), r"$\hat\eta_i$ (N s/m)",
-                     r"Damping estimates $\hat\eta_i$", rf"true $\eta_i = {_uniform(sc.damping) or 0:g}$ N s/m",
+    values, true, name = _first(res, "damping")
+    suffix = "" if name == "damping" else f" ({name})"
+    return _estimate(res, values, _uniform(true), r"$\hat\eta_i$ (N s/m)",
+                     r"Damping estimates $\hat\eta_i$" + suffix, rf"true $\eta_i = {_uniform(true) or 0:g}$ N s/m",
                      loc="lower right")
 
 

@@ -11,9 +11,11 @@ from . import _validate as v
 from ._motion import INTERPOLATIONS, Keyframes, Motion
 from ._scenario import DEFAULTS, Scenario
 from ._shapes import Ball, Region
+from .plants import MassDamper, Terrain
 
-__all__ = ["LONG_HORIZON", "LOW_GAINS", "SEED_PARAMETERS", "T1", "T2", "grid", "mission_time", "paper_2d", "paper_3d",
-           "paper_motion", "seed_motion", "swarm"]
+__all__ = ["EARTH_GRAVITY", "LONG_HORIZON", "LOW_GAINS", "SEED_HILLS", "SEED_PARAMETERS", "T1", "T2", "grid",
+           "mission_time", "paper_2d", "paper_3d", "paper_aerial", "paper_hills", "paper_motion", "seed_motion",
+           "swarm"]
 
 #: Appendix C's common gains, plant and initial estimates: the Scenario defaults (one copy, in Rust).
 SEED_PARAMETERS = {k: val for k, val in DEFAULTS.items() if k != "potential"}
@@ -88,6 +90,31 @@ def paper_3d(**overrides: Any) -> Scenario:
     region = params.pop("region", Region([Ball(4.0)], seed_motion(3)))
     positions = params.pop("positions", grid((5, 5, 5), 1.5, (-4.0, 0.0, 0.0)))
     return Scenario(positions, region, **params)
+
+
+#: Hills on the seed's path (its centre x_o runs from (-4, 0) to (36, 0)): (height a, centre, width w)
+#: in m, for `paper_hills`.
+SEED_HILLS = ((0.6, (4.0, 1.0), 3.0), (0.5, (16.0, -1.5), 3.5), (-0.4, (27.0, 0.5), 3.0))
+
+#: Gravity on the aerial robots of `paper_aerial` (m/s^2).
+EARTH_GRAVITY = (0.0, 0.0, -9.81)
+
+
+def paper_hills(**overrides: Any) -> Scenario:
+    """Experiment 1 on uneven ground: the seed's 49 ground robots and region (`paper_2d`) driving over
+    `SEED_HILLS`, a `regiontrack.plants.Terrain` (M(x) = m (I + grad h grad h^T), gravity 9.81 m/s^2
+    along -z), with the seed's gains, masses and initial estimates. Any Scenario keyword in
+    `overrides` replaces the seed's value."""
+    return paper_2d(**{"plant": Terrain(SEED_HILLS), **overrides})
+
+
+def paper_aerial(**overrides: Any) -> Scenario:
+    """Experiment 4 flown: the seed's 125 robots and region (`paper_3d`) as aerial robots under gravity
+    `EARTH_GRAVITY` with quadratic drag (c = 0.05 kg/m, estimated from 0), a
+    `regiontrack.plants.MassDamper(drag=True, gravity=EARTH_GRAVITY)`: the law compensates gravity
+    through the mass estimate, which starts at the seed's 0.5 kg for a 1 kg robot. Any Scenario keyword
+    in `overrides` replaces the seed's value."""
+    return paper_3d(**{"plant": MassDamper(drag=True, gravity=EARTH_GRAVITY), "drag": 0.05, **overrides})
 
 
 def swarm(n: int, dim: int = 2, seed: int = 0) -> Scenario:

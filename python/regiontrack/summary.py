@@ -45,8 +45,11 @@ def summarize(result, inside_tolerance: float = INSIDE_TOLERANCE) -> dict[str, A
         out.update(zeta_max_10s=None if k10 is None else float(zeta[k10]), zeta_max_final=float(zeta[-1]))
     else:
         out.update(zeta_max_10s=None, zeta_max_final=None)
-    for name, array, col in (("mass_hat_mean", result.theta_hat, 0), ("damping_hat_mean", result.theta_hat, 1)):
-        out[name] = None if array is None else float(array[-1, :, col].mean())
+    sc = result.scenario
+    for name, group in (("mass_hat_mean", "mass"), ("damping_hat_mean", "damping")):
+        # The first parameter of the group (per axis: the x axis).
+        col = sc.plant.columns(group, sc.dim)[0]
+        out[name] = None if result.theta_hat is None else float(result.theta_hat[-1, :, col].mean())
     out["beta_hat_mean"] = None if result.beta_hat is None else float(result.beta_hat[-1].mean())
     finite = result.nearest_distance[np.isfinite(result.nearest_distance)]
     closest = getattr(result, "closest_distance", None)

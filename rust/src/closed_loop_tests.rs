@@ -63,7 +63,7 @@ fn swarm_with<const D: usize>(
         })
         .collect();
     let mut plant: Vec<PlantParams> =
-        (0..n).map(|k| PlantParams { mass: 1.0 + 0.05 * k as f64, ..PlantParams::SEED }).collect();
+        (0..n).map(|k| PlantParams::mass_damper(1.0 + 0.05 * k as f64, 0.5, 0.1, 1.0)).collect();
     let mut shapes = vec![Shape::ring(0.5, 1.5, SVector::zeros()).unwrap()];
     let mut k_p = 0.5;
     tweak(&mut gains, &mut plant, &mut shapes, &mut k_p);
@@ -177,7 +177,7 @@ fn results_do_not_depend_on_the_thread_count() {
         let (closed_loop, state) = swarm_with::<2>(RegionPotential::LogCosh, 40, 1.1, |gains, plant, shapes, _| {
             *shapes = vec![Shape::ball(20.0, SVector::zeros()).unwrap()];
             gains.iter_mut().for_each(|g| (g.k_g, g.alpha) = (0.01, 1.0));
-            plant.iter_mut().for_each(|p| p.mass = 1.0);
+            plant.iter_mut().for_each(|p| p.theta[0] = 1.0);
         });
         let state: Vec<_> = state.into_iter().map(|a| AgentState { theta_hat: Vector2::new(0.5, 0.0), ..a }).collect();
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
@@ -265,7 +265,7 @@ fn a_failure_in_a_step_s_last_pass_leaves_the_state_at_the_step_s_start() {
         let (closed_loop, mut state) = swarm_with::<2>(RegionPotential::LogCosh, side, 1.3, |gains, plant, _, k_p| {
             *k_p = 0.0;
             gains.iter_mut().for_each(|g| (g.k_g, g.alpha) = (0.2, 1.0));
-            plant.iter_mut().for_each(|p| p.mass = 1.0);
+            plant.iter_mut().for_each(|p| p.theta[0] = 1.0);
         });
         state.iter_mut().for_each(|agent| agent.theta_hat = Vector2::new(0.5, 0.1));
         assert_ne!(a % side, side - 1, "agent a + 1 is agent a's neighbour in x");
@@ -340,7 +340,7 @@ fn every_cpu_path_gives_bitwise_the_same_run() {
                     (g.sigma_theta, g.sigma_beta, g.delta_min) = (0.01, 0.1, 1e-3);
                 }
             }
-            plant.iter_mut().for_each(|p| p.mass = 1.0);
+            plant.iter_mut().for_each(|p| p.theta[0] = 1.0);
         });
         let outside = |sim: &Simulation<D>| {
             let frame = sim.closed_loop().region().motion().frame(0.0);
@@ -402,7 +402,7 @@ fn renumbering_the_slots_changes_no_bit_of_a_run() {
     fn case<const D: usize>(side: usize, renumbering: bool) -> (Vec<u64>, Recording<D>, RunExtremes) {
         let (closed_loop, state) = swarm_with::<D>(RegionPotential::LogCosh, side, 1.1, |gains, plant, shapes, _| {
             *shapes = vec![Shape::ball(2.5, SVector::zeros()).unwrap()];
-            plant.iter_mut().for_each(|p| p.mass = 1.0);
+            plant.iter_mut().for_each(|p| p.theta[0] = 1.0);
             for (k, g) in gains.iter_mut().enumerate() {
                 g.k_g = 0.01 + 0.001 * k as f64;
                 if k % 3 == 0 {
@@ -489,7 +489,7 @@ fn carrying_t_over_to_the_next_step_changes_no_bit() {
     fn case<const D: usize>(side: usize, interrupted: bool) -> (Vec<u64>, RunExtremes, usize) {
         let (closed_loop, state) = swarm_with::<D>(RegionPotential::LogCosh, side, 1.1, |gains, plant, shapes, _| {
             *shapes = vec![Shape::ball(2.5, SVector::zeros()).unwrap()];
-            plant.iter_mut().for_each(|p| p.mass = 1.0);
+            plant.iter_mut().for_each(|p| p.theta[0] = 1.0);
             gains.iter_mut().enumerate().for_each(|(k, g)| g.k_g = 0.01 + 0.001 * k as f64);
         });
         let mut sim = Simulation::new(closed_loop, state).unwrap();
@@ -541,7 +541,7 @@ fn every_cpu_path_evaluates_and_integrates_adaptively_bitwise_the_same() {
                     (g.sigma_theta, g.sigma_beta, g.delta_min) = (0.01, 0.1, 1e-3);
                 }
             }
-            plant.iter_mut().for_each(|p| p.mass = 1.0);
+            plant.iter_mut().for_each(|p| p.theta[0] = 1.0);
         });
         let mut state = state;
         let mut s = 7u64;

@@ -150,11 +150,11 @@ proptest! {
         n_gains in 0usize..3, n_plant in 0usize..3,
     ) {
         let g = Gains { k_g: gains[0], k_s: gains[1], k_theta: gains[2], k_beta: gains[3], k_delta: gains[4], alpha: gains[5], ..Gains::SEED };
-        let p = PlantParams { mass: plant[0], damping: plant[1], disturbance_amplitude: plant[2], disturbance_frequency: plant[3] };
+        let p = PlantParams::mass_damper(plant[0], plant[1], plant[2], plant[3]);
         let valid = n_gains == n_plant
             && (n_gains == 0
                 || (gains.iter().all(|&x| finite(x) && x >= 0.0)
-                    && (1e-100..=1e100).contains(&p.mass) && finite(p.damping) && p.damping >= 0.0
+                    && (1e-100..=1e100).contains(&p.mass()) && finite(p.damping()) && p.damping() >= 0.0
                     && finite(p.disturbance_amplitude) && finite(p.disturbance_frequency)));
         let region = Region::new(vec![Shape::ball(1.0, SVector::<f64, 2>::zeros()).unwrap()], Motion::fixed()).unwrap();
         let collision = CollisionPotential::new(0.5, 1.0, 0.4).unwrap();
@@ -210,8 +210,7 @@ fn build<const D: usize>(p: &Tiny) -> Result<Simulation<D>> {
     let n = p.x.len() / D;
     let gains =
         vec![Gains { k_g: p.k_g, k_s: p.k_s, k_theta: 0.1, k_beta: 0.1, k_delta: 0.5, alpha: 1.0, ..Gains::SEED }; n];
-    let plant =
-        vec![PlantParams { mass: p.mass, damping: 0.5, disturbance_amplitude: 0.1, disturbance_frequency: 1.0 }; n];
+    let plant = vec![PlantParams::mass_damper(p.mass, 0.5, 0.1, 1.0); n];
     let potential = if p.quadratic { RegionPotential::Quadratic } else { RegionPotential::LogCosh };
     let closed_loop =
         ClosedLoop::from_rows(region, potential, CollisionPotential::new(0.5, 1.0, 0.4)?, &gains, &plant)?;
@@ -284,7 +283,7 @@ fn simulation_rejects_empty_and_mismatched_swarms() {
     let region = Region::new(vec![Shape::ball(1.0, SVector::<f64, 2>::zeros()).unwrap()], Motion::fixed()).unwrap();
     let collision = CollisionPotential::new(0.5, 1.0, 0.4).unwrap();
     let g = Gains { k_g: 0.2, k_s: 1.0, k_theta: 0.1, k_beta: 0.1, k_delta: 0.5, alpha: 1.0, ..Gains::SEED };
-    let p = PlantParams { mass: 1.0, damping: 0.5, disturbance_amplitude: 0.1, disturbance_frequency: 1.0 };
+    let p = PlantParams::mass_damper(1.0, 0.5, 0.1, 1.0);
     let agent = |x: f64| AgentState {
         x: SVector::<f64, 2>::new(x, 0.0),
         v: SVector::zeros(),

@@ -5,11 +5,11 @@
 
 use crate::lanes::{dot, Lanes, Real};
 use crate::motion::Frame;
-use crate::plant::{self, PlantParams};
+use crate::plant::{Plant, PlantParams};
 use crate::potentials::{CollisionPotential, RegionPotential, RegionTerms};
 use crate::shapes::Shape;
 use crate::state::AgentState;
-use nalgebra::{SVector, Vector2};
+use nalgebra::SVector;
 
 /// One agent's controller gains, including the optional robustness modifications (0 = the seed's law).
 /// `R` = [`Lanes`]: W agents' gains, one per lane.
@@ -205,7 +205,7 @@ pub fn region_terms<R: Real, const D: usize>(
 
 /// Everything the law computes for one agent at one state.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AgentTerms<const D: usize> {
+pub struct AgentTerms<const D: usize, const P: usize = 2> {
     /// zeta_i = alpha_i xi_i + rho_i
     pub zeta: SVector<f64, D>,
     /// xr_i' = x_o' - A^-1 w_i, the reference velocity
@@ -217,7 +217,7 @@ pub struct AgentTerms<const D: usize> {
     /// tau_i, the control input
     pub tau: SVector<f64, D>,
     /// (x', x'', theta_hat', beta_hat', delta') of the closed loop
-    pub rate: AgentState<D>,
+    pub rate: AgentState<D, P>,
     /// P_G^i
     pub region_energy: f64,
     /// sum_j U_Rij over the agent's neighbours in range
@@ -230,7 +230,7 @@ pub struct AgentTerms<const D: usize> {
     pub violation: f64,
 }
 
-impl<const D: usize> AgentTerms<D> {
+impl<const D: usize, const P: usize> AgentTerms<D, P> {
     /// Whether every constraint holds at T_i.
     pub fn inside(&self) -> bool {
         self.violation <= 0.0
@@ -257,11 +257,13 @@ impl<const D: usize> AgentTerms<D> {
 /// What the law needs of one agent besides its state: its gains, plant, the region terms at T_i, the
 /// pair sums, T_i' and the disturbance tau_d,i = d 1_n acting on it now.
 #[derive(Debug, Clone, Copy)]
-pub struct AgentInputs<'a, const D: usize> {
+pub struct AgentInputs<'a, const D: usize, const P: usize = 2> {
     /// the agent's gains
     pub gains: &'a Gains,
+    /// the plant's structure (Y, M(x), ...), which the controller knows
+    pub model: &'a Plant<D>,
     /// the agent's true plant (used only for the plant's acceleration, never by the controller)
-    pub plant: &'a PlantParams,
+    pub plant: &'a PlantParams<f64, P>,
     /// P_G, xi and xi' = H_G T' at T_i, and max_l f_l(T_i)
     pub region: &'a (RegionTerms<D>, f64),
     /// rho_i, rho_i' and the pair energy
@@ -274,11 +276,13 @@ pub struct AgentInputs<'a, const D: usize> {
 
 /// What the law needs of one agent (or of W agents, one per lane) besides its state and the frame.
 #[derive(Debug, Clone, Copy)]
-pub struct LawInputs<'a, R, const D: usize> {
+pub struct LawInputs<'a, R, const D: usize, const P: usize = 2> {
     /// the agents' gains
     pub gains: &'a Gains<R>,
+    /// the plant's structure (Y, M(x), ...), which the controller knows
+    pub model: &'a Plant<D>,
     /// the true plant (used only for the plant's acceleration, never by the controller)
-    pub plant: &'a PlantParams<R>,
+    pub plant: &'a PlantParams<R, P>,
     /// xi = dP_G/dT at T_i
     pub region_force: SVector<R, D>,
     /// xi' = H_G T' at T_i, with H_G = d xi/dT
@@ -292,12 +296,12 @@ pub struct LawInputs<'a, R, const D: usize> {
     /// d in tau_d,i = d 1_n
     pub disturbance: R,
     /// theta_hat_i(0), the anchor of the sigma-modification (read only where sigma_theta != 0)
-    pub theta_hat0: Vector2<R>,
+    pub theta_hat0: SVector<R, P>,
 }
 
 /// The law's outputs for one agent (or W agents, one per lane).
 #[derive(Debug, Clone, Copy)]
-pub struct LawOutputs<R, const D: usize> {
+pub struct LawOutputs<R, const D: usize, const P: usize = 2> {
     /// zeta_i
     pub zeta: SVector<R, D>,
     /// xr_i'
@@ -309,7 +313,7 @@ pub struct LawOutputs<R, const D: usize> {
     /// tau_i
     pub tau: SVector<R, D>,
     /// (x', x'', theta_hat', beta_hat', delta')
-    pub rate: AgentState<D, R>,
+    pub rate: AgentState<D, P, R>,
 }
 
 /// The controller (3) and the adaptation laws, written once for one agent (`R = f64`) and for W agents
@@ -320,7 +324,7 @@ pub struct LawOutputs<R, const D: usize> {
 /// w = A' dx + zeta,                      w' = A'' dx + A' dx' + zeta'
 /// xr' = x_o' - A^-1 w,                   xr'' = x_o'' + A^-1 (A' A^-1 w - w')
 /// s = x' - xr',                          v = -beta_hat^2 s / (beta_hat |s| + delta)
-/// tau = -k_s s - A^T zeta + Y theta_hat + v,   Y = [xr'', xr']
+/// tau = -k_s s - A^T zeta + Y theta_hat + v,   Y = Y(x, x', xr', xr'') (the plant's, [`Plant`])
 /// theta_hat' = -k_theta (Y^T s + sigma_theta (theta_hat - theta_hat(0)))
 /// beta_hat'  = k_beta (|s| - sigma_beta beta_hat),   delta' = -k_delta (delta - delta_min)
 /// ```
@@ -328,27 +332,27 @@ pub struct LawOutputs<R, const D: usize> {
 /// with dx = x - x_o. A term whose sigma is 0 is left out exactly (not added as 0), and so is x_o''
 /// unless the frame is `full` ([`Frame::full`]: x_o'' = 0 for piecewise-linear centre keyframes).
 #[inline(always)]
-pub fn closed_loop<R: Real, const D: usize>(
+pub fn closed_loop<R: Real, const D: usize, const P: usize>(
     frame: &Frame<D, R>,
-    agent: &AgentState<D, R>,
-    inputs: &LawInputs<'_, R, D>,
-) -> LawOutputs<R, D> {
+    agent: &AgentState<D, P, R>,
+    inputs: &LawInputs<'_, R, D, P>,
+) -> LawOutputs<R, D, P> {
     // One branch per call: a frame that turns about z takes the plane-block products (in 3-D, 5
     // products where the full ones take 9), a rotation vector's frame the full ones.
     if D == 3 && frame.full {
-        closed_loop_with::<R, D, true>(frame, agent, inputs)
+        closed_loop_with::<R, D, P, true>(frame, agent, inputs)
     } else {
-        closed_loop_with::<R, D, false>(frame, agent, inputs)
+        closed_loop_with::<R, D, P, false>(frame, agent, inputs)
     }
 }
 
 /// [`closed_loop`] with the full matrix products (`FULL`) or the plane-block ones.
 #[inline(always)]
-fn closed_loop_with<R: Real, const D: usize, const FULL: bool>(
+fn closed_loop_with<R: Real, const D: usize, const P: usize, const FULL: bool>(
     frame: &Frame<D, R>,
-    agent: &AgentState<D, R>,
-    inputs: &LawInputs<'_, R, D>,
-) -> LawOutputs<R, D> {
+    agent: &AgentState<D, P, R>,
+    inputs: &LawInputs<'_, R, D, P>,
+) -> LawOutputs<R, D, P> {
     use crate::lanes::{dot, full_mat_t_vec, full_mat_vec, plane_block_mat_t_vec, plane_block_mat_vec};
     let mat_vec = |m: &nalgebra::SMatrix<R, D, D>, v: &SVector<R, D>| {
         if FULL {
@@ -378,12 +382,11 @@ fn closed_loop_with<R: Real, const D: usize, const FULL: bool>(
     let robust_factor = -agent.beta_hat * agent.beta_hat / denominator;
     let robust = sliding_variable.map(|s| denominator.select_nonzero(s * robust_factor, R::zero()));
     let a_t_zeta = if FULL { full_mat_t_vec(&frame.a, &zeta) } else { plane_block_mat_t_vec(&frame.a, &zeta) };
-    let tau = -sliding_variable * gains.k_s - a_t_zeta
-        + plant::regressor_product(&reference_acceleration, &reference_velocity, &agent.theta_hat)
-        + robust;
+    let model = inputs.model;
+    let regressor = model.regressor(&agent.x, &agent.v, &reference_velocity, &reference_acceleration);
+    let tau = -sliding_variable * gains.k_s - a_t_zeta + model.product(&regressor, &agent.theta_hat) + robust;
 
-    let theta_rate =
-        plant::regressor_transpose_product(&reference_acceleration, &reference_velocity, &sliding_variable);
+    let theta_rate: SVector<R, P> = model.transpose_product(&regressor, &sliding_variable);
     let pulled = theta_rate + (agent.theta_hat - inputs.theta_hat0) * gains.sigma_theta;
     let theta_rate = theta_rate.zip_map(&pulled, |plain, pulled| gains.sigma_theta.select_nonzero(pulled, plain));
     let beta_rate = gains
@@ -391,7 +394,7 @@ fn closed_loop_with<R: Real, const D: usize, const FULL: bool>(
         .select_nonzero(gains.k_beta * (s_norm - gains.sigma_beta * agent.beta_hat), gains.k_beta * s_norm);
     let rate = AgentState {
         x: agent.v,
-        v: plant::acceleration(inputs.plant, &tau, &agent.v, inputs.disturbance),
+        v: model.acceleration(&inputs.plant.theta, &agent.x, &agent.v, &tau, inputs.disturbance),
         theta_hat: -theta_rate * gains.k_theta,
         beta_hat: beta_rate,
         delta: -gains.k_delta * (agent.delta - gains.delta_min),
@@ -402,15 +405,16 @@ fn closed_loop_with<R: Real, const D: usize, const FULL: bool>(
 /// [`closed_loop`] for one agent, with everything else the engine and the live controllers report.
 /// `theta_hat0` is theta_hat(0), used only when sigma_theta > 0.
 #[inline(always)]
-pub fn agent_terms<const D: usize>(
+pub fn agent_terms<const D: usize, const P: usize>(
     frame: &Frame<D>,
-    agent: &AgentState<D>,
-    theta_hat0: &Vector2<f64>,
-    inputs: &AgentInputs<'_, D>,
-) -> AgentTerms<D> {
+    agent: &AgentState<D, P>,
+    theta_hat0: &SVector<f64, P>,
+    inputs: &AgentInputs<'_, D, P>,
+) -> AgentTerms<D, P> {
     let (region, violation) = inputs.region;
     let law_inputs = LawInputs {
         gains: inputs.gains,
+        model: inputs.model,
         plant: inputs.plant,
         region_force: region.force,
         region_force_rate: region.force_rate,
@@ -437,19 +441,20 @@ pub fn agent_terms<const D: usize>(
 }
 
 /// Agent i's part of the Lyapunov function (B5):
-/// 1/2 M |s|^2 + |theta_hat - theta|^2/(2 k_theta) + alpha P_G + (beta_hat - beta)^2/(2 k_beta)
+/// 1/2 s^T M(x) s + |theta_hat - theta|^2/(2 k_theta) + alpha P_G + (beta_hat - beta)^2/(2 k_beta)
 /// `+ (delta - delta_min)/k_delta + 1/2 sum_j U_Rij`, with beta = a sqrt(n). A term whose gain is 0
 /// (adaptation switched off) is left out.
-pub fn lyapunov_part<const D: usize>(
+pub fn lyapunov_part<const D: usize, const P: usize>(
     gains: &Gains,
-    plant: &PlantParams,
-    agent: &AgentState<D>,
-    terms: &AgentTerms<D>,
+    model: &Plant<D>,
+    plant: &PlantParams<f64, P>,
+    agent: &AgentState<D, P>,
+    terms: &AgentTerms<D, P>,
 ) -> f64 {
-    let theta_error = agent.theta_hat - Vector2::new(plant.mass, plant.damping);
+    let theta_error = agent.theta_hat - plant.theta;
     let beta = plant.disturbance_amplitude.abs() * (D as f64).sqrt();
     let over = |numerator: f64, gain: f64| if gain > 0.0 { numerator / gain } else { 0.0 };
-    0.5 * plant.mass * terms.sliding_variable.norm_squared()
+    model.kinetic(&plant.theta, &agent.x, &terms.sliding_variable)
         + over(0.5 * theta_error.norm_squared(), gains.k_theta)
         + gains.alpha * terms.region_energy
         + over(0.5 * (agent.beta_hat - beta).powi(2), gains.k_beta)

@@ -28,7 +28,7 @@ use crate::neighbours::NeighbourList;
 use crate::plant::PlantParams;
 use crate::potentials::CollisionPotential;
 use crate::state::AgentState;
-use nalgebra::{SVector, Vector2};
+use nalgebra::SVector;
 use rayon::prelude::*;
 use std::cmp::Ordering;
 use std::sync::atomic::{AtomicBool, Ordering as AtomicOrdering};
@@ -40,26 +40,26 @@ fn command_time(commanded_at: Option<f64>, dt: f64) -> Result<f64> {
     commanded_at.ok_or_else(|| Error::invalid("update", "a command since the last update", "none"))
 }
 
-/// One robot's estimates, held by its controller: theta_hat = [M_hat, eta_hat], beta_hat, delta.
+/// One robot's estimates, held by its controller: theta_hat (the plant's layout, in P slots),
+/// beta_hat, delta.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Estimates {
-    /// theta_hat = [M_hat, eta_hat]
-    pub theta_hat: Vector2<f64>,
+pub struct Estimates<const P: usize = 2> {
+    /// theta_hat, [M_hat, eta_hat] for Appendix C's plant
+    pub theta_hat: SVector<f64, P>,
     /// beta_hat
     pub beta_hat: f64,
     /// delta
     pub delta: f64,
 }
 
-impl Estimates {
+impl<const P: usize> Estimates<P> {
     /// The estimates of a closed-loop state.
-    pub fn of<const D: usize>(agent: &AgentState<D>) -> Self {
+    pub fn of<const D: usize>(agent: &AgentState<D, P>) -> Self {
         Self { theta_hat: agent.theta_hat, beta_hat: agent.beta_hat, delta: agent.delta }
     }
 
     fn is_finite(&self) -> bool {
-        self.theta_hat[0].is_finite()
-            & self.theta_hat[1].is_finite()
+        self.theta_hat.iter().fold(true, |all, x| all & x.is_finite())
             & self.beta_hat.is_finite()
             & self.delta.is_finite()
     }
@@ -67,12 +67,8 @@ impl Estimates {
     /// Finite, beta_hat >= 0 and delta >= 0 (the rules of a scenario's initial estimates); robot `i`
     /// is named in the error.
     fn check(&self, i: usize) -> Result<()> {
-        for (name, value, least) in [
-            ("theta_hat", self.theta_hat[0], f64::NEG_INFINITY),
-            ("theta_hat", self.theta_hat[1], f64::NEG_INFINITY),
-            ("beta_hat", self.beta_hat, 0.0),
-            ("delta", self.delta, 0.0),
-        ] {
+        let theta = self.theta_hat.iter().map(|&x| ("theta_hat", x, f64::NEG_INFINITY));
+        for (name, value, least) in theta.chain([("beta_hat", self.beta_hat, 0.0), ("delta", self.delta, 0.0)]) {
             if !(value.is_finite() && value >= least) {
                 let expected = if least == 0.0 { "finite values >= 0" } else { "finite values" };
                 return Err(Error::invalid(name, expected, format!("{value:?} at robot {i}")));
@@ -83,16 +79,22 @@ impl Estimates {
 }
 
 /// theta_hat' and beta_hat' of one robot from its last command (delta's decay needs no rate).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct EstimateRates {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateRates<const P: usize = 2> {
     /// theta_hat'
-    pub theta_hat: Vector2<f64>,
+    pub theta_hat: SVector<f64, P>,
     /// beta_hat'
     pub beta_hat: f64,
 }
 
-impl EstimateRates {
-    pub(crate) fn of<const D: usize>(terms: &AgentTerms<D>) -> Self {
+impl<const P: usize> Default for EstimateRates<P> {
+    fn default() -> Self {
+        Self { theta_hat: SVector::zeros(), beta_hat: 0.0 }
+    }
+}
+
+impl<const P: usize> EstimateRates<P> {
+    pub(crate) fn of<const D: usize>(terms: &AgentTerms<D, P>) -> Self {
         Self { theta_hat: terms.rate.theta_hat, beta_hat: terms.rate.beta_hat }
     }
 }
@@ -100,7 +102,12 @@ impl EstimateRates {
 /// The estimates after one control period `h` (the module doc's rule):
 /// theta_hat + h theta_hat', beta_hat + h beta_hat', delta_min + (delta - delta_min) exp(-k_delta h).
 #[inline]
-pub fn advance_estimates(gains: &Gains, estimates: &Estimates, rates: &EstimateRates, h: f64) -> Estimates {
+pub fn advance_estimates<const P: usize>(
+    gains: &Gains,
+    estimates: &Estimates<P>,
+    rates: &EstimateRates<P>,
+    h: f64,
+) -> Estimates<P> {
     Estimates {
         theta_hat: estimates.theta_hat + rates.theta_hat * h,
         beta_hat: estimates.beta_hat + rates.beta_hat * h,
@@ -230,14 +237,14 @@ impl<const D: usize> CanonicalPairs<D> {
 }
 
 /// What one robot's law needs besides its neighbours: its measured state, estimates and anchor.
-struct Robot<'a, const D: usize> {
+struct Robot<'a, const D: usize, const P: usize> {
     gains: &'a Gains,
-    plant: &'a PlantParams,
+    plant: &'a PlantParams<f64, P>,
     x: SVector<f64, D>,
     v: SVector<f64, D>,
-    estimates: &'a Estimates,
+    estimates: &'a Estimates<P>,
     /// theta_hat(0), the anchor of the sigma-modification
-    anchor: &'a Vector2<f64>,
+    anchor: &'a SVector<f64, P>,
     /// T_i, T_i'
     position: SVector<f64, D>,
     position_rate: SVector<f64, D>,
@@ -246,12 +253,12 @@ struct Robot<'a, const D: usize> {
 /// tau_i and the estimates' rates of one robot (with `pairs` filled): the region terms at T_i, the
 /// pair sums in canonical order and [`law::agent_terms`]. The controller does not know the
 /// disturbance; it enters the law only through the plant's acceleration (unused here), so it is 0.
-fn robot_command<const D: usize>(
-    closed_loop: &ClosedLoop<D>,
+fn robot_command<const D: usize, const P: usize>(
+    closed_loop: &ClosedLoop<D, P>,
     frame: &Frame<D>,
-    robot: &Robot<'_, D>,
+    robot: &Robot<'_, D, P>,
     pairs: &mut CanonicalPairs<D>,
-) -> std::result::Result<(SVector<f64, D>, EstimateRates), Refusal> {
+) -> std::result::Result<(SVector<f64, D>, EstimateRates<P>), Refusal> {
     let sums = pairs.sum(closed_loop.collision()).map_err(|(source, q)| Refusal::Collision { source, q })?;
     let region = law::region_terms(
         closed_loop.region().shapes(),
@@ -262,6 +269,7 @@ fn robot_command<const D: usize>(
     );
     let inputs = AgentInputs {
         gains: robot.gains,
+        model: closed_loop.plant(),
         plant: robot.plant,
         region: &region,
         pairs: &sums,
@@ -278,8 +286,7 @@ fn robot_command<const D: usize>(
     let terms = law::agent_terms(frame, &agent, robot.anchor, &inputs);
     let rates = EstimateRates::of(&terms);
     let finite = terms.tau.iter().all(|v| v.is_finite())
-        & rates.theta_hat[0].is_finite()
-        & rates.theta_hat[1].is_finite()
+        & rates.theta_hat.iter().fold(true, |all, x| all & x.is_finite())
         & rates.beta_hat.is_finite();
     if !finite {
         return Err(Refusal::NonFinite);
@@ -288,7 +295,10 @@ fn robot_command<const D: usize>(
 }
 
 /// Checks that a controller can hold `initial`'s estimates for `closed_loop`'s robots.
-fn initial_estimates<const D: usize>(closed_loop: &ClosedLoop<D>, initial: &[AgentState<D>]) -> Result<Vec<Estimates>> {
+fn initial_estimates<const D: usize, const P: usize>(
+    closed_loop: &ClosedLoop<D, P>,
+    initial: &[AgentState<D, P>],
+) -> Result<Vec<Estimates<P>>> {
     if initial.len() != closed_loop.len() || initial.is_empty() {
         return Err(Error::invalid(
             "initial state",
@@ -306,8 +316,8 @@ fn initial_estimates<const D: usize>(closed_loop: &ClosedLoop<D>, initial: &[Age
 }
 
 /// Every robot's state seen at one command: what the parallel rows read.
-struct Measured<'a, const D: usize> {
-    closed_loop: &'a ClosedLoop<D>,
+struct Measured<'a, const D: usize, const P: usize> {
+    closed_loop: &'a ClosedLoop<D, P>,
     frame: &'a Frame<D>,
     t: f64,
     x: &'a [f64],
@@ -315,14 +325,14 @@ struct Measured<'a, const D: usize> {
     transformed: &'a [SVector<f64, D>],
     transformed_rate: &'a [SVector<f64, D>],
     neighbours: &'a NeighbourList<D>,
-    estimates: &'a [Estimates],
-    anchors: &'a [Vector2<f64>],
+    estimates: &'a [Estimates<P>],
+    anchors: &'a [SVector<f64, P>],
 }
 
-impl<const D: usize> Measured<'_, D> {
+impl<const D: usize, const P: usize> Measured<'_, D, P> {
     /// Robot i's input and rates, its neighbours gathered from the list into `pairs`.
     #[inline(always)]
-    fn row(&self, i: usize, pairs: &mut CanonicalPairs<D>) -> Result<(SVector<f64, D>, EstimateRates)> {
+    fn row(&self, i: usize, pairs: &mut CanonicalPairs<D>) -> Result<(SVector<f64, D>, EstimateRates<P>)> {
         let collision = self.closed_loop.collision();
         let (position, position_rate) = (self.transformed[i], self.transformed_rate[i]);
         pairs.clear();
@@ -362,16 +372,16 @@ impl<const D: usize> Measured<'_, D> {
 /// only when the neighbour list is rebuilt (when robots have moved by more than the
 /// skin) or a robot has more neighbours in range than ever before.
 #[derive(Debug, Clone)]
-pub struct SwarmController<const D: usize> {
-    closed_loop: ClosedLoop<D>,
+pub struct SwarmController<const D: usize, const P: usize = 2> {
+    closed_loop: ClosedLoop<D, P>,
     /// theta_hat(0) of each robot (the scenario's), the anchor of the sigma-modification
-    anchors: Vec<Vector2<f64>>,
-    estimates: Vec<Estimates>,
+    anchors: Vec<SVector<f64, P>>,
+    estimates: Vec<Estimates<P>>,
     /// the estimates an update computes before it commits them
-    next_estimates: Vec<Estimates>,
+    next_estimates: Vec<Estimates<P>>,
     /// the rates of the last command, and those of a command being computed
-    rates: Vec<EstimateRates>,
-    pending_rates: Vec<EstimateRates>,
+    rates: Vec<EstimateRates<P>>,
+    pending_rates: Vec<EstimateRates<P>>,
     /// the time of the last command, if one came since the last update
     commanded_at: Option<f64>,
     /// the inputs of the last command, and those of a command being computed
@@ -384,10 +394,10 @@ pub struct SwarmController<const D: usize> {
     scratch: Vec<CanonicalPairs<D>>,
 }
 
-impl<const D: usize> SwarmController<D> {
+impl<const D: usize, const P: usize> SwarmController<D, P> {
     /// A controller of `closed_loop`'s robots holding `initial`'s estimates (x and v are not used:
     /// they come with each command).
-    pub fn new(closed_loop: ClosedLoop<D>, initial: &[AgentState<D>]) -> Result<Self> {
+    pub fn new(closed_loop: ClosedLoop<D, P>, initial: &[AgentState<D, P>]) -> Result<Self> {
         let estimates = initial_estimates(&closed_loop, initial)?;
         let n = estimates.len();
         let mut anchors = Vec::new();
@@ -423,7 +433,7 @@ impl<const D: usize> SwarmController<D> {
     }
 
     /// The closed loop (region, potentials, gains) this controller runs.
-    pub fn closed_loop(&self) -> &ClosedLoop<D> {
+    pub fn closed_loop(&self) -> &ClosedLoop<D, P> {
         &self.closed_loop
     }
 
@@ -526,13 +536,13 @@ impl<const D: usize> SwarmController<D> {
     }
 
     /// Every robot's estimates.
-    pub fn estimates(&self) -> &[Estimates] {
+    pub fn estimates(&self) -> &[Estimates<P>] {
         &self.estimates
     }
 
     /// Replaces every robot's estimates (finite, beta_hat >= 0, delta >= 0). The rates of the last
     /// command belonged to the old estimates, so the next update needs a new command.
-    pub fn set_estimates(&mut self, estimates: &[Estimates]) -> Result<()> {
+    pub fn set_estimates(&mut self, estimates: &[Estimates<P>]) -> Result<()> {
         if estimates.len() != self.len() {
             return Err(Error::invalid("estimates", format!("{} robots", self.len()), estimates.len()));
         }
@@ -549,21 +559,21 @@ impl<const D: usize> SwarmController<D> {
 /// neighbours it can see at each command. For the same inputs it returns bitwise what
 /// [`SwarmController`] returns for this robot (module doc).
 #[derive(Debug, Clone)]
-pub struct RobotController<const D: usize> {
-    closed_loop: ClosedLoop<D>,
+pub struct RobotController<const D: usize, const P: usize = 2> {
+    closed_loop: ClosedLoop<D, P>,
     index: usize,
     gains: Gains,
-    plant: PlantParams,
-    anchor: Vector2<f64>,
-    estimates: Estimates,
-    rates: EstimateRates,
+    plant: PlantParams<f64, P>,
+    anchor: SVector<f64, P>,
+    estimates: Estimates<P>,
+    rates: EstimateRates<P>,
     commanded_at: Option<f64>,
     pairs: CanonicalPairs<D>,
 }
 
-impl<const D: usize> RobotController<D> {
+impl<const D: usize, const P: usize> RobotController<D, P> {
     /// The controller of robot `index` of `closed_loop`, holding its estimates of `initial`.
-    pub fn new(closed_loop: ClosedLoop<D>, initial: &[AgentState<D>], index: usize) -> Result<Self> {
+    pub fn new(closed_loop: ClosedLoop<D, P>, initial: &[AgentState<D, P>], index: usize) -> Result<Self> {
         if index >= closed_loop.len() {
             return Err(Error::invalid("i", format!("a robot index in [0, {})", closed_loop.len()), index));
         }
@@ -585,6 +595,11 @@ impl<const D: usize> RobotController<D> {
     /// The robot's number in the scenario.
     pub fn index(&self) -> usize {
         self.index
+    }
+
+    /// The closed loop (region, gains, plant) the controller serves.
+    pub fn closed_loop(&self) -> &ClosedLoop<D, P> {
+        &self.closed_loop
     }
 
     /// The robot's tau at time t from its measured x, v and its neighbours' (row-major, K rows of D,
@@ -666,12 +681,12 @@ impl<const D: usize> RobotController<D> {
     }
 
     /// The robot's estimates.
-    pub fn estimates(&self) -> &Estimates {
+    pub fn estimates(&self) -> &Estimates<P> {
         &self.estimates
     }
 
     /// Replaces the estimates (finite, beta_hat >= 0, delta >= 0); the next update needs a new command.
-    pub fn set_estimates(&mut self, estimates: Estimates) -> Result<()> {
+    pub fn set_estimates(&mut self, estimates: Estimates<P>) -> Result<()> {
         estimates.check(self.index)?;
         self.estimates = estimates;
         self.commanded_at = None;
@@ -691,7 +706,7 @@ pub(crate) mod tests {
         let mut initial = sim.state().to_vec();
         for (i, a) in initial.iter_mut().enumerate() {
             a.v = SVector::<f64, 2>::new(0.1 * ((i % 3) as f64 - 1.0), 0.05 * ((i % 4) as f64 - 1.5));
-            a.theta_hat = Vector2::new(0.5 + 0.01 * i as f64, 0.1);
+            a.theta_hat = nalgebra::Vector2::new(0.5 + 0.01 * i as f64, 0.1);
             a.beta_hat = 0.02 * i as f64;
         }
         (sim.closed_loop().clone(), initial)

@@ -100,7 +100,7 @@ pub fn swarm<const D: usize>(n: usize, seed: u64) -> Result<Simulation<D>> {
         .collect();
     let radius = mission_radius(n, D);
     let gains = Gains { k_g: 0.2 * (4.0 / radius).powi(2), ..Gains::SEED };
-    let plant = PlantParams { mass: 1.0, damping: 0.5, disturbance_amplitude: 0.1, disturbance_frequency: 1.0 };
+    let plant = PlantParams::mass_damper(1.0, 0.5, 0.1, 1.0);
     let region = Region::new(vec![Shape::ball(radius, SVector::zeros())?], seed_motion(mission_time_scale(n, D))?)?;
     let params = AgentParams::from_rows(&[gains], &[plant])?;
     let uniform = |name: &str| params.column(name).cloned().expect("a known parameter");

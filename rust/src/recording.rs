@@ -4,7 +4,7 @@
 //! Theory: docs/theory.md, section 14 (diagnostics).
 
 use crate::state::AgentState;
-use nalgebra::{SVector, Vector2};
+use nalgebra::SVector;
 
 /// Which per-agent fields a run records. Time and the diagnostics are always recorded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -90,7 +90,7 @@ impl<const D: usize> Default for Snapshot<D> {
 
 /// Recorded steps, each field laid out (steps, agents) in push order.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct Recording<const D: usize> {
+pub struct Recording<const D: usize, const P: usize = 2> {
     /// the step number k of each record (time k dt)
     pub steps: Vec<usize>,
     /// the time of each record
@@ -104,7 +104,7 @@ pub struct Recording<const D: usize> {
     /// zeta_i
     pub zeta: Vec<SVector<f64, D>>,
     /// theta_hat_i
-    pub theta_hat: Vec<Vector2<f64>>,
+    pub theta_hat: Vec<SVector<f64, P>>,
     /// beta_hat_i
     pub beta_hat: Vec<f64>,
     /// delta_i
@@ -119,7 +119,7 @@ pub struct Recording<const D: usize> {
     pub max_violation: Vec<f64>,
 }
 
-impl<const D: usize> Recording<D> {
+impl<const D: usize, const P: usize> Recording<D, P> {
     /// The per-step diagnostics every run records, in the order Python shows them.
     pub const DIAGNOSTICS: [&'static str; 4] = ["lyapunov", "nearest_distance", "inside_fraction", "max_violation"];
 
@@ -130,7 +130,7 @@ impl<const D: usize> Recording<D> {
             (fields.v, D),
             (fields.tau, D),
             (fields.zeta, D),
-            (fields.theta_hat, 2),
+            (fields.theta_hat, P),
             (fields.beta_hat, 1),
             (fields.delta, 1),
         ];
@@ -191,7 +191,7 @@ impl<const D: usize> Recording<D> {
 
     /// Appends one record: the chosen fields of `state`, the terms of `snaps`, and the diagnostics
     /// (summed and reduced sequentially, so the same for any thread count).
-    pub fn push(&mut self, step: usize, t: f64, fields: Fields, state: &[AgentState<D>], snaps: &[Snapshot<D>]) {
+    pub fn push(&mut self, step: usize, t: f64, fields: Fields, state: &[AgentState<D, P>], snaps: &[Snapshot<D>]) {
         self.steps.push(step);
         self.t.push(t);
         let extend = |on: bool, out: &mut Vec<_>, values: &mut dyn Iterator<Item = _>| {

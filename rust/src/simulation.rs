@@ -82,15 +82,15 @@ impl Plan {
 
 /// A closed loop, its current state and its recording.
 #[derive(Debug, Clone)]
-pub struct Simulation<const D: usize> {
-    closed_loop: ClosedLoop<D>,
-    initial: Vec<AgentState<D>>,
-    state: Vec<AgentState<D>>,
+pub struct Simulation<const D: usize, const P: usize = 2> {
+    closed_loop: ClosedLoop<D, P>,
+    initial: Vec<AgentState<D, P>>,
+    state: Vec<AgentState<D, P>>,
     step: usize,
     plan: Option<Plan>,
-    recording: Recording<D>,
+    recording: Recording<D, P>,
     /// what the current (or last) run advances with
-    integrator: Option<Integrator<D>>,
+    integrator: Option<Integrator<D, P>>,
     ws: Workspace<D>,
     snapshots: Vec<Snapshot<D>>,
     /// the extremes of the initial state at t = 0 while `snapshots` still holds its terms (from the
@@ -102,10 +102,10 @@ pub struct Simulation<const D: usize> {
     last_recorded: Option<usize>,
 }
 
-impl<const D: usize> Simulation<D> {
+impl<const D: usize, const P: usize> Simulation<D, P> {
     /// Checks the initial state: finite, one per agent, beta_hat >= 0 and delta >= 0, and no pair at
     /// or inside min_distance in T-space at t = 0.
-    pub fn new(mut closed_loop: ClosedLoop<D>, initial: Vec<AgentState<D>>) -> Result<Self> {
+    pub fn new(mut closed_loop: ClosedLoop<D, P>, initial: Vec<AgentState<D, P>>) -> Result<Self> {
         if !(D == 2 || D == 3) {
             return Err(Error::invalid("positions", "2 or 3 columns (the dimension)", D));
         }
@@ -175,12 +175,12 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// The closed loop.
-    pub fn closed_loop(&self) -> &ClosedLoop<D> {
+    pub fn closed_loop(&self) -> &ClosedLoop<D, P> {
         &self.closed_loop
     }
 
     /// The current state.
-    pub fn state(&self) -> &[AgentState<D>] {
+    pub fn state(&self) -> &[AgentState<D, P>] {
         &self.state
     }
 
@@ -200,13 +200,13 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// What has been recorded.
-    pub fn recording(&self) -> &Recording<D> {
+    pub fn recording(&self) -> &Recording<D, P> {
         &self.recording
     }
 
     /// Hands the recording over (Python moves its buffers into arrays without copying); the
     /// simulation keeps recording into an empty one.
-    pub fn take_recording(&mut self) -> Recording<D> {
+    pub fn take_recording(&mut self) -> Recording<D, P> {
         std::mem::take(&mut self.recording)
     }
 
@@ -264,7 +264,7 @@ impl<const D: usize> Simulation<D> {
 
     /// Puts the simulation at step `step` of a run with time step `dt`, in `state` (for unpickling);
     /// nothing is recorded. A refused call changes nothing.
-    pub fn restore(&mut self, dt: f64, step: usize, state: Vec<AgentState<D>>) -> Result<()> {
+    pub fn restore(&mut self, dt: f64, step: usize, state: Vec<AgentState<D, P>>) -> Result<()> {
         check_positive("dt", dt)?;
         if state.len() != self.state.len() {
             return Err(Error::invalid("state", format!("{} agents", self.state.len()), state.len()));
@@ -280,7 +280,7 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Every controller term of every agent at an arbitrary (t, state).
-    pub fn evaluate(&mut self, t: f64, state: &[AgentState<D>]) -> Result<Vec<AgentTerms<D>>> {
+    pub fn evaluate(&mut self, t: f64, state: &[AgentState<D, P>]) -> Result<Vec<AgentTerms<D, P>>> {
         crate::error::check_finite("t", t)?;
         if state.len() != self.closed_loop.len() {
             return Err(Error::invalid("x", format!("{} agents", self.closed_loop.len()), state.len()));
@@ -291,7 +291,7 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// The Lyapunov function V (B5) at (t, state).
-    pub fn lyapunov(&mut self, t: f64, state: &[AgentState<D>]) -> Result<f64> {
+    pub fn lyapunov(&mut self, t: f64, state: &[AgentState<D, P>]) -> Result<f64> {
         let terms = self.evaluate(t, state)?;
         Ok(terms.iter().enumerate().map(|(i, term)| self.closed_loop.lyapunov_part(i, &state[i], term)).sum())
     }
@@ -299,12 +299,12 @@ impl<const D: usize> Simulation<D> {
     /// The bytes a run of `plan` from the current step would hold, part by part.
     fn budget(&self, plan: &Plan, records: usize) -> Vec<(&'static str, usize)> {
         let n = self.state.len();
-        let state_bytes = n * std::mem::size_of::<AgentState<D>>();
+        let state_bytes = n * std::mem::size_of::<AgentState<D, P>>();
         vec![
             ("the state and initial state", 2 * state_bytes),
-            ("the integrator's buffers", Integrator::<D>::bytes(plan.method, n)),
+            ("the integrator's buffers", Integrator::<D, P>::bytes(plan.method, n)),
             ("T, T' and the neighbour list", n * (Workspace::<D>::bytes_per_agent() + 20 * 8)),
-            ("the recording", Recording::<D>::bytes_for(records, n, plan.fields)),
+            ("the recording", Recording::<D, P>::bytes_for(records, n, plan.fields)),
         ]
     }
 
@@ -412,7 +412,7 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Runs the whole plan at once.
-    pub fn run(&mut self, plan: Plan) -> Result<&Recording<D>> {
+    pub fn run(&mut self, plan: Plan) -> Result<&Recording<D, P>> {
         self.start(plan)?;
         self.advance(usize::MAX)?;
         Ok(&self.recording)

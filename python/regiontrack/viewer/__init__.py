@@ -106,9 +106,14 @@ def _page_data(res, max_frames: int, max_agents: int):
         blobs["zeta"] = _b64(np.linalg.norm(res.zeta[frames][:, agents], axis=-1))
         hover.append(["zeta", "|\u03b6|", "m/s"])
     if res.theta_hat is not None:
-        blobs["mass_hat"] = _b64(res.theta_hat[frames][:, agents, 0])
-        blobs["damping_hat"] = _b64(res.theta_hat[frames][:, agents, 1])
-        hover += [["mass_hat", "M\u0302", "kg"], ["damping_hat", "\u03b7\u0302", "N s/m"]]
+        # One hover entry per estimate, by the plant's parameter names (mass, damping, drag, or per
+        # axis mass_x, ...); the seed's keep their names mass_hat and damping_hat.
+        symbols = {"mass": ("M\u0302", "kg"), "damping": ("\u03b7\u0302", "N s/m"), "drag": ("c\u0302", "kg/m")}
+        for k, name in enumerate(res.scenario.parameter_names):
+            group, _, axis = name.partition("_")
+            symbol, unit = symbols[group]
+            blobs[name + "_hat"] = _b64(res.theta_hat[frames][:, agents, k])
+            hover.append([name + "_hat", symbol + (f" ({axis})" if axis else ""), unit])
     if res.beta_hat is not None:
         blobs["beta_hat"] = _b64(res.beta_hat[frames][:, agents])
         hover.append(["beta_hat", "\u03b2\u0302", "N"])

@@ -27,6 +27,12 @@ fn spec_of<'py>(kwargs: Option<&Bound<'py, PyDict>>) -> PyResult<(Spec<'py>, usi
         )));
     }
     let params = keyword(kwargs, "params")?;
+    let plant: PlantSpec = match kwargs.get_item("plant")? {
+        Some(p) => p.extract()?,
+        None => None,
+    };
+    let names = plant_names(&plant, shape[1]).py()?;
+    let (params, theta) = param_columns(params.cast::<PyDict>()?, shape[0], &names)?;
     let spec = Spec {
         positions,
         velocities: array("velocities")?,
@@ -43,7 +49,9 @@ fn spec_of<'py>(kwargs: Option<&Bound<'py, PyDict>>) -> PyResult<(Spec<'py>, usi
             real("sensing_range", &keyword(kwargs, "sensing_range")?)?,
             real("min_distance", &keyword(kwargs, "min_distance")?)?,
         ),
-        params: param_columns(params.cast::<PyDict>()?, shape[0])?,
+        params,
+        theta,
+        plant,
         theta_hat: array("theta_hat")?,
         beta_hat: array("beta_hat")?,
         delta: array("delta")?,
@@ -87,45 +95,70 @@ fn update_without_command() -> PyErr {
     )
 }
 
-/// Estimates from arrays theta_hat (N, 2), beta_hat (N,), delta (N,).
-fn estimates_of(
+/// Estimates from arrays theta_hat (N, p), beta_hat (N,), delta (N,), theta_hat in P slots.
+fn estimates_of<const P: usize>(
     n: usize,
+    p: usize,
     theta_hat: &PyReadonlyArrayDyn<'_, f64>,
     beta_hat: &PyReadonlyArrayDyn<'_, f64>,
     delta: &PyReadonlyArrayDyn<'_, f64>,
     shapes: [&[Option<usize>]; 3],
-) -> PyResult<Vec<Estimates>> {
+) -> PyResult<Vec<Estimates<P>>> {
     let theta = values("theta_hat", theta_hat, shapes[0]).py()?;
     let beta = values("beta_hat", beta_hat, shapes[1]).py()?;
     let delta = values("delta", delta, shapes[2]).py()?;
     Ok((0..n)
         .map(|i| Estimates {
-            theta_hat: Vector2::new(theta[2 * i], theta[2 * i + 1]),
+            theta_hat: SVector::from_fn(|k, _| if k < p { theta[p * i + k] } else { 0.0 }),
             beta_hat: beta[i],
             delta: delta[i],
         })
         .collect())
 }
 
+/// The controller of each dimension, theta in 2 slots or in the wide layout ([`wide`]).
 enum Swarm {
     Two(SwarmController<2>),
     Three(SwarmController<3>),
+    TwoWide(SwarmController<2, 6>),
+    ThreeWide(SwarmController<3, 9>),
 }
 
-/// Runs `$body` with `$ctrl` bound to the controller of whichever dimension this is, as `const $d`.
+/// Runs `$body` with `$ctrl` bound to the controller of whichever dimension and width this is, as
+/// `const $d` (and `const $p`).
 macro_rules! with_dim {
-    ($inner:expr, $variant:ident, $ctrl:ident, $d:ident => $body:expr) => {
+    ($inner:expr, $variant:ident, $ctrl:ident, $d:ident, $p:ident => $body:expr) => {
         match $inner {
             $variant::Two($ctrl) => {
                 const $d: usize = 2;
+                const $p: usize = 2;
                 $body
             }
             $variant::Three($ctrl) => {
                 const $d: usize = 3;
+                const $p: usize = 2;
+                $body
+            }
+            $variant::TwoWide($ctrl) => {
+                const $d: usize = 2;
+                const $p: usize = 6;
+                $body
+            }
+            $variant::ThreeWide($ctrl) => {
+                const $d: usize = 3;
+                const $p: usize = 9;
                 $body
             }
         }
     };
+    ($inner:expr, $variant:ident, $ctrl:ident, $d:ident => $body:expr) => {
+        with_dim!($inner, $variant, $ctrl, $d, _P => $body)
+    };
+}
+
+/// Which of the four (dimension, width) variants a spec of `dim` and p parameters takes.
+fn variant(dim: usize, p: usize) -> (bool, bool) {
+    (dim == 2, wide(p))
 }
 
 /// The swarm controller. Built and driven by `regiontrack.SwarmController`.
@@ -134,8 +167,8 @@ struct LiveSwarm {
     inner: Swarm,
 }
 
-fn swarm_of<const D: usize>(spec: &Spec<'_>, n: usize) -> crate::Result<SwarmController<D>> {
-    let (closed_loop, initial) = build_closed_loop::<D>(spec, n)?;
+fn swarm_of<const D: usize, const P: usize>(spec: &Spec<'_>, n: usize) -> crate::Result<SwarmController<D, P>> {
+    let (closed_loop, initial) = build_closed_loop::<D, P>(spec, n)?;
     crate::engine::pool::install(|| SwarmController::new(closed_loop, &initial))
 }
 
@@ -145,9 +178,11 @@ impl LiveSwarm {
     #[pyo3(signature = (**kwargs))]
     fn new(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let (spec, n, dim) = spec_of(kwargs)?;
-        let inner = match dim {
-            2 => Swarm::Two(swarm_of::<2>(&spec, n).py()?),
-            _ => Swarm::Three(swarm_of::<3>(&spec, n).py()?),
+        let inner = match variant(dim, spec.theta.len()) {
+            (true, false) => Swarm::Two(swarm_of::<2, 2>(&spec, n).py()?),
+            (true, true) => Swarm::TwoWide(swarm_of::<2, 6>(&spec, n).py()?),
+            (false, false) => Swarm::Three(swarm_of::<3, 2>(&spec, n).py()?),
+            (false, true) => Swarm::ThreeWide(swarm_of::<3, 9>(&spec, n).py()?),
         };
         Ok(Self { inner })
     }
@@ -198,14 +233,15 @@ impl LiveSwarm {
         })
     }
 
-    /// The estimates as arrays theta_hat (N, 2), beta_hat (N,), delta (N,).
+    /// The estimates as arrays theta_hat (N, p), beta_hat (N,), delta (N,).
     fn estimates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         with_dim!(&self.inner, Swarm, ctrl, _D => {
             let e = ctrl.estimates();
             let n = e.len();
+            let p = ctrl.closed_loop().plant().parameter_count();
             let d = PyDict::new(py);
-            let theta: Vec<f64> = e.iter().flat_map(|e| [e.theta_hat[0], e.theta_hat[1]]).collect();
-            d.set_item("theta_hat", PyArray1::from_vec(py, theta).reshape([n, 2])?)?;
+            let theta = theta_rows(e.iter().map(|e| e.theta_hat).collect(), p);
+            d.set_item("theta_hat", PyArray1::from_vec(py, theta).reshape([n, p])?)?;
             d.set_item("beta_hat", PyArray1::from_vec(py, e.iter().map(|e| e.beta_hat).collect()))?;
             d.set_item("delta", PyArray1::from_vec(py, e.iter().map(|e| e.delta).collect()))?;
             Ok(d)
@@ -221,8 +257,9 @@ impl LiveSwarm {
     ) -> PyResult<()> {
         with_dim!(&mut self.inner, Swarm, ctrl, _D => {
             let n = ctrl.len();
-            let shapes: [&[Option<usize>]; 3] = [&[Some(n), Some(2)], &[Some(n)], &[Some(n)]];
-            let estimates = estimates_of(n, &theta_hat, &beta_hat, &delta, shapes)?;
+            let p = ctrl.closed_loop().plant().parameter_count();
+            let shapes: [&[Option<usize>]; 3] = [&[Some(n), Some(p)], &[Some(n)], &[Some(n)]];
+            let estimates = estimates_of(n, p, &theta_hat, &beta_hat, &delta, shapes)?;
             ctrl.set_estimates(&estimates).py()
         })
     }
@@ -231,6 +268,8 @@ impl LiveSwarm {
 enum Robot {
     Two(RobotController<2>),
     Three(RobotController<3>),
+    TwoWide(RobotController<2, 6>),
+    ThreeWide(RobotController<3, 9>),
 }
 
 /// One robot's controller. Built and driven by `regiontrack.RobotController`.
@@ -239,8 +278,12 @@ struct LiveRobot {
     inner: Robot,
 }
 
-fn robot_of<const D: usize>(spec: &Spec<'_>, n: usize, index: usize) -> crate::Result<RobotController<D>> {
-    let (closed_loop, initial) = build_closed_loop::<D>(spec, n)?;
+fn robot_of<const D: usize, const P: usize>(
+    spec: &Spec<'_>,
+    n: usize,
+    index: usize,
+) -> crate::Result<RobotController<D, P>> {
+    let (closed_loop, initial) = build_closed_loop::<D, P>(spec, n)?;
     crate::engine::pool::install(|| RobotController::new(closed_loop, &initial, index))
 }
 
@@ -262,9 +305,11 @@ impl LiveRobot {
     fn new(index: &Bound<'_, PyAny>, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let index = count("i", index)?;
         let (spec, n, dim) = spec_of(kwargs)?;
-        let inner = match dim {
-            2 => Robot::Two(robot_of::<2>(&spec, n, index).py()?),
-            _ => Robot::Three(robot_of::<3>(&spec, n, index).py()?),
+        let inner = match variant(dim, spec.theta.len()) {
+            (true, false) => Robot::Two(robot_of::<2, 2>(&spec, n, index).py()?),
+            (true, true) => Robot::TwoWide(robot_of::<2, 6>(&spec, n, index).py()?),
+            (false, false) => Robot::Three(robot_of::<3, 2>(&spec, n, index).py()?),
+            (false, true) => Robot::ThreeWide(robot_of::<3, 9>(&spec, n, index).py()?),
         };
         Ok(Self { inner })
     }
@@ -318,19 +363,20 @@ impl LiveRobot {
         })
     }
 
-    /// The estimates: theta_hat (2,), beta_hat and delta (floats).
+    /// The estimates: theta_hat (p,), beta_hat and delta (floats).
     fn estimates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         with_dim!(&self.inner, Robot, ctrl, _D => {
             let e = ctrl.estimates();
+            let p = ctrl.closed_loop().plant().parameter_count();
             let d = PyDict::new(py);
-            d.set_item("theta_hat", PyArray1::from_vec(py, vec![e.theta_hat[0], e.theta_hat[1]]))?;
+            d.set_item("theta_hat", PyArray1::from_vec(py, theta_rows(vec![e.theta_hat], p)))?;
             d.set_item("beta_hat", e.beta_hat)?;
             d.set_item("delta", e.delta)?;
             Ok(d)
         })
     }
 
-    /// Replaces the estimates: theta_hat (2,), beta_hat and delta as arrays of shape ().
+    /// Replaces the estimates: theta_hat (p,), beta_hat and delta as arrays of shape ().
     fn set_estimates(
         &mut self,
         theta_hat: PyReadonlyArrayDyn<'_, f64>,
@@ -338,8 +384,9 @@ impl LiveRobot {
         delta: PyReadonlyArrayDyn<'_, f64>,
     ) -> PyResult<()> {
         with_dim!(&mut self.inner, Robot, ctrl, _D => {
-            let shapes: [&[Option<usize>]; 3] = [&[Some(2)], &[], &[]];
-            let estimates = estimates_of(1, &theta_hat, &beta_hat, &delta, shapes)?;
+            let p = ctrl.closed_loop().plant().parameter_count();
+            let shapes: [&[Option<usize>]; 3] = [&[Some(p)], &[], &[]];
+            let estimates = estimates_of(1, p, &theta_hat, &beta_hat, &delta, shapes)?;
             ctrl.set_estimates(estimates[0]).py()
         })
     }

@@ -10,11 +10,12 @@ mod motion;
 mod obstacles;
 mod simulation;
 
+use crate::plant::{Hill, Plant};
 use crate::{
     AgentParams, AgentState, ClosedLoop, CollisionPotential, Error, Keyframes, Motion, PerAgent, Region,
     RegionPotential, Shape,
 };
-use nalgebra::{SVector, Vector2};
+use nalgebra::SVector;
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyMemoryError, PyOverflowError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -144,20 +145,23 @@ pub(crate) fn values<'a>(
     Ok(flat)
 }
 
-/// The agents' states from arrays x, v (N, D), theta_hat (N, 2), beta_hat, delta (N,); `names` are
-/// those of the position and velocity arrays in the caller's signature.
-pub(crate) fn states<const D: usize>(
+/// The agents' states from arrays x, v (N, D), theta_hat (N, p), beta_hat, delta (N,), theta_hat
+/// stored in P >= p slots (the rest 0); `names` are those of the position and velocity arrays in the
+/// caller's signature.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn states<const D: usize, const P: usize>(
     names: [&str; 2],
     n: usize,
+    p: usize,
     x: &PyReadonlyArrayDyn<'_, f64>,
     v: &PyReadonlyArrayDyn<'_, f64>,
     theta_hat: &PyReadonlyArrayDyn<'_, f64>,
     beta_hat: &PyReadonlyArrayDyn<'_, f64>,
     delta: &PyReadonlyArrayDyn<'_, f64>,
-) -> crate::Result<Vec<AgentState<D>>> {
+) -> crate::Result<Vec<AgentState<D, P>>> {
     let x = values(names[0], x, &[Some(n), Some(D)])?;
     let v = values(names[1], v, &[Some(n), Some(D)])?;
-    let theta = values("theta_hat", theta_hat, &[Some(n), Some(2)])?;
+    let theta = values("theta_hat", theta_hat, &[Some(n), Some(p)])?;
     let beta = values("beta_hat", beta_hat, &[Some(n)])?;
     let delta = values("delta", delta, &[Some(n)])?;
     let mut states = Vec::new();
@@ -165,11 +169,58 @@ pub(crate) fn states<const D: usize>(
     states.extend((0..n).map(|i| AgentState {
         x: SVector::from_column_slice(&x[i * D..(i + 1) * D]),
         v: SVector::from_column_slice(&v[i * D..(i + 1) * D]),
-        theta_hat: Vector2::new(theta[2 * i], theta[2 * i + 1]),
+        theta_hat: SVector::from_fn(|k, _| if k < p { theta[p * i + k] } else { 0.0 }),
         beta_hat: beta[i],
         delta: delta[i],
     }));
     Ok(states)
+}
+
+/// The first `p` of the P slots of each theta row, row after row (moved without a copy when p = P).
+pub(crate) fn theta_rows<const P: usize>(rows: Vec<SVector<f64, P>>, p: usize) -> Vec<f64> {
+    if p == P {
+        simulation::flat_rows(rows, P)
+    } else {
+        rows.iter().flat_map(|r| r.iter().take(p).copied()).collect()
+    }
+}
+
+/// The plant argument as Python passes it: (kind, per_axis, drag, gravity, hills) with kind
+/// "mass_damper" or "terrain", gravity None or its components (the terrain's: [a0]) and each hill
+/// (height, centre x, centre y, width). None is Appendix C's plant.
+pub(crate) type PlantSpec = Option<(String, bool, bool, Option<Vec<f64>>, Vec<(f64, f64, f64, f64)>)>;
+
+/// The plant of a [`PlantSpec`] in dimension D.
+pub(crate) fn plant_of<const D: usize>(spec: &PlantSpec) -> crate::Result<Plant<D>> {
+    let Some((kind, per_axis, drag, gravity, hills)) = spec else {
+        return Ok(Plant::SEED);
+    };
+    match kind.as_str() {
+        "mass_damper" => Plant::mass_damper(*per_axis, *drag, gravity.as_deref()),
+        "terrain" => {
+            let a0 = match gravity.as_deref() {
+                Some([a0]) => *a0,
+                _ => return Err(Error::invalid("gravity", "one number, the terrain's a0", format!("{gravity:?}"))),
+            };
+            let hills = hills.iter().map(|&(height, x, y, width)| Hill { height, center: [x, y], width }).collect();
+            Plant::terrain(hills, a0)
+        }
+        other => Err(Error::invalid("plant", "'mass_damper' or 'terrain'", format!("{other:?}"))),
+    }
+}
+
+/// theta's parameter names of a [`PlantSpec`] in dimension `dim` (which checks the plant).
+pub(crate) fn plant_names(spec: &PlantSpec, dim: usize) -> crate::Result<Vec<String>> {
+    match dim {
+        2 => plant_of::<2>(spec).map(|p| p.parameter_names()),
+        3 => plant_of::<3>(spec).map(|p| p.parameter_names()),
+        _ => Err(Error::invalid("dim", "2 or 3", dim)),
+    }
+}
+
+/// Whether theta of p parameters is stored in the wide layout (3 n slots) rather than in 2.
+pub(crate) fn wide(p: usize) -> bool {
+    p > 2
 }
 
 /// Everything a closed loop is built from, as it comes from Python.
@@ -181,27 +232,34 @@ pub(crate) struct Spec<'py> {
     pub(crate) motion: motion::MotionSpec<'py>,
     pub(crate) collision: (f64, f64, f64),
     pub(crate) params: Vec<PerAgent>,
+    /// theta's true values, one column per parameter of `plant`
+    pub(crate) theta: Vec<PerAgent>,
+    pub(crate) plant: PlantSpec,
     pub(crate) theta_hat: PyReadonlyArrayDyn<'py, f64>,
     pub(crate) beta_hat: PyReadonlyArrayDyn<'py, f64>,
     pub(crate) delta: PyReadonlyArrayDyn<'py, f64>,
 }
 
-/// The closed loop and initial state of a [`Spec`] of `n` agents.
-pub(crate) fn build_closed_loop<const D: usize>(
+/// The closed loop and initial state of a [`Spec`] of `n` agents, theta in P slots.
+pub(crate) fn build_closed_loop<const D: usize, const P: usize>(
     spec: &Spec<'_>,
     n: usize,
-) -> crate::Result<(ClosedLoop<D>, Vec<AgentState<D>>)> {
+) -> crate::Result<(ClosedLoop<D, P>, Vec<AgentState<D, P>>)> {
+    let plant = plant_of::<D>(&spec.plant)?;
+    let p = plant.parameter_count();
     let motion = motion::motion_of::<D>(&spec.motion)?;
     let shapes =
         spec.shapes.iter().map(|(kind, p)| Shape::<D>::from_parameters(kind, p)).collect::<crate::Result<Vec<_>>>()?;
     let region = Region::new(shapes, motion)?;
     let (k_p, range, min_distance) = spec.collision;
     let collision = CollisionPotential::new(k_p, range, min_distance)?;
-    let params = AgentParams::new(spec.params.clone(), n)?;
-    let closed_loop = ClosedLoop::new(region, RegionPotential::from_name(&spec.potential)?, collision, params, n)?;
-    let initial = states::<D>(
+    let params = AgentParams::for_plant(spec.params.clone(), spec.theta.clone(), &plant, n)?;
+    let potential = RegionPotential::from_name(&spec.potential)?;
+    let closed_loop = ClosedLoop::with_plant(region, potential, collision, plant, params, n)?;
+    let initial = states::<D, P>(
         ["positions", "velocities"],
         n,
+        p,
         &spec.positions,
         &spec.velocities,
         &spec.theta_hat,
@@ -211,12 +269,26 @@ pub(crate) fn build_closed_loop<const D: usize>(
     Ok((closed_loop, initial))
 }
 
-/// The per-agent parameters, in [`AgentParams::NAMES`] order, from a dict name -> float or (N,) array
-/// (Python passes a float for a parameter every agent shares).
-pub(crate) fn param_columns(params: &Bound<'_, PyDict>, n: usize) -> PyResult<Vec<PerAgent>> {
-    AgentParams::NAMES
-        .iter()
-        .map(|&name| {
+/// The per-agent parameters from a dict name -> float or (N,) array (Python passes a float for a
+/// parameter every agent shares): the gains' and the disturbance's in [`AgentParams::FIXED_NAMES`]
+/// order, then theta's columns `theta_names`.
+pub(crate) fn param_columns(
+    params: &Bound<'_, PyDict>,
+    n: usize,
+    theta_names: &[String],
+) -> PyResult<(Vec<PerAgent>, Vec<PerAgent>)> {
+    let fixed = columns_named(params, n, AgentParams::<2>::FIXED_NAMES.iter().copied())?;
+    let theta = columns_named(params, n, theta_names.iter().map(String::as_str))?;
+    Ok((fixed, theta))
+}
+
+fn columns_named<'a>(
+    params: &Bound<'_, PyDict>,
+    n: usize,
+    names: impl Iterator<Item = &'a str>,
+) -> PyResult<Vec<PerAgent>> {
+    names
+        .map(|name| {
             let value = params
                 .get_item(name)?
                 .ok_or_else(|| PyValueError::new_err(format!("params: expected a value for {name:?}, got none")))?;
@@ -247,10 +319,12 @@ pub(crate) fn scenario_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
         ("sigma_theta", g.sigma_theta),
         ("sigma_beta", g.sigma_beta),
         ("delta_min", g.delta_min),
-        ("mass", p.mass),
-        ("damping", p.damping),
+        ("mass", p.mass()),
+        ("damping", p.damping()),
         ("mass_hat", AgentState::<2>::SEED.theta_hat[0]),
         ("damping_hat", AgentState::<2>::SEED.theta_hat[1]),
+        ("drag", 0.0),
+        ("drag_hat", 0.0),
         ("beta_hat", AgentState::<2>::SEED.beta_hat),
         ("delta", AgentState::<2>::SEED.delta),
         ("disturbance_amplitude", p.disturbance_amplitude),
@@ -263,10 +337,11 @@ pub(crate) fn scenario_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     Ok(d)
 }
 
-/// `check_values(params, k_p, sensing_range, min_distance, beta_hat, delta, n)`: the core's value rules
-/// for a Scenario's numbers (the one owner of them), without building a simulation. Raises ValueError
-/// naming the argument (and the agent).
+/// `check_values(params, k_p, sensing_range, min_distance, beta_hat, delta, n, plant=None, dim=2)`:
+/// the core's value rules for a Scenario's numbers (the one owner of them), without building a
+/// simulation. Raises ValueError naming the argument (and the agent).
 #[pyfunction]
+#[pyo3(signature = (params, k_p, sensing_range, min_distance, beta_hat, delta, n, plant=None, dim=2))]
 #[allow(clippy::too_many_arguments)]
 fn check_values(
     params: &Bound<'_, PyDict>,
@@ -276,8 +351,16 @@ fn check_values(
     beta_hat: &Bound<'_, PyAny>,
     delta: &Bound<'_, PyAny>,
     n: usize,
+    plant: PlantSpec,
+    dim: usize,
 ) -> PyResult<()> {
-    AgentParams::new(param_columns(params, n)?, n).py()?;
+    let names = plant_names(&plant, dim).py()?;
+    let (fixed, theta) = param_columns(params, n, &names)?;
+    match dim {
+        2 => AgentParams::<6>::for_plant(fixed, theta, &plant_of::<2>(&plant).py()?, n).map(drop),
+        _ => AgentParams::<9>::for_plant(fixed, theta, &plant_of::<3>(&plant).py()?, n).map(drop),
+    }
+    .py()?;
     CollisionPotential::new(
         real("k_p", k_p)?,
         real("sensing_range", sensing_range)?,
@@ -293,6 +376,14 @@ fn check_values(
         column.check(name, crate::error::check_non_negative).py()?;
     }
     Ok(())
+}
+
+/// `plant_parameters(plant, dim)`: the names of theta's parameters of the plant argument (a
+/// [`PlantSpec`]) in dimension `dim`, in their layout; ValueError naming the argument for a bad plant.
+#[pyfunction]
+#[pyo3(signature = (plant, dim))]
+fn plant_parameters(plant: PlantSpec, dim: usize) -> PyResult<Vec<String>> {
+    plant_names(&plant, dim).py()
 }
 
 /// `check_shape(kind, parameters, dim)`: the core's rules for one shape (its layout in SHAPE_LAYOUTS).
@@ -370,6 +461,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SimulationError", py.get_type::<SimulationError>())?;
     m.add("CollisionError", py.get_type::<CollisionError>())?;
     m.add("AGENT_PARAM_NAMES", AgentParams::NAMES.to_vec())?;
+    m.add("FIXED_PARAM_NAMES", AgentParams::<2>::FIXED_NAMES.to_vec())?;
     m.add("FIELDS", crate::Fields::NAMES.to_vec())?;
     m.add("DIAGNOSTICS", crate::Recording::<2>::DIAGNOSTICS.to_vec())?;
     let layouts = PyDict::new(py);
@@ -383,6 +475,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(seed_keyframes, m)?)?;
     m.add_function(wrap_pyfunction!(check_values, m)?)?;
     m.add_function(wrap_pyfunction!(check_shape, m)?)?;
+    m.add_function(wrap_pyfunction!(plant_parameters, m)?)?;
     m.add_function(wrap_pyfunction!(lattice, m)?)?;
     m.add_function(wrap_pyfunction!(mission_scales, m)?)?;
     m.add_function(wrap_pyfunction!(cpu_paths, m)?)?;

@@ -3,29 +3,48 @@
 use super::*;
 use crate::{AgentTerms, Fields, Method, Plan, Recording, Simulation};
 
-fn simulation_of<const D: usize>(spec: &Spec<'_>, n: usize) -> crate::Result<Simulation<D>> {
-    let (closed_loop, initial) = build_closed_loop::<D>(spec, n)?;
+fn simulation_of<const D: usize, const P: usize>(spec: &Spec<'_>, n: usize) -> crate::Result<Simulation<D, P>> {
+    let (closed_loop, initial) = build_closed_loop::<D, P>(spec, n)?;
     crate::engine::pool::install(|| Simulation::new(closed_loop, initial))
 }
 
+/// The simulation of each dimension, theta in 2 slots or in the wide layout of 3 n ([`wide`]).
 enum Inner {
     Two(Simulation<2>),
     Three(Simulation<3>),
+    TwoWide(Simulation<2, 6>),
+    ThreeWide(Simulation<3, 9>),
 }
 
-/// Runs `$body` with `$sim` bound to the simulation of whichever dimension this is, as `const $d`.
+/// Runs `$body` with `$sim` bound to the simulation of whichever dimension and width this is, as
+/// `const $d` and `const $p`.
 macro_rules! with_sim {
-    ($inner:expr, $sim:ident, $d:ident => $body:expr) => {
+    ($inner:expr, $sim:ident, $d:ident, $p:ident => $body:expr) => {
         match $inner {
             Inner::Two($sim) => {
                 const $d: usize = 2;
+                const $p: usize = 2;
                 $body
             }
             Inner::Three($sim) => {
                 const $d: usize = 3;
+                const $p: usize = 2;
+                $body
+            }
+            Inner::TwoWide($sim) => {
+                const $d: usize = 2;
+                const $p: usize = 6;
+                $body
+            }
+            Inner::ThreeWide($sim) => {
+                const $d: usize = 3;
+                const $p: usize = 9;
                 $body
             }
         }
+    };
+    ($inner:expr, $sim:ident, $d:ident => $body:expr) => {
+        with_sim!($inner, $sim, $d, _P => $body)
     };
 }
 
@@ -51,18 +70,22 @@ fn flat_scalars<'py>(py: Python<'py>, v: Vec<f64>, lead: &[usize]) -> PyResult<B
     Ok(PyArray1::from_vec(py, v).reshape(lead.to_vec())?.into_any())
 }
 
-fn terms_dict<'py, const D: usize>(py: Python<'py>, terms: &[AgentTerms<D>]) -> PyResult<Bound<'py, PyDict>> {
+fn terms_dict<'py, const D: usize, const P: usize>(
+    py: Python<'py>,
+    terms: &[AgentTerms<D, P>],
+    p: usize,
+) -> PyResult<Bound<'py, PyDict>> {
     let n = terms.len();
     let d = PyDict::new(py);
-    let pick = |f: fn(&AgentTerms<D>) -> SVector<f64, D>| terms.iter().map(f).collect::<Vec<_>>();
+    let pick = |f: fn(&AgentTerms<D, P>) -> SVector<f64, D>| terms.iter().map(f).collect::<Vec<_>>();
     d.set_item("zeta", flat_vectors(py, pick(|t| t.zeta), &[n])?)?;
     d.set_item("xr_dot", flat_vectors(py, pick(|t| t.reference_velocity), &[n])?)?;
     d.set_item("xr_ddot", flat_vectors(py, pick(|t| t.reference_acceleration), &[n])?)?;
     d.set_item("s", flat_vectors(py, pick(|t| t.sliding_variable), &[n])?)?;
     d.set_item("tau", flat_vectors(py, pick(|t| t.tau), &[n])?)?;
     d.set_item("v_dot", flat_vectors(py, pick(|t| t.rate.v), &[n])?)?;
-    let theta: Vec<Vector2<f64>> = terms.iter().map(|t| t.rate.theta_hat).collect();
-    d.set_item("theta_hat_dot", flat_vectors(py, theta, &[n])?)?;
+    let theta = theta_rows(terms.iter().map(|t| t.rate.theta_hat).collect(), p);
+    d.set_item("theta_hat_dot", PyArray1::from_vec(py, theta).reshape([n, p])?)?;
     d.set_item("beta_hat_dot", flat_scalars(py, terms.iter().map(|t| t.rate.beta_hat).collect(), &[n])?)?;
     d.set_item("delta_dot", flat_scalars(py, terms.iter().map(|t| t.rate.delta).collect(), &[n])?)?;
     d.set_item("region_energy", flat_scalars(py, terms.iter().map(|t| t.region_energy).collect(), &[n])?)?;
@@ -70,7 +93,7 @@ fn terms_dict<'py, const D: usize>(py: Python<'py>, terms: &[AgentTerms<D>]) -> 
 }
 
 /// A vector of fixed-size f64 rows as one flat Vec<f64>, without copying.
-fn flat_rows<T: Copy>(rows: Vec<T>, width: usize) -> Vec<f64> {
+pub(super) fn flat_rows<T: Copy>(rows: Vec<T>, width: usize) -> Vec<f64> {
     assert!(std::mem::size_of::<T>() == 8 * width && std::mem::align_of::<T>() == 8, "rows of f64");
     let mut rows = std::mem::ManuallyDrop::new(rows);
     // SAFETY: T is `width` f64 values (nalgebra's repr(C) vectors), with f64's alignment (asserted),
@@ -80,7 +103,12 @@ fn flat_rows<T: Copy>(rows: Vec<T>, width: usize) -> Vec<f64> {
 }
 
 /// The recording as arrays, moving every buffer into its array (no copy): (K,), (K, N) or (K, N, w).
-fn recording_dict<'py, const D: usize>(py: Python<'py>, r: Recording<D>, n: usize) -> PyResult<Bound<'py, PyDict>> {
+fn recording_dict<'py, const D: usize, const P: usize>(
+    py: Python<'py>,
+    r: Recording<D, P>,
+    n: usize,
+    p: usize,
+) -> PyResult<Bound<'py, PyDict>> {
     let k = r.len();
     let d = PyDict::new(py);
     d.set_item("step", PyArray1::from_vec(py, r.steps.iter().map(|&s| s as i64).collect()))?;
@@ -94,7 +122,7 @@ fn recording_dict<'py, const D: usize>(py: Python<'py>, r: Recording<D>, n: usiz
         }
     }
     if !r.theta_hat.is_empty() {
-        d.set_item("theta_hat", shaped(flat_rows(r.theta_hat, 2), vec![k, n, 2])?)?;
+        d.set_item("theta_hat", shaped(theta_rows(r.theta_hat, p), vec![k, n, p])?)?;
     }
     for (name, field) in [("beta_hat", r.beta_hat), ("delta", r.delta)] {
         if !field.is_empty() {
@@ -109,7 +137,10 @@ fn recording_dict<'py, const D: usize>(py: Python<'py>, r: Recording<D>, n: usiz
 }
 
 /// The run's extremes and counts, as the JSON-ready scalars of `Result.info`.
-fn run_info<'py, const D: usize>(py: Python<'py>, sim: &Simulation<D>) -> PyResult<Bound<'py, PyDict>> {
+fn run_info<'py, const D: usize, const P: usize>(
+    py: Python<'py>,
+    sim: &Simulation<D, P>,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let e = sim.extremes();
     let known = |i: usize| (i != usize::MAX).then_some(i);
@@ -135,7 +166,7 @@ fn run_info<'py, const D: usize>(py: Python<'py>, sim: &Simulation<D>) -> PyResu
 impl Core {
     #[new]
     #[pyo3(signature = (*, positions, velocities, potential, shapes, center, scale, angle, k_p, sensing_range,
-                        min_distance, params, theta_hat, beta_hat, delta, rotation=None))]
+                        min_distance, params, theta_hat, beta_hat, delta, rotation=None, plant=None))]
     #[allow(clippy::too_many_arguments)]
     fn new<'py>(
         positions: PyReadonlyArrayDyn<'py, f64>,
@@ -153,6 +184,7 @@ impl Core {
         beta_hat: PyReadonlyArrayDyn<'py, f64>,
         delta: PyReadonlyArrayDyn<'py, f64>,
         rotation: Option<&Bound<'py, PyAny>>,
+        plant: PlantSpec,
     ) -> PyResult<Self> {
         let shape = positions.shape().to_vec();
         if shape.len() != 2 || !(shape[1] == 2 || shape[1] == 3) || shape[0] == 0 {
@@ -162,21 +194,28 @@ impl Core {
                 format!("shape {shape:?}"),
             )));
         }
-        let spec = Spec {
+        let mut spec = Spec {
             positions,
             velocities,
             potential,
             shapes: shape_specs(shapes)?,
             motion: super::motion::motion_spec(center, scale, angle, rotation)?,
             collision: (real("k_p", k_p)?, real("sensing_range", sensing_range)?, real("min_distance", min_distance)?),
-            params: param_columns(params, shape[0])?,
+            params: vec![],
+            theta: vec![],
+            plant,
             theta_hat,
             beta_hat,
             delta,
         };
-        let inner = match shape[1] {
-            2 => Inner::Two(simulation_of::<2>(&spec, shape[0]).py()?),
-            _ => Inner::Three(simulation_of::<3>(&spec, shape[0]).py()?),
+        let names = plant_names(&spec.plant, shape[1]).py()?;
+        (spec.params, spec.theta) = param_columns(params, shape[0], &names)?;
+        let n = shape[0];
+        let inner = match (shape[1], wide(names.len())) {
+            (2, false) => Inner::Two(simulation_of::<2, 2>(&spec, n).py()?),
+            (2, true) => Inner::TwoWide(simulation_of::<2, 6>(&spec, n).py()?),
+            (_, false) => Inner::Three(simulation_of::<3, 2>(&spec, n).py()?),
+            (_, true) => Inner::ThreeWide(simulation_of::<3, 9>(&spec, n).py()?),
         };
         Ok(Self { inner })
     }
@@ -230,11 +269,13 @@ impl Core {
         beta_hat: PyReadonlyArrayDyn<'py, f64>,
         delta: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        with_sim!(&mut self.inner, sim, D => {
-            let state = states::<D>(["x", "v"], sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
+        with_sim!(&mut self.inner, sim, D, P => {
+            let p = sim.closed_loop().plant().parameter_count();
+            let n = sim.state().len();
+            let state = states::<D, P>(["x", "v"], n, p, &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             let t = real("t", t)?;
             let terms = py.detach(|| crate::engine::pool::install(|| sim.evaluate(t, &state))).py()?;
-            terms_dict(py, &terms)
+            terms_dict(py, &terms, p)
         })
     }
 
@@ -250,8 +291,10 @@ impl Core {
         beta_hat: PyReadonlyArrayDyn<'py, f64>,
         delta: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<f64> {
-        with_sim!(&mut self.inner, sim, D => {
-            let state = states::<D>(["x", "v"], sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
+        with_sim!(&mut self.inner, sim, D, P => {
+            let p = sim.closed_loop().plant().parameter_count();
+            let n = sim.state().len();
+            let state = states::<D, P>(["x", "v"], n, p, &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             let t = real("t", t)?;
             py.detach(|| crate::engine::pool::install(|| sim.lyapunov(t, &state))).py()
         })
@@ -317,7 +360,8 @@ impl Core {
     fn take_recording<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         with_sim!(&mut self.inner, sim, _D => {
             let n = sim.state().len();
-            recording_dict(py, sim.take_recording(), n)
+            let p = sim.closed_loop().plant().parameter_count();
+            recording_dict(py, sim.take_recording(), n, p)
         })
     }
 
@@ -334,7 +378,9 @@ impl Core {
             let d = PyDict::new(py);
             d.set_item("x", flat_vectors(py, s.iter().map(|a| a.x).collect(), &[n])?)?;
             d.set_item("v", flat_vectors(py, s.iter().map(|a| a.v).collect(), &[n])?)?;
-            d.set_item("theta_hat", flat_vectors(py, s.iter().map(|a| a.theta_hat).collect(), &[n])?)?;
+            let p = sim.closed_loop().plant().parameter_count();
+            let theta = theta_rows(s.iter().map(|a| a.theta_hat).collect(), p);
+            d.set_item("theta_hat", PyArray1::from_vec(py, theta).reshape([n, p])?)?;
             d.set_item("beta_hat", flat_scalars(py, s.iter().map(|a| a.beta_hat).collect(), &[n])?)?;
             d.set_item("delta", flat_scalars(py, s.iter().map(|a| a.delta).collect(), &[n])?)?;
             Ok(d)
@@ -353,8 +399,10 @@ impl Core {
         beta_hat: PyReadonlyArrayDyn<'py, f64>,
         delta: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<()> {
-        with_sim!(&mut self.inner, sim, D => {
-            let state = states::<D>(["x", "v"], sim.state().len(), &x, &v, &theta_hat, &beta_hat, &delta).py()?;
+        with_sim!(&mut self.inner, sim, D, P => {
+            let p = sim.closed_loop().plant().parameter_count();
+            let n = sim.state().len();
+            let state = states::<D, P>(["x", "v"], n, p, &x, &v, &theta_hat, &beta_hat, &delta).py()?;
             sim.restore(real("dt", dt)?, count("step", step)?, state).py()
         })
     }
@@ -399,6 +447,12 @@ impl Core {
             with_sim!(&mut self.inner, sim, _D => sim.read_checkpoint(&mut read))
         };
         failure.map_or_else(|| done.py(), Err)
+    }
+
+    /// The names of theta's parameters, in its layout.
+    #[getter]
+    fn parameter_names(&self) -> Vec<String> {
+        with_sim!(&self.inner, sim, _D => sim.closed_loop().plant().parameter_names())
     }
 
     /// Back to the initial state, with nothing recorded.

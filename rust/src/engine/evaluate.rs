@@ -20,14 +20,14 @@ use std::ops::Range;
 /// What every chunk of an [`ClosedLoop::evaluate_into`] shares: T, T' and the list in `ws`, prepared
 /// for (t, state).
 #[derive(Clone, Copy)]
-struct Evaluation<'a, const D: usize> {
+struct Evaluation<'a, const D: usize, const P: usize> {
     ws: &'a Workspace<D>,
     frame: &'a Frame<D>,
     t: f64,
-    state: &'a [AgentState<D>],
+    state: &'a [AgentState<D, P>],
 }
 
-impl<const D: usize> ClosedLoop<D> {
+impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// Evaluates every agent at (t, state) and stores `keep(i, terms)` in `out[i]`; returns the
     /// extremes over agents.
     ///
@@ -36,9 +36,9 @@ impl<const D: usize> ClosedLoop<D> {
         &self,
         ws: &mut Workspace<D>,
         t: f64,
-        state: &[AgentState<D>],
+        state: &[AgentState<D, P>],
         out: &mut [T],
-        keep: impl Fn(usize, &AgentTerms<D>) -> T + Sync,
+        keep: impl Fn(usize, &AgentTerms<D, P>) -> T + Sync,
     ) -> Result<Extremes> {
         debug_assert_eq!(state.len(), out.len());
         let frame = self.region.motion().frame(t);
@@ -52,7 +52,7 @@ impl<const D: usize> ClosedLoop<D> {
             .enumerate()
             .map(|(c, out)| {
                 let shared = ChunkOfEvaluation { evaluation: &evaluation, first: c * AGENT_CHUNK, keep: &keep };
-                on_path::<D, EvaluateKernel<'_, D, T, _>>(path, self, &shared, out)
+                on_path::<D, P, EvaluateKernel<'_, D, P, T, _>>(path, self, &shared, out)
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged)
             .result()
@@ -64,9 +64,15 @@ impl<const D: usize> ClosedLoop<D> {
     /// names the failure as the scalar path does; the chunk stops at its first failing agent. `AVX` and
     /// `AVX512` as in [`PathKernel::run`].
     #[inline(always)]
-    fn evaluate_chunk<const LANES: bool, const AVX: bool, const AVX512: bool, T, F: Fn(usize, &AgentTerms<D>) -> T>(
+    fn evaluate_chunk<
+        const LANES: bool,
+        const AVX: bool,
+        const AVX512: bool,
+        T,
+        F: Fn(usize, &AgentTerms<D, P>) -> T,
+    >(
         &self,
-        evaluation: &Evaluation<'_, D>,
+        evaluation: &Evaluation<'_, D, P>,
         first: usize,
         out: &mut [T],
         keep: &F,
@@ -111,11 +117,11 @@ impl<const D: usize> ClosedLoop<D> {
     #[inline(always)]
     fn lane_terms<const AVX: bool, const AVX512: bool>(
         &self,
-        evaluation: &Evaluation<'_, D>,
+        evaluation: &Evaluation<'_, D, P>,
         frame: &Frame<D, Lanes<BLOCK>>,
-        uniform: &Option<(Gains<Lanes<BLOCK>>, PlantParams<Lanes<BLOCK>>)>,
+        uniform: &Option<(Gains<Lanes<BLOCK>>, PlantParams<Lanes<BLOCK>, P>)>,
         i0: usize,
-    ) -> Option<[AgentTerms<D>; BLOCK]> {
+    ) -> Option<[AgentTerms<D, P>; BLOCK]> {
         const W: usize = BLOCK;
         let Evaluation { ws, t, state, .. } = *evaluation;
         let agents: [usize; W] = std::array::from_fn(|l| i0 + l);
@@ -148,8 +154,8 @@ impl<const D: usize> ClosedLoop<D> {
         } else {
             plant::disturbance(params.1, Lanes::from_fn(|l| plant::number(i0 + l)), t)
         };
-        let block: &[AgentState<D>; W] = state[i0..i0 + W].try_into().expect("a whole block");
-        let agent = Block::<D>::gather(|l| block[l]);
+        let block: &[AgentState<D, P>; W] = state[i0..i0 + W].try_into().expect("a whole block");
+        let agent = Block::<D, P>::gather(|l| block[l]);
         let inputs = self.lane_inputs(params, &region, &pairs, position_rate, disturbance, &agents);
         let out = law::closed_loop(frame, &agent, &inputs);
         if !out.rate.all_finite() {
@@ -175,8 +181,8 @@ impl<const D: usize> ClosedLoop<D> {
         &self,
         ws: &mut Workspace<D>,
         t: f64,
-        state: &[AgentState<D>],
-        out: &mut [AgentState<D>],
+        state: &[AgentState<D, P>],
+        out: &mut [AgentState<D, P>],
     ) -> Result<Extremes> {
         self.evaluate_into(ws, t, state, out, |_, terms| terms.rate)
     }
@@ -188,9 +194,9 @@ impl<const D: usize> ClosedLoop<D> {
         ws: &Workspace<D>,
         frame: &Frame<D>,
         t: f64,
-        state: &[AgentState<D>],
+        state: &[AgentState<D, P>],
         i: usize,
-    ) -> Result<AgentTerms<D>> {
+    ) -> Result<AgentTerms<D, P>> {
         let slot = ws.slot(i);
         let d = if ws.disturbance_cached(t, state.len()) {
             ws.disturbance[slot]
@@ -233,10 +239,10 @@ impl<const D: usize> ClosedLoop<D> {
         ws: &Workspace<D>,
         frame: &Frame<D>,
         t: f64,
-        agent: &AgentState<D>,
+        agent: &AgentState<D, P>,
         (i, slot): (usize, usize),
         disturbance: f64,
-    ) -> Result<AgentTerms<D>> {
+    ) -> Result<AgentTerms<D, P>> {
         let (gains, plant_params) = self.params.agent(i);
         // The state itself is not checked here: the integrators check every step's result, the
         // bindings every state they are given, and a non-finite stage state gives non-finite rates.
@@ -247,6 +253,7 @@ impl<const D: usize> ClosedLoop<D> {
         let anchor = self.anchor(i);
         let inputs = AgentInputs {
             gains: &gains,
+            model: &self.plant,
             plant: &plant_params,
             region: &region,
             pairs: &pairs,
@@ -275,24 +282,26 @@ impl<const D: usize> ClosedLoop<D> {
 }
 
 /// What one chunk of an evaluation reads: the evaluation, its first agent and what it keeps.
-struct ChunkOfEvaluation<'a, const D: usize, F> {
-    evaluation: &'a Evaluation<'a, D>,
+struct ChunkOfEvaluation<'a, const D: usize, const P: usize, F> {
+    evaluation: &'a Evaluation<'a, D, P>,
     first: usize,
     keep: &'a F,
 }
 
 /// A chunk of an evaluation, for [`on_path`]: its outputs are its own.
-struct EvaluateKernel<'a, const D: usize, T, F>(std::marker::PhantomData<(&'a (), T, F)>);
+struct EvaluateKernel<'a, const D: usize, const P: usize, T, F>(std::marker::PhantomData<(&'a (), T, F)>);
 
-impl<'a, const D: usize, T, F: Fn(usize, &AgentTerms<D>) -> T + 'a> PathKernel<D> for EvaluateKernel<'a, D, T, F> {
-    type Shared = ChunkOfEvaluation<'a, D, F>;
+impl<'a, const D: usize, const P: usize, T, F: Fn(usize, &AgentTerms<D, P>) -> T + 'a> PathKernel<D, P>
+    for EvaluateKernel<'a, D, P, T, F>
+{
+    type Shared = ChunkOfEvaluation<'a, D, P, F>;
     type Own = [T];
     type Output = ChunkOutcome<D>;
 
     #[inline(always)]
     fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
-        cl: &ClosedLoop<D>,
-        shared: &ChunkOfEvaluation<'a, D, F>,
+        cl: &ClosedLoop<D, P>,
+        shared: &ChunkOfEvaluation<'a, D, P, F>,
         out: &mut [T],
     ) -> ChunkOutcome<D> {
         cl.evaluate_chunk::<LANES, AVX, AVX512, T, F>(shared.evaluation, shared.first, out, shared.keep)

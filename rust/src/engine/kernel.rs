@@ -23,7 +23,7 @@ use std::ops::Range;
 pub const BLOCK: usize = 8;
 
 /// BLOCK agents' states, one per lane.
-pub type Block<const D: usize> = AgentState<D, Lanes<BLOCK>>;
+pub type Block<const D: usize, const P: usize = 2> = AgentState<D, P, Lanes<BLOCK>>;
 
 /// [`PairSums`] of W agents, one per lane (the energy is 0 unless summed).
 pub(super) struct LanePairSums<const D: usize, const W: usize> {
@@ -38,12 +38,12 @@ pub(super) struct LanePairSums<const D: usize, const W: usize> {
 type L = Lanes<BLOCK>;
 
 /// The gains and plant of BLOCK agents in lanes, referenced (not copied: they are 13 lane values).
-pub(super) type LaneParams<'a> = (&'a Gains<L>, &'a PlantParams<L>);
+pub(super) type LaneParams<'a, const P: usize> = (&'a Gains<L>, &'a PlantParams<L, P>);
 
 /// A chunk's work, written once over the CPU path's properties and compiled per path by
 /// [`on_path`]. Its parts come as plain references (what every chunk reads, and the chunk's own
 /// part, which it writes), so that the compiler knows the chunk's part is aliased by nothing else.
-pub(super) trait PathKernel<const D: usize> {
+pub(super) trait PathKernel<const D: usize, const P: usize> {
     /// What every chunk reads.
     type Shared;
     /// The chunk's own part, which it writes.
@@ -55,7 +55,7 @@ pub(super) trait PathKernel<const D: usize> {
     /// `AVX512`: compiled for the AVX-512 path, whose pair loops read the neighbours one value at a
     /// time ([`lanes::load_alone`]).
     fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
-        cl: &ClosedLoop<D>,
+        cl: &ClosedLoop<D, P>,
         shared: &Self::Shared,
         own: &mut Self::Own,
     ) -> Self::Output;
@@ -63,25 +63,25 @@ pub(super) trait PathKernel<const D: usize> {
 
 /// Runs the kernel `K` compiled for `path`'s instructions; every path gives bitwise the same result.
 #[inline(always)]
-pub(super) fn on_path<const D: usize, K: PathKernel<D>>(
+pub(super) fn on_path<const D: usize, const P: usize, K: PathKernel<D, P>>(
     path: CpuPath,
-    cl: &ClosedLoop<D>,
+    cl: &ClosedLoop<D, P>,
     shared: &K::Shared,
     own: &mut K::Own,
 ) -> K::Output {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2")]
-        fn avx2<const D: usize, K: PathKernel<D>>(
-            cl: &ClosedLoop<D>,
+        fn avx2<const D: usize, const P: usize, K: PathKernel<D, P>>(
+            cl: &ClosedLoop<D, P>,
             shared: &K::Shared,
             own: &mut K::Own,
         ) -> K::Output {
             K::run::<true, true, false>(cl, shared, own)
         }
         #[target_feature(enable = "avx512f")]
-        fn avx512<const D: usize, K: PathKernel<D>>(
-            cl: &ClosedLoop<D>,
+        fn avx512<const D: usize, const P: usize, K: PathKernel<D, P>>(
+            cl: &ClosedLoop<D, P>,
             shared: &K::Shared,
             own: &mut K::Own,
         ) -> K::Output {
@@ -89,8 +89,8 @@ pub(super) fn on_path<const D: usize, K: PathKernel<D>>(
         }
         match path {
             // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
-            CpuPath::Avx2 => return unsafe { avx2::<D, K>(cl, shared, own) },
-            CpuPath::Avx512 => return unsafe { avx512::<D, K>(cl, shared, own) },
+            CpuPath::Avx2 => return unsafe { avx2::<D, P, K>(cl, shared, own) },
+            CpuPath::Avx512 => return unsafe { avx512::<D, P, K>(cl, shared, own) },
             _ => {}
         }
     }
@@ -100,20 +100,20 @@ pub(super) fn on_path<const D: usize, K: PathKernel<D>>(
     }
 }
 
-impl<const D: usize> ClosedLoop<D> {
+impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// The gains and plant of the agents `agents` in lanes: the splatted `uniform` ones when every
     /// agent has the same, else gathered into `gathered`.
     #[inline(always)]
     pub(super) fn lane_params<'a>(
         &self,
-        uniform: &'a Option<(Gains<L>, PlantParams<L>)>,
+        uniform: &'a Option<(Gains<L>, PlantParams<L, P>)>,
         agents: &[usize; BLOCK],
-        gathered: &'a mut Option<(Gains<L>, PlantParams<L>)>,
-    ) -> LaneParams<'a> {
+        gathered: &'a mut Option<(Gains<L>, PlantParams<L, P>)>,
+    ) -> LaneParams<'a, P> {
         match uniform {
             Some((gains, plant)) => (gains, plant),
             None => {
-                let rows: [(Gains, PlantParams); BLOCK] = std::array::from_fn(|l| self.params.agent(agents[l]));
+                let rows: [(Gains, PlantParams<f64, P>); BLOCK] = std::array::from_fn(|l| self.params.agent(agents[l]));
                 let (gains, plant) =
                     gathered.insert((Gains::gather(|l| rows[l].0), PlantParams::gather(|l| rows[l].1)));
                 (gains, plant)
@@ -126,16 +126,17 @@ impl<const D: usize> ClosedLoop<D> {
     /// theta_hat_i(0).
     #[inline(always)]
     pub(super) fn lane_inputs<'a>(
-        &self,
-        (gains, plant): LaneParams<'a>,
+        &'a self,
+        (gains, plant): LaneParams<'a, P>,
         region: &RegionTerms<D, L>,
         pairs: &LanePairSums<D, BLOCK>,
         position_rate: &SVector<L, D>,
         disturbance: L,
         agents: &[usize; BLOCK],
-    ) -> LawInputs<'a, L, D> {
+    ) -> LawInputs<'a, L, D, P> {
         LawInputs {
             gains,
+            model: &self.plant,
             plant,
             region_force: region.force,
             region_force_rate: region.force_rate,

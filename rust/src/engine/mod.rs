@@ -41,37 +41,59 @@ pub use workspace::Workspace;
 
 use crate::error::{Error, Result};
 use crate::law::{self, AgentTerms, Gains};
-use crate::plant::PlantParams;
+use crate::plant::{Plant, PlantParams};
 use crate::potentials::{CollisionPotential, RegionPotential};
 use crate::region::Region;
 use crate::state::AgentState;
-use nalgebra::Vector2;
+use nalgebra::SVector;
 
-/// The closed loop of N agents: region, potentials and every agent's gains and plant.
+/// The closed loop of N agents: region, potentials, the plant and every agent's gains and plant
+/// parameters (theta in P slots).
 #[derive(Debug, Clone)]
-pub struct ClosedLoop<const D: usize> {
+pub struct ClosedLoop<const D: usize, const P: usize = 2> {
     region: Region<D>,
     potential: RegionPotential,
     collision: CollisionPotential,
-    params: AgentParams,
+    plant: Plant<D>,
+    params: AgentParams<P>,
     n: usize,
     /// theta_hat(0) of each agent, the anchor of the sigma-modification (empty while no agent uses it)
-    theta_anchor: Vec<Vector2<f64>>,
+    theta_anchor: Vec<SVector<f64, P>>,
 }
 
-impl<const D: usize> ClosedLoop<D> {
-    /// A closed loop of `params`'s agents (validated by [`AgentParams::new`]).
+impl<const D: usize, const P: usize> ClosedLoop<D, P> {
+    /// A closed loop of `params`'s agents (validated by [`AgentParams::new`]) with Appendix C's plant.
     pub fn new(
         region: Region<D>,
         potential: RegionPotential,
         collision: CollisionPotential,
-        params: AgentParams,
+        params: AgentParams<P>,
         n: usize,
     ) -> Result<Self> {
+        Self::with_plant(region, potential, collision, Plant::SEED, params, n)
+    }
+
+    /// A closed loop of `params`'s agents (validated by [`AgentParams::for_plant`] for `plant`).
+    pub fn with_plant(
+        region: Region<D>,
+        potential: RegionPotential,
+        collision: CollisionPotential,
+        plant: Plant<D>,
+        params: AgentParams<P>,
+        n: usize,
+    ) -> Result<Self> {
+        plant.check_slots::<P>()?;
+        if params.theta_names() != plant.parameter_names() {
+            return Err(Error::invalid(
+                "plant parameters",
+                format!("{:?}", plant.parameter_names()),
+                format!("{:?}", params.theta_names()),
+            ));
+        }
         if let Some(name) = params.name_of_other_count(n) {
             return Err(Error::invalid(name, format!("{n} values, one per agent"), "another count"));
         }
-        Ok(Self { region, potential, collision, params, n, theta_anchor: vec![] })
+        Ok(Self { region, potential, collision, plant, params, n, theta_anchor: vec![] })
     }
 
     /// A closed loop from one [`Gains`] and one [`PlantParams`] per agent.
@@ -80,10 +102,22 @@ impl<const D: usize> ClosedLoop<D> {
         potential: RegionPotential,
         collision: CollisionPotential,
         gains: &[Gains],
-        plant: &[PlantParams],
+        plant: &[PlantParams<f64, P>],
     ) -> Result<Self> {
-        let params = AgentParams::from_rows(gains, plant)?;
-        Self::new(region, potential, collision, params, gains.len())
+        Self::from_plant_rows(region, potential, collision, Plant::SEED, gains, plant)
+    }
+
+    /// A closed loop of `model`'s robots from one [`Gains`] and one [`PlantParams`] per agent.
+    pub fn from_plant_rows(
+        region: Region<D>,
+        potential: RegionPotential,
+        collision: CollisionPotential,
+        model: Plant<D>,
+        gains: &[Gains],
+        plant: &[PlantParams<f64, P>],
+    ) -> Result<Self> {
+        let params = AgentParams::from_plant_rows(gains, plant, &model)?;
+        Self::with_plant(region, potential, collision, model, params, gains.len())
     }
 
     /// Number of agents.
@@ -112,13 +146,18 @@ impl<const D: usize> ClosedLoop<D> {
     }
 
     /// The per-agent parameters.
-    pub fn params(&self) -> &AgentParams {
+    pub fn params(&self) -> &AgentParams<P> {
         &self.params
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant<D> {
+        &self.plant
     }
 
     /// Sets theta_hat(0) of every agent, the anchor of the sigma-modification; kept only when some
     /// agent has sigma_theta > 0.
-    pub fn anchor_estimates(&mut self, initial: &[AgentState<D>]) -> Result<()> {
+    pub fn anchor_estimates(&mut self, initial: &[AgentState<D, P>]) -> Result<()> {
         let used = match self.params.column("sigma_theta") {
             Some(PerAgent::Uniform(s)) => *s != 0.0,
             _ => true,
@@ -133,13 +172,13 @@ impl<const D: usize> ClosedLoop<D> {
 
     /// theta_hat_i(0) (zero while no agent uses the sigma-modification).
     #[inline(always)]
-    fn anchor(&self, i: usize) -> Vector2<f64> {
-        self.theta_anchor.get(i).copied().unwrap_or_else(Vector2::zeros)
+    fn anchor(&self, i: usize) -> SVector<f64, P> {
+        self.theta_anchor.get(i).copied().unwrap_or_else(SVector::zeros)
     }
 
     /// Agent i's part of the Lyapunov function (B5), see [`law::lyapunov_part`].
-    pub fn lyapunov_part(&self, i: usize, agent: &AgentState<D>, terms: &AgentTerms<D>) -> f64 {
+    pub fn lyapunov_part(&self, i: usize, agent: &AgentState<D, P>, terms: &AgentTerms<D, P>) -> f64 {
         let (gains, plant) = self.params.agent(i);
-        law::lyapunov_part(&gains, &plant, agent, terms)
+        law::lyapunov_part(&gains, &self.plant, &plant, agent, terms)
     }
 }

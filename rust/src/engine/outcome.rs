@@ -33,7 +33,7 @@ impl Extremes {
 
     /// Observes agent i's terms.
     #[inline(always)]
-    pub fn observe<const D: usize>(&mut self, i: usize, terms: &AgentTerms<D>) {
+    pub fn observe<const D: usize, const P: usize>(&mut self, i: usize, terms: &AgentTerms<D, P>) {
         // |tau| as sqrt(tau . tau), the lanes' way (nalgebra's norm is the same value).
         let tau = lanes::dot(&terms.tau, &terms.tau).sqrt();
         self.observe_norm(i, tau, (terms.nearest_squared, terms.nearest_index), terms.violation);

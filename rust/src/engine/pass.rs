@@ -17,7 +17,7 @@ use crate::motion::Frame;
 use crate::neighbours::Drift;
 use crate::plant::{self, PlantParams};
 use crate::state::AgentState;
-use nalgebra::{SMatrix, SVector, Vector2};
+use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -31,13 +31,13 @@ const PREFETCH_AHEAD: usize = 4;
 /// are renumbered and memory allows, the step's start state y by slot (so that the passes after the
 /// first load it as whole blocks instead of gathering it from the caller's order).
 #[derive(Debug, Clone, Default)]
-pub struct Rk4Buffers<const D: usize> {
-    sum: Vec<Block<D>>,
-    stage: Vec<Block<D>>,
-    start: Vec<Block<D>>,
+pub struct Rk4Buffers<const D: usize, const P: usize = 2> {
+    sum: Vec<Block<D, P>>,
+    stage: Vec<Block<D, P>>,
+    start: Vec<Block<D, P>>,
 }
 
-impl<const D: usize> Rk4Buffers<D> {
+impl<const D: usize, const P: usize> Rk4Buffers<D, P> {
     /// Reserves both buffers for `n` agents.
     pub fn reserve(&mut self, n: usize) -> Result<()> {
         let blocks = n.div_ceil(BLOCK);
@@ -47,7 +47,7 @@ impl<const D: usize> Rk4Buffers<D> {
 
     /// Bytes per agent.
     pub fn bytes_per_agent() -> usize {
-        2 * std::mem::size_of::<AgentState<D>>()
+        2 * std::mem::size_of::<AgentState<D, P>>()
     }
 }
 
@@ -67,11 +67,11 @@ enum StageUpdate {
 }
 
 /// What every chunk of a fused RK4 pass reads.
-struct Pass<'a, const D: usize> {
+struct Pass<'a, const D: usize, const P: usize> {
     ws: &'a Workspace<D>,
     /// the step's start state (in the agents' order, not the slots'); empty when the chunks hold
     /// it (`Chunk::own_y`)
-    y: &'a [AgentState<D>],
+    y: &'a [AgentState<D, P>],
     /// the stage's time and frame
     t: f64,
     frame: &'a Frame<D>,
@@ -89,16 +89,16 @@ struct Pass<'a, const D: usize> {
     start_kept: bool,
 }
 
-impl<const D: usize> Pass<'_, D> {
+impl<const D: usize, const P: usize> Pass<'_, D, P> {
     fn first(&self) -> bool {
         matches!(self.update, StageUpdate::First { .. })
     }
 }
 
-impl<const D: usize> Chunk<'_, D> {
+impl<const D: usize, const P: usize> Chunk<'_, D, P> {
     /// y of agent i, in slot `first + k`.
     #[inline(always)]
-    fn y<'s>(&'s self, pass: &'s Pass<'_, D>, k: usize, i: usize) -> &'s AgentState<D> {
+    fn y<'s>(&'s self, pass: &'s Pass<'_, D, P>, k: usize, i: usize) -> &'s AgentState<D, P> {
         if self.own_y.is_empty() {
             &pass.y[i]
         } else {
@@ -109,15 +109,15 @@ impl<const D: usize> Chunk<'_, D> {
 
 /// One chunk's part of the buffers a fused pass writes; slot `first + k` is at index k (lane k % BLOCK
 /// of block k / BLOCK).
-struct Chunk<'a, const D: usize> {
+struct Chunk<'a, const D: usize, const P: usize> {
     first: usize,
-    sum: &'a mut [Block<D>],
-    stage: &'a mut [Block<D>],
+    sum: &'a mut [Block<D, P>],
+    stage: &'a mut [Block<D, P>],
     /// y by slot (empty unless the pass keeps it)
-    start: &'a mut [Block<D>],
+    start: &'a mut [Block<D, P>],
     /// y of the chunk's own agents, when agent i is in slot i and the pass is the last: it writes
     /// the finished step there in place, and y to `stage` in its stead (empty otherwise)
-    own_y: &'a mut [AgentState<D>],
+    own_y: &'a mut [AgentState<D, P>],
     next_t: &'a mut [SVector<f64, D>],
     next_t_rate: &'a mut [SVector<f64, D>],
     dist: &'a mut [f64],
@@ -125,17 +125,17 @@ struct Chunk<'a, const D: usize> {
 
 /// What every lane group of a chunk shares: the frames in every lane, and the gains and plant when
 /// every agent has the same.
-struct LaneConstants<const D: usize, const W: usize> {
+struct LaneConstants<const D: usize, const P: usize, const W: usize> {
     frame: Frame<D, Lanes<W>>,
     next_frame: Frame<D, Lanes<W>>,
-    uniform: Option<(Gains<Lanes<W>>, PlantParams<Lanes<W>>)>,
+    uniform: Option<(Gains<Lanes<W>>, PlantParams<Lanes<W>, P>)>,
     /// M of the neighbour list's drift
     frame_change: Option<SMatrix<Lanes<W>, D, D>>,
 }
 
-impl<const D: usize, const W: usize> LaneConstants<D, W> {
+impl<const D: usize, const P: usize, const W: usize> LaneConstants<D, P, W> {
     #[inline(always)]
-    fn new(cl: &ClosedLoop<D>, pass: &Pass<'_, D>) -> Self {
+    fn new(cl: &ClosedLoop<D, P>, pass: &Pass<'_, D, P>) -> Self {
         Self {
             frame: pass.frame.splat(),
             next_frame: pass.next_frame.splat(),
@@ -145,7 +145,7 @@ impl<const D: usize, const W: usize> LaneConstants<D, W> {
     }
 }
 
-impl<const D: usize> ClosedLoop<D> {
+impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// One classical RK4 step from (t, state) to t_next, with
     /// k1 = f(t, y), k2 = f(t + dt/2, y + dt/2 k1), k3 = f(t + dt/2, y + dt/2 k2), k4 = f(t_next, y + dt k3),
     /// y <- y + dt/6 (((k1 + 2 k2) + 2 k3) + k4), in four fused parallel passes: each evaluates the law,
@@ -159,10 +159,10 @@ impl<const D: usize> ClosedLoop<D> {
     pub fn rk4_step(
         &self,
         ws: &mut Workspace<D>,
-        buffers: &mut Rk4Buffers<D>,
+        buffers: &mut Rk4Buffers<D, P>,
         t: f64,
         t_next: f64,
-        state: &mut [AgentState<D>],
+        state: &mut [AgentState<D, P>],
     ) -> Result<Extremes> {
         let n = state.len();
         ws.reserve_for_steps(n)?;
@@ -170,7 +170,7 @@ impl<const D: usize> ClosedLoop<D> {
         let zero = AgentState {
             x: SVector::zeros(),
             v: SVector::zeros(),
-            theta_hat: Vector2::zeros(),
+            theta_hat: SVector::zeros(),
             beta_hat: Lanes::splat(0.0),
             delta: Lanes::splat(0.0),
         };
@@ -227,7 +227,7 @@ impl<const D: usize> ClosedLoop<D> {
     }
 
     /// state[i] = lane i % BLOCK of block i / BLOCK of `blocks` (agent i in slot i).
-    fn copy_out(blocks: &[Block<D>], state: &mut [AgentState<D>]) {
+    fn copy_out(blocks: &[Block<D, P>], state: &mut [AgentState<D, P>]) {
         state.par_chunks_mut(AGENT_CHUNK).zip(blocks.par_chunks(AGENT_CHUNK / BLOCK)).for_each(|(agents, blocks)| {
             for (agents, block) in agents.chunks_mut(BLOCK).zip(blocks) {
                 for (l, agent) in agents.iter_mut().enumerate() {
@@ -246,8 +246,8 @@ impl<const D: usize> ClosedLoop<D> {
     fn fused_pass(
         &self,
         ws: &mut Workspace<D>,
-        buffers: &mut Rk4Buffers<D>,
-        state: &mut [AgentState<D>],
+        buffers: &mut Rk4Buffers<D, P>,
+        state: &mut [AgentState<D, P>],
         (t, frame): (f64, &Frame<D>),
         next_frame: &Frame<D>,
         update: StageUpdate,
@@ -263,10 +263,10 @@ impl<const D: usize> ClosedLoop<D> {
         let drift = (reference.len() == n).then_some((frame_change, reference));
         let start_kept = !buffers.start.is_empty();
         let chunks = n.div_ceil(AGENT_CHUNK);
-        let start: Vec<&mut [Block<D>]> = if start_kept {
+        let start: Vec<&mut [Block<D, P>]> = if start_kept {
             buffers.start.chunks_mut(AGENT_CHUNK / BLOCK).collect()
         } else {
-            (0..chunks).map(|_| <&mut [Block<D>]>::default()).collect()
+            (0..chunks).map(|_| <&mut [Block<D, P>]>::default()).collect()
         };
         // The last pass with agent i in slot i finishes the step in place: each chunk owns its
         // agents' states, and keeps each agent's y in the stage in its stead (restored below if the
@@ -274,10 +274,10 @@ impl<const D: usize> ClosedLoop<D> {
         // every slot's stage holds y. (A panic in the pass, a bug, would leave the state part
         // finished.)
         let in_place = matches!(update, StageUpdate::Last { .. }) && ws.order.is_empty();
-        let (y, own_y): (&[AgentState<D>], Vec<&mut [AgentState<D>]>) = if in_place {
+        let (y, own_y): (&[AgentState<D, P>], Vec<&mut [AgentState<D, P>]>) = if in_place {
             (&[], state.chunks_mut(AGENT_CHUNK).collect())
         } else {
-            (&*state, (0..chunks).map(|_| <&mut [AgentState<D>]>::default()).collect())
+            (&*state, (0..chunks).map(|_| <&mut [AgentState<D, P>]>::default()).collect())
         };
         let pass = Pass { ws: &*ws, y, t, frame, next_frame, update, observe, cached, drift, start_kept };
         let path = lanes::cpu_path();
@@ -295,7 +295,7 @@ impl<const D: usize> ClosedLoop<D> {
             .map(|(c, (sum, stage, start, own_y, next_t, next_t_rate, dist))| {
                 let first = c * AGENT_CHUNK;
                 let mut chunk = Chunk { first, sum, stage, start, own_y, next_t, next_t_rate, dist };
-                on_path::<D, PassKernel<'_, '_, D>>(path, self, &pass, &mut chunk)
+                on_path::<D, P, PassKernel<'_, '_, D, P>>(path, self, &pass, &mut chunk)
             })
             .reduce(ChunkOutcome::new, ChunkOutcome::merged);
         if in_place && outcome.failure.is_some() {
@@ -318,14 +318,14 @@ impl<const D: usize> ClosedLoop<D> {
     #[inline(always)]
     fn pass_chunk<const LANES: bool, const AVX: bool, const AVX512: bool>(
         &self,
-        pass: &Pass<'_, D>,
-        chunk: &mut Chunk<'_, D>,
+        pass: &Pass<'_, D, P>,
+        chunk: &mut Chunk<'_, D, P>,
     ) -> ChunkOutcome<D> {
         let mut outcome = ChunkOutcome::new();
         let n = chunk.next_t.len();
         let mut k = 0;
         if LANES {
-            let lanes = LaneConstants::<D, BLOCK>::new(self, pass);
+            let lanes = LaneConstants::<D, P, BLOCK>::new(self, pass);
             // The blocks' drift, lane by lane: folded into the outcome's once, at the chunk's end.
             // Reached through `black_box`, so that the boxes stay whole lane values in memory: as a
             // plain local they were split into pairs of lanes, each loaded, grown and stored apart.
@@ -353,7 +353,7 @@ impl<const D: usize> ClosedLoop<D> {
 
     /// Prefetches what the block of slots `chunk.first + k ..` reads and writes in a fused pass.
     #[inline(always)]
-    fn prefetch_block(&self, pass: &Pass<'_, D>, chunk: &Chunk<'_, D>, k: usize) {
+    fn prefetch_block(&self, pass: &Pass<'_, D, P>, chunk: &Chunk<'_, D, P>, k: usize) {
         let (s0, b) = (chunk.first + k, k / BLOCK);
         let ws = pass.ws;
         lanes::prefetch(&ws.transformed, s0, BLOCK);
@@ -383,7 +383,13 @@ impl<const D: usize> ClosedLoop<D> {
     /// The agent in slot `chunk.first + k` of a fused pass through the `f64` law; a failure goes to
     /// `outcome`.
     #[inline(always)]
-    fn scalar_agent(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>, k: usize, outcome: &mut ChunkOutcome<D>) {
+    fn scalar_agent(
+        &self,
+        pass: &Pass<'_, D, P>,
+        chunk: &mut Chunk<'_, D, P>,
+        k: usize,
+        outcome: &mut ChunkOutcome<D>,
+    ) {
         let slot = chunk.first + k;
         let i = pass.ws.agent(slot);
         let (b, l) = (k / BLOCK, k % BLOCK);
@@ -446,7 +452,7 @@ impl<const D: usize> ClosedLoop<D> {
 
     /// d_i at the pass's time: from the cache, or computed and cached.
     #[inline(always)]
-    fn stage_disturbance(&self, pass: &Pass<'_, D>, chunk: &mut Chunk<'_, D>, k: usize) -> f64 {
+    fn stage_disturbance(&self, pass: &Pass<'_, D, P>, chunk: &mut Chunk<'_, D, P>, k: usize) -> f64 {
         if pass.cached {
             return chunk.dist[k];
         }
@@ -463,9 +469,9 @@ impl<const D: usize> ClosedLoop<D> {
     #[inline(always)]
     fn lane_block<const AVX: bool, const AVX512: bool>(
         &self,
-        pass: &Pass<'_, D>,
-        lanes: &LaneConstants<D, BLOCK>,
-        chunk: &mut Chunk<'_, D>,
+        pass: &Pass<'_, D, P>,
+        lanes: &LaneConstants<D, P, BLOCK>,
+        chunk: &mut Chunk<'_, D, P>,
         k: usize,
         outcome: &mut ChunkOutcome<D>,
         lane_drift: &mut Drift<D, Lanes<BLOCK>>,
@@ -519,10 +525,10 @@ impl<const D: usize> ClosedLoop<D> {
         } else {
             let y = if identity {
                 let own_y = if chunk.own_y.is_empty() { &pass.y[s0..s0 + W] } else { &chunk.own_y[k..k + W] };
-                let own_y: &[AgentState<D>; W] = own_y.try_into().expect("a whole block");
-                Block::<D>::gather(|l| own_y[l])
+                let own_y: &[AgentState<D, P>; W] = own_y.try_into().expect("a whole block");
+                Block::<D, P>::gather(|l| own_y[l])
             } else {
-                Block::<D>::gather(|l| pass.y[agent_of[l]])
+                Block::<D, P>::gather(|l| pass.y[agent_of[l]])
             };
             if pass.start_kept {
                 chunk.start[b] = y;
@@ -600,18 +606,18 @@ impl<const D: usize> ClosedLoop<D> {
 }
 
 /// A chunk of a fused pass, for [`on_path`]: the pass is shared, the chunk its own.
-struct PassKernel<'a, 'c, const D: usize>(std::marker::PhantomData<(Pass<'a, D>, Chunk<'c, D>)>);
+struct PassKernel<'a, 'c, const D: usize, const P: usize>(std::marker::PhantomData<(Pass<'a, D, P>, Chunk<'c, D, P>)>);
 
-impl<'a, 'c, const D: usize> PathKernel<D> for PassKernel<'a, 'c, D> {
-    type Shared = Pass<'a, D>;
-    type Own = Chunk<'c, D>;
+impl<'a, 'c, const D: usize, const P: usize> PathKernel<D, P> for PassKernel<'a, 'c, D, P> {
+    type Shared = Pass<'a, D, P>;
+    type Own = Chunk<'c, D, P>;
     type Output = ChunkOutcome<D>;
 
     #[inline(always)]
     fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
-        cl: &ClosedLoop<D>,
-        pass: &Pass<'a, D>,
-        chunk: &mut Chunk<'c, D>,
+        cl: &ClosedLoop<D, P>,
+        pass: &Pass<'a, D, P>,
+        chunk: &mut Chunk<'c, D, P>,
     ) -> ChunkOutcome<D> {
         cl.pass_chunk::<LANES, AVX, AVX512>(pass, chunk)
     }

@@ -222,10 +222,10 @@ impl<const D: usize> Workspace<D> {
     }
 }
 
-impl<const D: usize> ClosedLoop<D> {
+impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// Computes T and T' of every agent and brings the neighbour list up to date; a rebuild that finds
     /// the list scattered renumbers the slots into the cell order of T (see [`Workspace`]).
-    pub(super) fn prepare(&self, ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>]) -> Result<()> {
+    pub(super) fn prepare(&self, ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D, P>]) -> Result<()> {
         ws.carried = None;
         self.prepare_from(ws, frame, state, None)
     }
@@ -236,7 +236,7 @@ impl<const D: usize> ClosedLoop<D> {
         &self,
         ws: &mut Workspace<D>,
         frame: &Frame<D>,
-        state: &[AgentState<D>],
+        state: &[AgentState<D, P>],
         carried: Option<Drift<D>>,
     ) -> Result<()> {
         ws.reserve(state.len())?;
@@ -274,7 +274,7 @@ impl<const D: usize> ClosedLoop<D> {
 
     /// T_k, T_k' of the agent in every slot k under `frame`; with `track`, their drift since the
     /// neighbour list's build.
-    fn transform_slots(ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D>], track: bool) -> Drift<D> {
+    fn transform_slots(ws: &mut Workspace<D>, frame: &Frame<D>, state: &[AgentState<D, P>], track: bool) -> Drift<D> {
         let (frame_change, reference) = ws.neighbours.drift_reference(&frame.a);
         let tracked = track && reference.len() == state.len();
         let order = &ws.order;
@@ -301,7 +301,7 @@ impl<const D: usize> ClosedLoop<D> {
     fn renumber(
         ws: &mut Workspace<D>,
         frame: &Frame<D>,
-        state: &[AgentState<D>],
+        state: &[AgentState<D, P>],
         mut cell_order: Vec<u32>,
     ) -> Result<()> {
         let mut slot_of = crate::error::filled("the agents' slots", cell_order.len(), 0u32)?;

@@ -73,12 +73,12 @@ impl Adaptive {
 
     /// Dormand-Prince steps until the integrator has passed t_(k+1), then `state` there from the
     /// dense output; returns the evaluations made since the last call that returned.
-    pub fn advance<const D: usize>(
+    pub fn advance<const D: usize, const P: usize>(
         &mut self,
-        closed_loop: &ClosedLoop<D>,
+        closed_loop: &ClosedLoop<D, P>,
         ws: &mut Workspace<D>,
         grid: GridStep,
-        state: &mut [AgentState<D>],
+        state: &mut [AgentState<D, P>],
         extremes: &mut RunExtremes,
     ) -> Result<usize> {
         let (t0, t_target) = grid.times();
@@ -96,7 +96,7 @@ impl Adaptive {
         if self.started.is_none() {
             let mut integrator = Dopri5::new(self.rtol, self.atol)?;
             integrator.start(&mut system, t0, state::as_flat(state), grid.dt).map_err(memory_named)?;
-            let dense = crate::error::filled("the dense-output state", state.len() * state::width(D), 0.0)?;
+            let dense = crate::error::filled("the dense-output state", state.len() * state::width(D, P), 0.0)?;
             self.started = Some((integrator, dense));
         }
         let (integrator, dense) = self.started.as_mut().expect("set above");
@@ -134,8 +134,8 @@ fn memory_named(e: Error) -> Error {
 }
 
 /// The closed loop as Dormand-Prince's right-hand side over the flat state.
-struct LoopSystem<'a, const D: usize> {
-    closed_loop: &'a ClosedLoop<D>,
+struct LoopSystem<'a, const D: usize, const P: usize> {
+    closed_loop: &'a ClosedLoop<D, P>,
     ws: &'a mut Workspace<D>,
     /// the extremes of the last observed evaluation, with its time, until its step is accepted
     pending: (f64, Extremes),
@@ -145,7 +145,7 @@ struct LoopSystem<'a, const D: usize> {
     deferred: &'a mut Option<(f64, Extremes)>,
 }
 
-impl<const D: usize> System for LoopSystem<'_, D> {
+impl<const D: usize, const P: usize> System for LoopSystem<'_, D, P> {
     fn rates(&mut self, t: f64, y: &[f64], rate: &mut [f64], observe: bool) -> Result<()> {
         let extremes = self.closed_loop.rates(self.ws, t, state::from_flat(y), state::from_flat_mut(rate))?;
         if observe {

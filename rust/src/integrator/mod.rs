@@ -163,22 +163,22 @@ pub struct Held<V, I, R> {
 }
 
 /// An integrator's [`Held`] state, borrowed.
-pub type Saved<'a, const D: usize> = Held<&'a [f64], &'a [SVector<f64, D>], &'a [EstimateRates]>;
+pub type Saved<'a, const D: usize, const P: usize = 2> = Held<&'a [f64], &'a [SVector<f64, D>], &'a [EstimateRates<P>]>;
 /// An integrator's [`Held`] state, owned.
-pub type Restored<const D: usize> = Held<Vec<f64>, Vec<SVector<f64, D>>, Vec<EstimateRates>>;
+pub type Restored<const D: usize, const P: usize = 2> = Held<Vec<f64>, Vec<SVector<f64, D>>, Vec<EstimateRates<P>>>;
 
 /// What the closed loop is advanced with, and what it keeps between grid steps.
 #[derive(Debug, Clone)]
-pub enum Integrator<const D: usize> {
+pub enum Integrator<const D: usize, const P: usize = 2> {
     /// RK4's buffers
-    Rk4(Rk4<D>),
+    Rk4(Rk4<D, P>),
     /// the Dormand-Prince run
     Dopri5(Box<Adaptive>),
     /// the sampled-data loop's stepper
-    Sampled(SampledData<D>),
+    Sampled(SampledData<D, P>),
 }
 
-impl<const D: usize> Integrator<D> {
+impl<const D: usize, const P: usize> Integrator<D, P> {
     /// The integrator of `method` for `n` agents from grid step `step`, every buffer it allocates
     /// ahead reserved.
     pub fn new(method: Method, n: usize, step: usize) -> Result<Self> {
@@ -203,7 +203,7 @@ impl<const D: usize> Integrator<D> {
     }
 
     /// What a checkpoint keeps of this integrator ([`Held`]).
-    pub fn saved(&self) -> Saved<'_, D> {
+    pub fn saved(&self) -> Saved<'_, D, P> {
         match self {
             Integrator::Rk4(_) => Held { deferred: None, dopri5: None, sampled: None },
             Integrator::Dopri5(adaptive) => {
@@ -216,7 +216,7 @@ impl<const D: usize> Integrator<D> {
 
     /// The integrator of `method` for `n` agents that [`Integrator::saved`] gave: its next grid step
     /// is bitwise the one the saved integrator would have taken. Refuses a state of another method.
-    pub fn resumed(method: Method, n: usize, held: Restored<D>) -> Result<Self> {
+    pub fn resumed(method: Method, n: usize, held: Restored<D, P>) -> Result<Self> {
         let foreign =
             |what: &str| Error::invalid("the integrator's state", format!("no {what} in a run of {method:?}"), "one");
         match method {
@@ -242,13 +242,13 @@ impl<const D: usize> Integrator<D> {
 
     /// The bytes `method`'s buffers hold for `n` agents (for the memory budget).
     pub fn bytes(method: Method, n: usize) -> usize {
-        let state_bytes = n * std::mem::size_of::<AgentState<D>>();
+        let state_bytes = n * std::mem::size_of::<AgentState<D, P>>();
         match method {
-            Method::Rk4 => n * Rk4Buffers::<D>::bytes_per_agent(),
+            Method::Rk4 => n * Rk4Buffers::<D, P>::bytes_per_agent(),
             // 12 state-length buffers inside the integrator, its interpolation buffer.
             Method::Dopri5 { .. } => 13 * state_bytes,
             Method::Sampled { latency, .. } => {
-                n * (Rk4Buffers::<D>::bytes_per_agent() + (latency + 3) * 8 * D + 8 * 4) + 2 * state_bytes
+                n * (Rk4Buffers::<D, P>::bytes_per_agent() + (latency + 3) * 8 * D + 8 * 4) + 2 * state_bytes
             }
         }
     }
@@ -258,10 +258,10 @@ impl<const D: usize> Integrator<D> {
     /// good grid point.
     pub fn advance(
         &mut self,
-        closed_loop: &ClosedLoop<D>,
+        closed_loop: &ClosedLoop<D, P>,
         ws: &mut Workspace<D>,
         grid: GridStep,
-        state: &mut Vec<AgentState<D>>,
+        state: &mut Vec<AgentState<D, P>>,
         extremes: &mut RunExtremes,
     ) -> Result<usize> {
         let (t, t_next) = grid.times();

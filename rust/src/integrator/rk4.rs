@@ -9,11 +9,11 @@ use crate::state::AgentState;
 
 /// RK4's buffers, kept between steps so that a step allocates nothing.
 #[derive(Debug, Clone, Default)]
-pub struct Rk4<const D: usize> {
-    buffers: Rk4Buffers<D>,
+pub struct Rk4<const D: usize, const P: usize = 2> {
+    buffers: Rk4Buffers<D, P>,
 }
 
-impl<const D: usize> Rk4<D> {
+impl<const D: usize, const P: usize> Rk4<D, P> {
     /// No buffers yet: the first step (or [`Rk4::reserve`]) reserves them.
     pub fn new() -> Self {
         Self::default()
@@ -30,11 +30,11 @@ impl<const D: usize> Rk4<D> {
     /// first (see [`ClosedLoop::rk4_step`]).
     pub fn step(
         &mut self,
-        closed_loop: &ClosedLoop<D>,
+        closed_loop: &ClosedLoop<D, P>,
         ws: &mut Workspace<D>,
         t: f64,
         t_next: f64,
-        state: &mut [AgentState<D>],
+        state: &mut [AgentState<D, P>],
     ) -> Result<Extremes> {
         closed_loop.rk4_step(ws, &mut self.buffers, t, t_next, state)
     }

@@ -10,7 +10,7 @@
 use crate::engine::{ClosedLoop, Extremes, Workspace, AGENT_CHUNK};
 use crate::error::{check_non_negative, filled, Error, Result};
 use crate::live::{advance_estimates, EstimateRates, Estimates};
-use crate::plant::{self, PlantParams};
+use crate::plant::{self, Plant, PlantParams};
 use crate::state::AgentState;
 use nalgebra::SVector;
 use rayon::prelude::*;
@@ -35,11 +35,13 @@ pub fn keyed_gaussian(seed: u64, tick: u64, agent: u64, component: u64) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// One classical RK4 step of agent i's plant alone, x' = v, v' = (tau - eta v - d(t)) / M with tau
-/// held and d(t) = a sin(w (i+1) t) at each stage time, summed as [`super::Rk4`] sums.
+/// One classical RK4 step of agent i's plant alone, x' = v, v' = M(x)^-1 (tau - C v - D v - g - d(t))
+/// ([`Plant::acceleration`]) with tau held and d(t) = a sin(w (i+1) t) at each stage time, summed as
+/// [`super::Rk4`] sums.
 #[inline(always)]
-fn plant_step<const D: usize>(
-    p: &PlantParams,
+fn plant_step<const D: usize, const P: usize>(
+    model: &Plant<D>,
+    p: &PlantParams<f64, P>,
     i: usize,
     (t, t_next): (f64, f64),
     (x, v): (&SVector<f64, D>, &SVector<f64, D>),
@@ -47,15 +49,16 @@ fn plant_step<const D: usize>(
 ) -> (SVector<f64, D>, SVector<f64, D>) {
     let dt = t_next - t;
     let t_mid = t + 0.5 * dt;
-    let acceleration =
-        |t: f64, v: &SVector<f64, D>| plant::acceleration(p, tau, v, plant::disturbance(p, plant::number(i), t));
-    let k1 = (*v, acceleration(t, v));
-    let v2 = v + k1.1 * (0.5 * dt);
-    let k2 = (v2, acceleration(t_mid, &v2));
-    let v3 = v + k2.1 * (0.5 * dt);
-    let k3 = (v3, acceleration(t_mid, &v3));
-    let v4 = v + k3.1 * dt;
-    let k4 = (v4, acceleration(t_next, &v4));
+    let acceleration = |t: f64, x: &SVector<f64, D>, v: &SVector<f64, D>| {
+        model.acceleration(&p.theta, x, v, tau, plant::disturbance(p, plant::number(i), t))
+    };
+    let k1 = (*v, acceleration(t, x, v));
+    let (x2, v2) = (x + k1.0 * (0.5 * dt), v + k1.1 * (0.5 * dt));
+    let k2 = (v2, acceleration(t_mid, &x2, &v2));
+    let (x3, v3) = (x + k2.0 * (0.5 * dt), v + k2.1 * (0.5 * dt));
+    let k3 = (v3, acceleration(t_mid, &x3, &v3));
+    let (x4, v4) = (x + k3.0 * dt, v + k3.1 * dt);
+    let k4 = (v4, acceleration(t_next, &x4, &v4));
     let w = dt / 6.0;
     let sum_x = (k1.0 + k2.0 * 2.0) + k3.0 * 2.0;
     let sum_v = (k1.1 + k2.1 * 2.0) + k3.1 * 2.0;
@@ -67,29 +70,29 @@ fn plant_step<const D: usize>(
 /// and reaches the plant `latency` periods later (zero input before the first command arrives),
 /// and its estimates advance at the end of each period by [`advance_estimates`].
 #[derive(Debug, Clone)]
-pub struct SampledData<const D: usize> {
+pub struct SampledData<const D: usize, const P: usize = 2> {
     period_steps: usize,
     measurement_noise: f64,
     latency: usize,
     seed: u64,
     /// the state the controller sees at a tick
-    measured: Vec<AgentState<D>>,
+    measured: Vec<AgentState<D, P>>,
     /// tau and the estimates' rates computed at the last tick
-    commands: Vec<(SVector<f64, D>, EstimateRates)>,
+    commands: Vec<(SVector<f64, D>, EstimateRates<P>)>,
     /// the estimates' rates in force for the current period
-    rates: Vec<EstimateRates>,
+    rates: Vec<EstimateRates<P>>,
     /// the input held on the plant, and the one a tick is about to apply
     applied: Vec<SVector<f64, D>>,
     pending: Vec<SVector<f64, D>>,
     /// `latency` blocks of N: block k % latency holds the command of tick k until tick k + latency
     queue: Vec<SVector<f64, D>>,
     /// the state after a step, before it is committed
-    next: Vec<AgentState<D>>,
+    next: Vec<AgentState<D, P>>,
     /// the step of the last tick
     last_tick: Option<usize>,
 }
 
-impl<const D: usize> SampledData<D> {
+impl<const D: usize, const P: usize> SampledData<D, P> {
     /// A stepper for `n` agents; every buffer is reserved here (an OutOfMemory error otherwise).
     pub fn new(period_steps: usize, measurement_noise: f64, latency: usize, seed: u64, n: usize) -> Result<Self> {
         if period_steps == 0 {
@@ -134,11 +137,11 @@ impl<const D: usize> SampledData<D> {
     /// changes.
     pub fn step(
         &mut self,
-        closed_loop: &ClosedLoop<D>,
+        closed_loop: &ClosedLoop<D, P>,
         ws: &mut Workspace<D>,
         step: usize,
         dt: f64,
-        state: &mut Vec<AgentState<D>>,
+        state: &mut Vec<AgentState<D, P>>,
     ) -> Result<Option<Extremes>> {
         let n = state.len();
         if n != self.applied.len() || n != closed_loop.len() {
@@ -174,7 +177,7 @@ impl<const D: usize> SampledData<D> {
         let held = if tick { &self.pending } else { &self.applied };
         let period_end = (step + 1).is_multiple_of(self.period_steps);
         let h = self.period_steps as f64 * dt;
-        let tick_rates: Option<&[(SVector<f64, D>, EstimateRates)]> = if tick { Some(&self.commands) } else { None };
+        let tick_rates: Option<&[(SVector<f64, D>, EstimateRates<P>)]> = if tick { Some(&self.commands) } else { None };
         let held_rates = &self.rates;
         (self.next.par_chunks_mut(AGENT_CHUNK), state.par_chunks(AGENT_CHUNK), held.par_chunks(AGENT_CHUNK))
             .into_par_iter()
@@ -183,7 +186,8 @@ impl<const D: usize> SampledData<D> {
                 for m in 0..next.len() {
                     let i = c * AGENT_CHUNK + m;
                     let (gains, plant_params) = closed_loop.params().agent(i);
-                    let (x, v) = plant_step(&plant_params, i, (t, t_next), (&now[m].x, &now[m].v), &tau[m]);
+                    let (x, v) =
+                        plant_step(closed_loop.plant(), &plant_params, i, (t, t_next), (&now[m].x, &now[m].v), &tau[m]);
                     let mut estimates = Estimates::of(&now[m]);
                     if period_end {
                         let rates = tick_rates.map_or(&held_rates[i], |r| &r[i].1);
@@ -238,7 +242,7 @@ impl<const D: usize> SampledData<D> {
     /// (the latency queue). The measurement noise is keyed by (seed, tick, agent, component), so no
     /// generator state exists beyond the seed.
     #[allow(clippy::type_complexity)]
-    pub fn held(&self) -> (Option<usize>, &[SVector<f64, D>], &[EstimateRates], &[SVector<f64, D>]) {
+    pub fn held(&self) -> (Option<usize>, &[SVector<f64, D>], &[EstimateRates<P>], &[SVector<f64, D>]) {
         (self.last_tick, &self.applied, &self.rates, &self.queue)
     }
 
@@ -249,7 +253,7 @@ impl<const D: usize> SampledData<D> {
         &mut self,
         last_tick: Option<usize>,
         applied: Vec<SVector<f64, D>>,
-        rates: Vec<EstimateRates>,
+        rates: Vec<EstimateRates<P>>,
         queue: Vec<SVector<f64, D>>,
     ) -> Result<()> {
         let n = self.applied.len();
@@ -273,7 +277,7 @@ impl<const D: usize> SampledData<D> {
     }
 
     /// The state the controller sees at tick k: x and v plus keyed noise, the estimates as they are.
-    fn measure(&mut self, state: &[AgentState<D>], k: u64) {
+    fn measure(&mut self, state: &[AgentState<D, P>], k: u64) {
         let (std, seed) = (self.measurement_noise, self.seed);
         (self.measured.par_chunks_mut(AGENT_CHUNK), state.par_chunks(AGENT_CHUNK))
             .into_par_iter()
@@ -338,7 +342,7 @@ mod tests {
                 let (gains, p) = closed_loop.params().agent(i);
                 let f = |t: f64, v: SVector<f64, 2>| {
                     let d = p.disturbance_amplitude * (p.disturbance_frequency * (i + 1) as f64 * t).sin();
-                    (held[i] - v * p.damping - SVector::repeat(d)) / p.mass
+                    (held[i] - v * p.damping() - SVector::repeat(d)) / p.mass()
                 };
                 let (v1, a1) = (a.v, f(t, a.v));
                 let v2 = a.v + a1 * (dt / 2.0);
@@ -423,7 +427,8 @@ mod tests {
             ctrl.update(h).unwrap();
             for (i, a) in state.iter_mut().enumerate() {
                 let (_, p) = closed_loop.params().agent(i);
-                (a.x, a.v) = plant_step(&p, i, (k as f64 * h, (k + 1) as f64 * h), (&a.x, &a.v), &tau[i]);
+                (a.x, a.v) =
+                    plant_step(closed_loop.plant(), &p, i, (k as f64 * h, (k + 1) as f64 * h), (&a.x, &a.v), &tau[i]);
                 let e = ctrl.estimates()[i];
                 (a.theta_hat, a.beta_hat, a.delta) = (e.theta_hat, e.beta_hat, e.delta);
             }

@@ -56,14 +56,8 @@ fn swarm<const D: usize>(motion: Motion<D>, side: usize, spacing: f64) -> (Close
         .collect();
     let gains: Vec<Gains> =
         (0..n).map(|k| Gains { k_g: 0.05 + 0.001 * k as f64, alpha: 1.0 + 0.02 * k as f64, ..Gains::SEED }).collect();
-    let plant: Vec<PlantParams> = (0..n)
-        .map(|k| PlantParams {
-            mass: 1.0 + 0.05 * k as f64,
-            damping: 0.5,
-            disturbance_amplitude: 0.1,
-            disturbance_frequency: 1.0,
-        })
-        .collect();
+    let plant: Vec<PlantParams> =
+        (0..n).map(|k| PlantParams::mass_damper(1.0 + 0.05 * k as f64, 0.5, 0.1, 1.0)).collect();
     let region = Region::new(vec![Shape::ball(1.6, SVector::zeros()).unwrap()], motion).unwrap();
     let closed_loop = ClosedLoop::from_rows(
         region,

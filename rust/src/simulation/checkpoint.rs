@@ -17,12 +17,12 @@
 //! MAGIC, VERSION u32, D u64, N u64, step u64,
 //! plan?      dt f64, total_steps u64, record_every u64, fields u64 (bit k: Fields::NAMES[k]),
 //!            method u8 (0 rk4 | 1 dopri5 rtol atol | 2 sampled period_steps u64 noise f64 latency u64 seed u64),
-//! state      vector of N (2D + 4),
+//! state      vector of N (2D + P + 2) (theta_hat in P slots),
 //! extremes   peak_tau f64 t f64 agent u64, closest f64 t f64 i u64 j u64, worst f64 t f64,
 //! evaluations u64, last_recorded? u64, deferred? t f64 + an evaluation's extremes (7 values),
 //! dopri5?    7 f64 (rtol atol t t_prev h h_last err_prev), 3 u64 (accepted rejected evaluations),
 //!            5 vectors (y y_prev k_1 f_prev r5),
-//! sampled?   last_tick? u64, held input vector (N D), rates vector (N 3), queue vector (latency N D),
+//! sampled?   last_tick? u64, held input vector (N D), rates vector (N (P + 1)), queue vector (latency N D),
 //! neighbours builds u64, cutoff f64, A_ref and A_ref^-1 (D^2 f64 each, column-major), T_ref vector,
 //! END
 //! ```
@@ -35,7 +35,7 @@ use crate::integrator::{Held, Integrator};
 use crate::live::EstimateRates;
 use crate::recording::Fields;
 use crate::state::{self, AgentState};
-use nalgebra::{SMatrix, SVector, Vector2};
+use nalgebra::{SMatrix, SVector};
 
 /// The first bytes of the engine's part of a checkpoint.
 pub const MAGIC: &[u8; 8] = b"RTSTATE\0";
@@ -272,7 +272,7 @@ fn read_extremes(r: &mut Source<'_>, n: usize) -> Result<Extremes> {
     Ok(e)
 }
 
-impl<const D: usize> Simulation<D> {
+impl<const D: usize, const P: usize> Simulation<D, P> {
     /// Writes the simulation's dynamic state (the module doc's layout) through `out`, in chunks of
     /// at most [`CHUNK`] bytes; nothing is copied whole. The recording is not part of it (Python
     /// keeps the records and writes them beside).
@@ -339,10 +339,9 @@ impl<const D: usize> Simulation<D> {
                 s.u64(tick as u64)?;
             }
             s.f64s(flat_vectors(applied))?;
-            s.u64(3 * rates.len() as u64)?;
+            s.u64(((P + 1) * rates.len()) as u64)?;
             for r in rates {
-                s.f64(r.theta_hat[0])?;
-                s.f64(r.theta_hat[1])?;
+                r.theta_hat.iter().try_for_each(|v| s.f64(*v))?;
                 s.f64(r.beta_hat)?;
             }
             s.f64s(flat_vectors(queue))?;
@@ -420,10 +419,10 @@ impl<const D: usize> Simulation<D> {
         }
         // Read into the state's own layout: no second copy of it.
         let given = r.u64()?;
-        if given != (n * state::width(D)) as u64 {
-            return Err(malformed(format!("the state: {} values", n * state::width(D)), given));
+        if given != (n * state::width(D, P)) as u64 {
+            return Err(malformed(format!("the state: {} values", n * state::width(D, P)), given));
         }
-        let mut states = crate::error::filled("the state", n, AgentState::<D>::zero())?;
+        let mut states = crate::error::filled("the state", n, AgentState::<D, P>::zero())?;
         r.fill_values(state::as_flat_mut(&mut states))?;
         if let Some(i) = states.iter().position(|a| !a.is_finite()) {
             return Err(malformed("a finite state", format!("a non-finite value at agent {i}")));
@@ -447,7 +446,7 @@ impl<const D: usize> Simulation<D> {
             for c in &mut counts {
                 *c = r.count("the Dormand-Prince counts", u64::MAX)?;
             }
-            let len = n * state::width(D);
+            let len = n * state::width(D, P);
             let vectors = [
                 r.f64s("y", len)?,
                 r.f64s("y_prev", len)?,
@@ -465,10 +464,10 @@ impl<const D: usize> Simulation<D> {
             };
             let last_tick = if r.flag("the last tick")? { Some(r.count("the last tick", step as u64)?) } else { None };
             let applied = vectors_of::<D>(&r.f64s("the held input", n * D)?);
-            let rates = r.f64s("the estimates' rates", 3 * n)?;
-            let rates: Vec<EstimateRates> = rates
-                .chunks_exact(3)
-                .map(|c| EstimateRates { theta_hat: Vector2::new(c[0], c[1]), beta_hat: c[2] })
+            let rates = r.f64s("the estimates' rates", (P + 1) * n)?;
+            let rates: Vec<EstimateRates<P>> = rates
+                .chunks_exact(P + 1)
+                .map(|c| EstimateRates { theta_hat: SVector::from_column_slice(&c[..P]), beta_hat: c[P] })
                 .collect();
             let queue = vectors_of::<D>(&r.f64s("the commands in flight", latency * n * D)?);
             Some((last_tick, applied, rates, queue))

@@ -368,7 +368,7 @@ def plant_model(scenario):
     plant = getattr(scenario, "plant", None)
     if plant is None:
         return None
-    kind = getattr(plant, "kind")
+    kind = plant.kind
     if kind == "terrain":
         return dict(kind=kind, per_axis=False, drag=False, gravity=None,
                     hills=[(float(a), np.asarray(c, float), float(w)) for a, c, w in plant.hills],
@@ -475,8 +475,7 @@ def evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
     delta = np.asarray(delta, float)
     N, n = x.shape
     P = {k: _agent(scenario, k, N) for k in (
-        "k_s", "k_theta", "k_beta", "k_delta", "alpha", "mass", "damping",
-        "disturbance_amplitude", "disturbance_frequency")}
+        "k_s", "k_theta", "k_beta", "k_delta", "alpha", "disturbance_amplitude", "disturbance_frequency")}
     tr = transform(scenario.region.motion, t, n)
     A, A_dot, A_ddot, A_inv = tr["A"], tr["A_dot"], tr["A_ddot"], tr["A_inv"]
 
@@ -526,7 +525,7 @@ def evaluate(scenario, t, x, v, theta_hat, beta_hat, delta, pairs="dense"):
     tau_d = (P["disturbance_amplitude"] * np.sin(P["disturbance_frequency"] * idx * t))[:, None] \
         * np.ones(n)
     if model is None:
-        v_dot = (tau - P["damping"][:, None] * v - tau_d) / P["mass"][:, None]
+        v_dot = (tau - _agent(scenario, "damping", N)[:, None] * v - tau_d) / _agent(scenario, "mass", N)[:, None]
     else:
         M, C, D, g = plant_matrices(model, true_theta(scenario, N, n), x, v)
         rhs = tau - np.einsum("ijk,ik->ij", C + D, v) - g - tau_d

@@ -3,6 +3,7 @@ and trajectories against the independent NumPy reference (tests/reference.py) fo
 and 3-D, the regressor identity, the terrain's energy, the seed's run over hills, the live
 controllers, and the checks of bad input."""
 import zlib
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -129,11 +130,12 @@ def test_terrain_matrices_satisfy_the_proofs_structure():
     definite, and grad h, H_h are h's derivatives (finite differences)."""
     rng = np.random.default_rng(5)
     x, v = rng.normal(size=(6, 2)), rng.normal(size=(6, 2))
-    model = ref.plant_model(Terrain(HILLS)) | {}
+    model = ref.plant_model(SimpleNamespace(plant=Terrain(HILLS)))
     theta = np.column_stack([rng.uniform(0.5, 2, 6), rng.uniform(0, 1, 6)])
     M, C, _, _ = ref.plant_matrices(model, theta, x, v)
     e = 1e-6
-    Mdot = (ref.plant_matrices(model, theta, x + e * v, v)[0] - ref.plant_matrices(model, theta, x - e * v, v)[0]) / (2 * e)
+    ahead, behind = (ref.plant_matrices(model, theta, x + k * e * v, v)[0] for k in (1, -1))
+    Mdot = (ahead - behind) / (2 * e)
     S = Mdot - 2 * C
     np.testing.assert_allclose(S, -np.swapaxes(S, 1, 2), atol=1e-7)
     assert np.all(np.linalg.eigvalsh(M) > 0)
@@ -215,9 +217,10 @@ def test_bad_plant_input_is_refused_naming_the_argument():
     args = sc.arguments()
     with pytest.raises(ValueError, match="^mass: .*shape"):
         rt.Scenario(**{**args, "mass": np.ones((sc.n_agents, 2))})
-    with pytest.raises(ValueError, match="^mass: .*>"):
+    # The core names the parameter of the axis (and the agent) that breaks its rule.
+    with pytest.raises(ValueError, match="^mass_y: .*> 0"):
         rt.Scenario(**{**args, "mass": [1.0, -1.0, 1.0]})
-    with pytest.raises(ValueError, match="^damping"):
+    with pytest.raises(ValueError, match=r"^damping_x\[0\]: .*>= 0"):
         rt.Scenario(**{**args, "damping": np.full((sc.n_agents, 3), -0.1)})
     seed = plant_scenario("seed", 3, rng).arguments()
     with pytest.raises(ValueError, match="^mass: .*per_axis"):

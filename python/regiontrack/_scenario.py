@@ -21,7 +21,8 @@ DEFAULTS: dict[str, Any] = dict(_core.SCENARIO_DEFAULTS)
 # column order, then the initial estimates.
 AGENT_PARAMETERS = tuple(
     (name, *{"mass": (0.0, True), "disturbance_amplitude": (None, False), "disturbance_frequency": (None, False),
-             "mass_hat": (None, False), "damping_hat": (None, False), "drag_hat": (None, False)}.get(name, (0.0, False)))
+             "mass_hat": (None, False), "damping_hat": (None, False),
+             "drag_hat": (None, False)}.get(name, (0.0, False)))
     for name in (*_core.AGENT_PARAM_NAMES, "drag", "mass_hat", "damping_hat", "drag_hat", "beta_hat", "delta")
 )
 #: The plant's parameters and their initial estimates: (N,), or (N, n) with a per-axis plant.
@@ -91,25 +92,15 @@ class Scenario:
     alpha : float or (N,) array_like, default 1.0
         α_i, weight of the region force in ζ_i = α_i ξ_i + ρ_i: how hard agent i is pulled into the
         region against its neighbours' repulsion (§7); >= 0. Unit: 1 (dimensionless).
-    plant : regiontrack.plants.Plant, default MassDamper()
-        The robots' plant (§1, §18): `MassDamper()` is Appendix C's M_i ẍ_i + η_i ẋ_i + τ_d,i = τ_i;
-        `MassDamper(per_axis=True, drag=True, gravity=a)` and `Terrain(hills)` are the seed's
-        Euler-Lagrange robots. It sets θ_i's layout [mass (1 or n), damping (1 or n), drag (0, 1 or
-        n)], named by `plant.parameter_names(n)`.
     mass : float or (N,) array_like, default 1.0
         M_i, the robot's true mass (§1); > 0; with a per-axis plant also (n,) or (N, n), one per axis.
         Unit: kg.
     damping : float or (N,) array_like, default 0.5
         η_i, the plant's true damping (§1); >= 0; per axis as `mass`. Unit: N·s/m.
-    drag : float or (N,) array_like, default 0.0
-        c_i, the quadratic drag coefficient of a `MassDamper(drag=True)` (force c |ẋ| ẋ); >= 0; per
-        axis as `mass`; must be 0 for a plant without drag. Unit: kg/m.
     mass_hat : float or (N,) array_like, default 0.5
         M̂_i(0), the initial estimate of the mass (§1, §8); per axis as `mass`. Unit: kg.
     damping_hat : float or (N,) array_like, default 0.0
         η̂_i(0), the initial estimate of the damping (§1, §8); per axis as `mass`. Unit: N·s/m.
-    drag_hat : float or (N,) array_like, default 0.0
-        ĉ_i(0), the initial estimate of the drag (§18); per axis as `mass`; 0 without drag. Unit: kg/m.
     beta_hat : float or (N,) array_like, default 0.0
         β̂_i(0), the initial estimate of β_i = |a| √n, the bound on |τ_d,i| (§8); >= 0. Unit: N.
     delta : float or (N,) array_like, default 10.0
@@ -128,6 +119,16 @@ class Scenario:
         Unit: m/(N·s), so that k_β σ_β is a rate in 1/s.
     delta_min : float or (N,) array_like, default 0.0
         δ_min, the floor δ_i decays to instead of 0; 0 is the seed's law (§8, §10); >= 0. Unit: W.
+    plant : regiontrack.plants.Plant, default MassDamper()
+        The robots' plant (§1, §18): `MassDamper()` is Appendix C's M_i ẍ_i + η_i ẋ_i + τ_d,i = τ_i;
+        `MassDamper(per_axis=True, drag=True, gravity=a)` and `Terrain(hills)` are the seed's
+        Euler-Lagrange robots. It sets θ_i's layout [mass (1 or n), damping (1 or n), drag (0, 1 or
+        n)], named by `plant.parameter_names(n)`.
+    drag : float or (N,) array_like, default 0.0
+        c_i, the quadratic drag coefficient of a `MassDamper(drag=True)` (force c |ẋ| ẋ); >= 0; per
+        axis as `mass`; must be 0 for a plant without drag. Unit: kg/m.
+    drag_hat : float or (N,) array_like, default 0.0
+        ĉ_i(0), the initial estimate of the drag (§18); per axis as `mass`; 0 without drag. Unit: kg/m.
 
     The robustness modifications σ_θ, σ_β and δ_min act together (§10): with all three > 0, V is
     ultimately bounded instead of non-increasing, which stops the estimates' drift on long runs;

@@ -216,7 +216,11 @@ def parameter_values(name: str, value: Any, n_agents: int, dim: int, per_axis: b
     `per_axis` also (n,) or (N, n); returned (N,) or, per axis, (N, n) (read-only broadcast views where
     shared). A wrong shape, a non-finite value or one below `minimum` is an error naming `name`."""
     if not per_axis:
-        if np.ndim(value) == 2 or (np.ndim(value) == 1 and len(value) != n_agents and len(value) == dim):
+        try:
+            nd = np.ndim(value)
+        except (ValueError, TypeError, OverflowError):  # ragged: per_agent names it
+            nd = -1
+        if nd == 2 or (nd == 1 and len(value) != n_agents and len(value) == dim):
             raise ValueError(f"{name}: expected a number or an array of shape ({n_agents},) "
                              f"(per-axis values need MassDamper(per_axis=True)), got shape {np.shape(value)}")
         return v.per_agent(name, value, n_agents, minimum=minimum, strict=strict)

@@ -146,7 +146,7 @@ impl<const D: usize> Plant<D> {
                 if a.len() != D {
                     return Err(Error::invalid("gravity", format!("None or {D} components (the dimension)"), a.len()));
                 }
-                if let Some(k) = a.iter().position(|g| !crate::error::check_finite("", *g).is_ok()) {
+                if let Some(k) = a.iter().position(|g| crate::error::check_finite("", *g).is_err()) {
                     return Err(Error::invalid(format!("gravity[{k}]"), "a finite number", a[k]));
                 }
                 Some(SVector::from_column_slice(a))

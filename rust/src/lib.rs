@@ -47,7 +47,7 @@ pub use error::{Error, Result};
 pub use integrator::{Method, RunExtremes};
 pub use law::{AgentTerms, Gains};
 pub use motion::{Frame, Keyframes, Motion};
-pub use plant::PlantParams;
+pub use plant::{Plant, PlantParams};
 pub use potentials::{CollisionPotential, RegionPotential};
 pub use recording::{Fields, Recording};
 pub use region::Region;

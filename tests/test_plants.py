@@ -274,3 +274,27 @@ def test_plant_scenarios_round_trip_through_their_document(name, dim):
     again = rt.Scenario.from_dict(sc.to_dict())
     assert again == sc
     assert again.plant == sc.plant
+
+
+@pytest.mark.parametrize("name,dim,method", [("all", 3, "rk4"), ("terrain", 2, "dopri5"), ("per_axis", 2, "sampled")])
+def test_a_checkpoint_continues_a_plant_run_bitwise(tmp_path, name, dim, method):
+    sc = plant_scenario(name, dim, np.random.default_rng(4))
+    kwargs = dict(method="dopri5") if method == "dopri5" else dict(control_period=0.05) if method == "sampled" else {}
+    whole = rt.Simulation(sc).run(1.0, 0.01, record_every=10, **kwargs)
+    first = rt.Simulation(sc)
+    first.run(0.5, 0.01, record_every=10, **kwargs)
+    path = first.save(tmp_path / "run.ckpt")
+    resumed = rt.Simulation.load(path).run(1.0, 0.01, record_every=10, **kwargs)
+    for field in ("x", "v", "theta_hat", "beta_hat", "lyapunov"):
+        np.testing.assert_array_equal(resumed.__dict__[field], whole.__dict__[field])
+
+
+@pytest.mark.parametrize("name,dim", [("all", 3), ("terrain", 2), ("per_axis", 2)])
+def test_a_saved_plant_result_loads_back(tmp_path, name, dim):
+    sc = plant_scenario(name, dim, np.random.default_rng(6))
+    res = rt.simulate(sc, 0.3, 0.01, record_every=10)
+    again = rt.load(res.save(tmp_path / "res.npz"))
+    assert again.scenario == sc
+    np.testing.assert_array_equal(again.theta_hat, res.theta_hat)
+    uniform = sc.replace(mass=np.full(dim, 1.5) if sc.plant.per_axis else 1.5)
+    assert rt.load(rt.simulate(uniform, 0.1, 0.01).save(tmp_path / "u.npz")).scenario == uniform

@@ -24,7 +24,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from . import obstacles, scenarios
+from . import obstacles, plants, scenarios
 from ._core import CollisionError, SimulationError, __version__, cpu_path, cpu_paths, set_cpu_path
 from ._live import RobotController, SwarmController
 from ._motion import Keyframes, Motion
@@ -54,7 +54,7 @@ __all__ = [
     "Ball", "CollisionError", "Crescent", "DIAGNOSTICS", "Ellipsoid", "FIELDS", "Halfspace", "Keyframes", "Motion",
     "Region", "Result", "Ring", "RobotController", "Scenario", "Simulation", "SimulationError", "SwarmController",
     "Terms", "__version__", "convergence_study", "convergence_time", "cpu_path", "cpu_paths", "load", "obstacles",
-    "plot", "scenarios", "set_cpu_path", "simulate", "summary", "sweep", "viewer",
+    "plants", "plot", "scenarios", "set_cpu_path", "simulate", "summary", "sweep", "viewer",
 ]
 
 

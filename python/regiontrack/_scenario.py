@@ -119,11 +119,11 @@ class Scenario:
         Unit: m/(N·s), so that k_β σ_β is a rate in 1/s.
     delta_min : float or (N,) array_like, default 0.0
         δ_min, the floor δ_i decays to instead of 0; 0 is the seed's law (§8, §10); >= 0. Unit: W.
-    plant : regiontrack.plants.Plant, default MassDamper()
-        The robots' plant (§1, §18): `MassDamper()` is Appendix C's M_i ẍ_i + η_i ẋ_i + τ_d,i = τ_i;
-        `MassDamper(per_axis=True, drag=True, gravity=a)` and `Terrain(hills)` are the seed's
+    plant : regiontrack.plants.Plant, default None
+        The robots' plant (§1, §18); None is `MassDamper()`, Appendix C's M_i ẍ_i + η_i ẋ_i + τ_d,i =
+        τ_i; `MassDamper(per_axis=True, drag=True, gravity=a)` and `Terrain(hills)` are the seed's
         Euler-Lagrange robots. It sets θ_i's layout [mass (1 or n), damping (1 or n), drag (0, 1 or
-        n)], named by `plant.parameter_names(n)`.
+        n)], named by `plant.parameter_names(n)`. Unit: none (a description of the plant).
     drag : float or (N,) array_like, default 0.0
         c_i, the quadratic drag coefficient of a `MassDamper(drag=True)` (force c |ẋ| ẋ); >= 0; per
         axis as `mass`; must be 0 for a plant without drag. Unit: kg/m.

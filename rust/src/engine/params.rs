@@ -209,22 +209,21 @@ impl<const P: usize> AgentParams<P> {
 }
 
 impl AgentParams {
-    /// The columns of Appendix C's plant, in the order [`AgentParams::new`] takes them.
-    pub const NAMES: [&'static str; 13] = [
-        "k_g",
-        "k_s",
-        "k_theta",
-        "k_beta",
-        "k_delta",
-        "alpha",
-        "sigma_theta",
-        "sigma_beta",
-        "delta_min",
-        "mass",
-        "damping",
-        "disturbance_amplitude",
-        "disturbance_frequency",
-    ];
+    /// The columns of Appendix C's plant, in the order [`AgentParams::new`] takes them: the fixed
+    /// columns ([`AgentParams::FIXED_NAMES`]) with theta = [mass, damping] before the disturbance's.
+    pub const NAMES: [&'static str; 13] = {
+        let fixed = Self::FIXED_NAMES;
+        let mut names = [""; 13];
+        let mut k = 0;
+        while k < fixed.len() {
+            // The disturbance's two columns come last, after theta's two.
+            names[if k < 9 { k } else { k + 2 }] = fixed[k];
+            k += 1;
+        }
+        names[9] = "mass";
+        names[10] = "damping";
+        names
+    };
 
     /// Appendix C's plant's columns in [`AgentParams::NAMES`] order (theta = [mass, damping]),
     /// validated as [`AgentParams::for_plant`] does.

@@ -6,7 +6,7 @@
 use crate::lanes::{dot, Lanes, Real};
 use crate::motion::Frame;
 use crate::obstacles::ObstacleTerms;
-use crate::plant::{Plant, PlantParams};
+use crate::plant::{Model, Plant, PlantParams};
 use crate::potentials::{CollisionPotential, RegionPotential, RegionTerms};
 use crate::shapes::Shape;
 use crate::state::AgentState;
@@ -268,11 +268,12 @@ impl<const D: usize, const P: usize> AgentTerms<D, P> {
 /// What the law needs of one agent besides its state: its gains, plant, the region terms at T_i, the
 /// pair sums, T_i' and the disturbance tau_d,i = d 1_n acting on it now.
 #[derive(Debug, Clone, Copy)]
-pub struct AgentInputs<'a, const D: usize, const P: usize = 2> {
+pub struct AgentInputs<'a, const D: usize, const P: usize = 2, M = &'a Plant<D>> {
     /// the agent's gains
     pub gains: &'a Gains,
-    /// the plant's structure (Y, M(x), ...), which the controller knows
-    pub model: &'a Plant<D>,
+    /// the plant's structure (Y, M(x), ...), which the controller knows: a [`Plant`], or
+    /// [`crate::plant::Seed`] for a kernel compiled for Appendix C's plant
+    pub model: M,
     /// the agent's true plant (used only for the plant's acceleration, never by the controller)
     pub plant: &'a PlantParams<f64, P>,
     /// P_G, xi and xi' = H_G T' at T_i, and max_l f_l(T_i)
@@ -289,11 +290,11 @@ pub struct AgentInputs<'a, const D: usize, const P: usize = 2> {
 
 /// What the law needs of one agent (or of W agents, one per lane) besides its state and the frame.
 #[derive(Debug, Clone, Copy)]
-pub struct LawInputs<'a, R, const D: usize, const P: usize = 2> {
+pub struct LawInputs<'a, R, const D: usize, const P: usize = 2, M = &'a Plant<D>> {
     /// the agents' gains
     pub gains: &'a Gains<R>,
-    /// the plant's structure (Y, M(x), ...), which the controller knows
-    pub model: &'a Plant<D>,
+    /// the plant's structure (Y, M(x), ...), which the controller knows (as in [`AgentInputs`])
+    pub model: M,
     /// the true plant (used only for the plant's acceleration, never by the controller)
     pub plant: &'a PlantParams<R, P>,
     /// xi = dP_G/dT at T_i
@@ -360,26 +361,26 @@ pub struct LawOutputs<R, const D: usize, const P: usize = 2> {
 /// and so is x_o'' unless the frame is `full` ([`Frame::full`]: x_o'' = 0 for piecewise-linear
 /// centre keyframes).
 #[inline(always)]
-pub fn closed_loop<R: Real, const D: usize, const P: usize>(
+pub fn closed_loop<R: Real, const D: usize, const P: usize, M: Model<D>>(
     frame: &Frame<D, R>,
     agent: &AgentState<D, P, R>,
-    inputs: &LawInputs<'_, R, D, P>,
+    inputs: &LawInputs<'_, R, D, P, M>,
 ) -> LawOutputs<R, D, P> {
     // One branch per call: a frame that turns about z takes the plane-block products (in 3-D, 5
     // products where the full ones take 9), a rotation vector's frame the full ones.
     if D == 3 && frame.full {
-        closed_loop_with::<R, D, P, true>(frame, agent, inputs)
+        closed_loop_with::<R, D, P, M, true>(frame, agent, inputs)
     } else {
-        closed_loop_with::<R, D, P, false>(frame, agent, inputs)
+        closed_loop_with::<R, D, P, M, false>(frame, agent, inputs)
     }
 }
 
 /// [`closed_loop`] with the full matrix products (`FULL`) or the plane-block ones.
 #[inline(always)]
-fn closed_loop_with<R: Real, const D: usize, const P: usize, const FULL: bool>(
+fn closed_loop_with<R: Real, const D: usize, const P: usize, M: Model<D>, const FULL: bool>(
     frame: &Frame<D, R>,
     agent: &AgentState<D, P, R>,
-    inputs: &LawInputs<'_, R, D, P>,
+    inputs: &LawInputs<'_, R, D, P, M>,
 ) -> LawOutputs<R, D, P> {
     use crate::lanes::{dot, full_mat_t_vec, full_mat_vec, plane_block_mat_t_vec, plane_block_mat_vec};
     let mat_vec = |m: &nalgebra::SMatrix<R, D, D>, v: &SVector<R, D>| {
@@ -449,11 +450,11 @@ fn closed_loop_with<R: Real, const D: usize, const P: usize, const FULL: bool>(
 /// [`closed_loop`] for one agent, with everything else the engine and the live controllers report.
 /// `theta_hat0` is theta_hat(0), used only when sigma_theta > 0.
 #[inline(always)]
-pub fn agent_terms<const D: usize, const P: usize>(
+pub fn agent_terms<const D: usize, const P: usize, M: Model<D>>(
     frame: &Frame<D>,
     agent: &AgentState<D, P>,
     theta_hat0: &SVector<f64, P>,
-    inputs: &AgentInputs<'_, D, P>,
+    inputs: &AgentInputs<'_, D, P, M>,
 ) -> AgentTerms<D, P> {
     let (region, violation) = inputs.region;
     let law_inputs = LawInputs {

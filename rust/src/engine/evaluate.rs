@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::lanes::{self, Lanes};
 use crate::law::{self, AgentInputs, AgentTerms, Gains, PairSums};
 use crate::motion::Frame;
-use crate::plant::{self, PlantParams};
+use crate::plant::{self, Model, PlantParams};
 use crate::state::AgentState;
 use nalgebra::SVector;
 use rayon::prelude::*;
@@ -70,8 +70,10 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         const AVX512: bool,
         T,
         F: Fn(usize, &AgentTerms<D, P>) -> T,
+        M: Model<D>,
     >(
         &self,
+        model: M,
         evaluation: &Evaluation<'_, D, P>,
         first: usize,
         out: &mut [T],
@@ -84,7 +86,9 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             let frame_lanes: Frame<D, Lanes<BLOCK>> = frame.splat();
             let uniform = self.params.uniform.map(|(g, p)| (g.splat(), p.splat()));
             while k + BLOCK <= out.len() {
-                let Some(terms) = self.lane_terms::<AVX, AVX512>(evaluation, &frame_lanes, &uniform, first + k) else {
+                let Some(terms) =
+                    self.lane_terms::<AVX, AVX512, M>(model, evaluation, &frame_lanes, &uniform, first + k)
+                else {
                     break;
                 };
                 for (l, terms) in terms.iter().enumerate() {
@@ -96,7 +100,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         }
         while k < out.len() {
             let i = first + k;
-            match self.agent_terms(ws, frame, t, state, i) {
+            match self.agent_terms(model, ws, frame, t, state, i) {
                 Ok(terms) => {
                     outcome.extremes.observe(i, &terms);
                     out[k] = keep(i, &terms);
@@ -115,8 +119,9 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// the same inputs, each pair sum in its row's order. None when anything fails (a collision, a
     /// non-finite rate); the caller then goes on one agent at a time, which names the failure.
     #[inline(always)]
-    fn lane_terms<const AVX: bool, const AVX512: bool>(
+    fn lane_terms<const AVX: bool, const AVX512: bool, M: Model<D>>(
         &self,
+        model: M,
         evaluation: &Evaluation<'_, D, P>,
         frame: &Frame<D, Lanes<BLOCK>>,
         uniform: &Option<(Gains<Lanes<BLOCK>>, PlantParams<Lanes<BLOCK>, P>)>,
@@ -156,7 +161,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         };
         let block: &[AgentState<D, P>; W] = state[i0..i0 + W].try_into().expect("a whole block");
         let agent = Block::<D, P>::gather(|l| block[l]);
-        let inputs = self.lane_inputs(params, &region, &pairs, position_rate, disturbance, &agents);
+        let inputs = self.lane_inputs(model, params, &region, &pairs, position_rate, disturbance, &agents);
         let out = law::closed_loop(frame, &agent, &inputs);
         if !out.rate.all_finite() {
             return None;
@@ -192,8 +197,9 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
 
     /// The law for agent i. Needs `prepare` to have run for this (t, state).
     #[inline(always)]
-    fn agent_terms(
+    fn agent_terms<M: Model<D>>(
         &self,
+        model: M,
         ws: &Workspace<D>,
         frame: &Frame<D>,
         t: f64,
@@ -206,7 +212,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         } else {
             plant::disturbance(&self.params.agent(i).1, plant::number(i), t)
         };
-        self.agent_terms_at(ws, frame, t, &state[i], (i, slot), d)
+        self.agent_terms_at(model, ws, frame, t, &state[i], (i, slot), d)
     }
 
     /// The sums of the agent in `slot` over its listed neighbours at T, T' of `ws`, or the collision
@@ -237,8 +243,10 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// The law for agent i in `agent` (whose T, T' are `ws`'s in `slot`), with the disturbance
     /// d = d_i(t).
     #[inline(always)]
-    pub(super) fn agent_terms_at(
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn agent_terms_at<M: Model<D>>(
         &self,
+        model: M,
         ws: &Workspace<D>,
         frame: &Frame<D>,
         t: f64,
@@ -260,7 +268,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         let anchor = self.anchor(i);
         let inputs = AgentInputs {
             gains: &gains,
-            model: &self.plant,
+            model,
             plant: &plant_params,
             region: &region,
             pairs: &pairs,
@@ -309,11 +317,12 @@ impl<'a, const D: usize, const P: usize, T, F: Fn(usize, &AgentTerms<D, P>) -> T
     type Output = ChunkOutcome<D>;
 
     #[inline(always)]
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>>(
         cl: &ClosedLoop<D, P>,
+        model: M,
         shared: &ChunkOfEvaluation<'a, D, P, F>,
         out: &mut [T],
     ) -> ChunkOutcome<D> {
-        cl.evaluate_chunk::<LANES, AVX, AVX512, T, F>(shared.evaluation, shared.first, out, shared.keep)
+        cl.evaluate_chunk::<LANES, AVX, AVX512, T, F, M>(model, shared.evaluation, shared.first, out, shared.keep)
     }
 }

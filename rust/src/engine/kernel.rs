@@ -12,7 +12,7 @@
 use super::{ClosedLoop, Workspace};
 use crate::lanes::{self, CpuPath, Lanes, Real};
 use crate::law::{self, Gains, LawInputs};
-use crate::plant::PlantParams;
+use crate::plant::{Model, Plant, PlantParams, Seed};
 use crate::potentials::RegionTerms;
 use crate::state::AgentState;
 use nalgebra::SVector;
@@ -53,9 +53,11 @@ pub(super) trait PathKernel<const D: usize, const P: usize> {
     /// The work: whole blocks in lanes with `LANES` (one agent at a time without); `AVX`: compiled
     /// for a path with AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]);
     /// `AVX512`: compiled for the AVX-512 path, whose pair loops read the neighbours one value at a
-    /// time ([`lanes::load_alone`]).
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
+    /// time ([`lanes::load_alone`]). `model` is the closed loop's plant, or [`Seed`] when it is
+    /// Appendix C's ([`with_model`]).
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>>(
         cl: &ClosedLoop<D, P>,
+        model: M,
         shared: &Self::Shared,
         own: &mut Self::Own,
     ) -> Self::Output;
@@ -77,7 +79,7 @@ pub(super) fn on_path<const D: usize, const P: usize, K: PathKernel<D, P>>(
             shared: &K::Shared,
             own: &mut K::Own,
         ) -> K::Output {
-            K::run::<true, true, false>(cl, shared, own)
+            with_model::<D, P, K, true, true, false>(cl, shared, own)
         }
         #[target_feature(enable = "avx512f")]
         fn avx512<const D: usize, const P: usize, K: PathKernel<D, P>>(
@@ -85,7 +87,7 @@ pub(super) fn on_path<const D: usize, const P: usize, K: PathKernel<D, P>>(
             shared: &K::Shared,
             own: &mut K::Own,
         ) -> K::Output {
-            K::run::<true, true, true>(cl, shared, own)
+            with_model::<D, P, K, true, true, true>(cl, shared, own)
         }
         match path {
             // SAFETY: `cpu_path` returns these paths only where the CPU has the features.
@@ -95,8 +97,32 @@ pub(super) fn on_path<const D: usize, const P: usize, K: PathKernel<D, P>>(
         }
     }
     match path {
-        CpuPath::Scalar => K::run::<false, false, false>(cl, shared, own),
-        _ => K::run::<true, false, false>(cl, shared, own),
+        CpuPath::Scalar => with_model::<D, P, K, false, false, false>(cl, shared, own),
+        _ => with_model::<D, P, K, true, false, false>(cl, shared, own),
+    }
+}
+
+/// Runs the kernel `K` with the closed loop's plant as its [`Model`]: [`Seed`] for Appendix C's
+/// plant (in two parameter slots), so that its kernel is compiled without the other plants'
+/// branches; the plant itself, matched where it is used, otherwise. Both give the same bits.
+#[inline(always)]
+fn with_model<
+    const D: usize,
+    const P: usize,
+    K: PathKernel<D, P>,
+    const LANES: bool,
+    const AVX: bool,
+    const AVX512: bool,
+>(
+    cl: &ClosedLoop<D, P>,
+    shared: &K::Shared,
+    own: &mut K::Own,
+) -> K::Output {
+    // Only the two-slot states hold the seed's plant; the wide ones need no kernel of it.
+    if const { P == 2 } && cl.plant.is_seed() {
+        K::run::<LANES, AVX, AVX512, Seed>(cl, Seed, shared, own)
+    } else {
+        K::run::<LANES, AVX, AVX512, &Plant<D>>(cl, &cl.plant, shared, own)
     }
 }
 
@@ -125,18 +151,20 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// plant, region terms xi, xi', pair sums rho, rho', T' and disturbance d_i(t), and their anchors
     /// theta_hat_i(0).
     #[inline(always)]
-    pub(super) fn lane_inputs<'a>(
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn lane_inputs<'a, M: Model<D>>(
         &'a self,
+        model: M,
         (gains, plant): LaneParams<'a, P>,
         region: &RegionTerms<D, L>,
         pairs: &LanePairSums<D, BLOCK>,
         position_rate: &SVector<L, D>,
         disturbance: L,
         agents: &[usize; BLOCK],
-    ) -> LawInputs<'a, L, D, P> {
+    ) -> LawInputs<'a, L, D, P, M> {
         LawInputs {
             gains,
-            model: &self.plant,
+            model,
             plant,
             region_force: region.force,
             region_force_rate: region.force_rate,

@@ -15,7 +15,7 @@ use crate::lanes::{self, Lanes, Real};
 use crate::law::{self, Gains};
 use crate::motion::Frame;
 use crate::neighbours::Drift;
-use crate::plant::{self, PlantParams};
+use crate::plant::{self, Model, PlantParams};
 use crate::state::AgentState;
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
@@ -316,8 +316,9 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// kept is the lowest-numbered agent's whatever the slots' order. `AVX` and `AVX512` as in
     /// [`PathKernel::run`].
     #[inline(always)]
-    fn pass_chunk<const LANES: bool, const AVX: bool, const AVX512: bool>(
+    fn pass_chunk<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>>(
         &self,
+        model: M,
         pass: &Pass<'_, D, P>,
         chunk: &mut Chunk<'_, D, P>,
     ) -> ChunkOutcome<D> {
@@ -334,10 +335,10 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             while k + BLOCK <= n {
                 self.prefetch_block(pass, chunk, k + PREFETCH_AHEAD * BLOCK);
                 if outcome.failure.is_some()
-                    || !self.lane_block::<AVX, AVX512>(pass, &lanes, chunk, k, &mut outcome, lane_drift)
+                    || !self.lane_block::<AVX, AVX512, M>(model, pass, &lanes, chunk, k, &mut outcome, lane_drift)
                 {
                     for l in 0..BLOCK {
-                        self.scalar_agent(pass, chunk, k + l, &mut outcome);
+                        self.scalar_agent(model, pass, chunk, k + l, &mut outcome);
                     }
                 }
                 k += BLOCK;
@@ -345,7 +346,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             outcome.drift = outcome.drift.merged(&lane_drift.folded());
         }
         while k < n {
-            self.scalar_agent(pass, chunk, k, &mut outcome);
+            self.scalar_agent(model, pass, chunk, k, &mut outcome);
             k += 1;
         }
         outcome
@@ -383,8 +384,9 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// The agent in slot `chunk.first + k` of a fused pass through the `f64` law; a failure goes to
     /// `outcome`.
     #[inline(always)]
-    fn scalar_agent(
+    fn scalar_agent<M: Model<D>>(
         &self,
+        model: M,
         pass: &Pass<'_, D, P>,
         chunk: &mut Chunk<'_, D, P>,
         k: usize,
@@ -411,7 +413,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             chunk.start[b].set_lane(l, &agent);
         }
         let d = self.stage_disturbance(pass, chunk, k);
-        let terms = match self.agent_terms_at(pass.ws, pass.frame, pass.t, &agent, (i, slot), d) {
+        let terms = match self.agent_terms_at(model, pass.ws, pass.frame, pass.t, &agent, (i, slot), d) {
             Ok(terms) => terms,
             Err(e) => return outcome.fail(i, e),
         };
@@ -467,8 +469,10 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// False when anything in the block fails: nothing is then written but the disturbance cache, and
     /// the caller redoes the block one agent at a time.
     #[inline(always)]
-    fn lane_block<const AVX: bool, const AVX512: bool>(
+    #[allow(clippy::too_many_arguments)]
+    fn lane_block<const AVX: bool, const AVX512: bool, M: Model<D>>(
         &self,
+        model: M,
         pass: &Pass<'_, D, P>,
         lanes: &LaneConstants<D, P, BLOCK>,
         chunk: &mut Chunk<'_, D, P>,
@@ -540,7 +544,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             StageUpdate::Second { h } => y.advanced(Lanes::splat(h), &chunk.sum[b]),
             StageUpdate::Mid { .. } | StageUpdate::Last { .. } => chunk.stage[b],
         };
-        let inputs = self.lane_inputs(params, &region, &pairs, position_rate, disturbance, &agent_of);
+        let inputs = self.lane_inputs(model, params, &region, &pairs, position_rate, disturbance, &agent_of);
         let out = law::closed_loop(&lanes.frame, &agent, &inputs);
         let rate = &out.rate;
         if !rate.all_finite() {
@@ -614,11 +618,12 @@ impl<'a, 'c, const D: usize, const P: usize> PathKernel<D, P> for PassKernel<'a,
     type Output = ChunkOutcome<D>;
 
     #[inline(always)]
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool>(
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>>(
         cl: &ClosedLoop<D, P>,
+        model: M,
         pass: &Pass<'a, D, P>,
         chunk: &mut Chunk<'c, D, P>,
     ) -> ChunkOutcome<D> {
-        cl.pass_chunk::<LANES, AVX, AVX512>(pass, chunk)
+        cl.pass_chunk::<LANES, AVX, AVX512, M>(model, pass, chunk)
     }
 }

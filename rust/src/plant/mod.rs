@@ -14,7 +14,7 @@
 
 pub mod model;
 
-pub use model::{Hill, Plant};
+pub use model::{Hill, Model, Plant, Seed};
 
 use crate::lanes::{Lanes, Real};
 use crate::sine;

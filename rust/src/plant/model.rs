@@ -378,6 +378,105 @@ impl<const D: usize> Plant<D> {
     }
 }
 
+/// The plant's structure as the law reads it: Y's columns, Y theta, Y^T s and the true plant's
+/// x'' = M(x)^-1 (tau - C x' - D x' - g - tau_d). Implemented by a [`Plant`] chosen at run time and by
+/// [`Seed`], Appendix C's plant known when compiled: the engine picks one once per chunk, so a
+/// kernel of the seed's plant has none of the other plants' branches in it (the same arithmetic,
+/// bitwise the same results).
+pub trait Model<const D: usize>: Copy {
+    /// Y's columns at (x, x', xr', xr''), see [`Plant::regressor`].
+    fn regressor<R: Real>(
+        self,
+        x: &SVector<R, D>,
+        v: &SVector<R, D>,
+        xr_dot: &SVector<R, D>,
+        xr_ddot: &SVector<R, D>,
+    ) -> Regressor<R, D>;
+    /// Y theta, see [`Plant::product`].
+    fn product<R: Real, const P: usize>(self, y: &Regressor<R, D>, theta: &SVector<R, P>) -> SVector<R, D>;
+    /// Y^T s, see [`Plant::transpose_product`].
+    fn transpose_product<R: Real, const P: usize>(self, y: &Regressor<R, D>, s: &SVector<R, D>) -> SVector<R, P>;
+    /// x'' of the true plant theta, see [`Plant::acceleration`].
+    fn acceleration<R: Real, const P: usize>(
+        self,
+        theta: &SVector<R, P>,
+        x: &SVector<R, D>,
+        v: &SVector<R, D>,
+        tau: &SVector<R, D>,
+        disturbance: R,
+    ) -> SVector<R, D>;
+}
+
+/// Appendix C's plant M x'' + eta x' (theta = [M, eta]) as a type: [`Plant::SEED`]'s arithmetic with
+/// the plant known when compiled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Seed;
+
+impl<const D: usize> Model<D> for &Plant<D> {
+    #[inline(always)]
+    fn regressor<R: Real>(
+        self,
+        x: &SVector<R, D>,
+        v: &SVector<R, D>,
+        xr_dot: &SVector<R, D>,
+        xr_ddot: &SVector<R, D>,
+    ) -> Regressor<R, D> {
+        Plant::regressor(self, x, v, xr_dot, xr_ddot)
+    }
+    #[inline(always)]
+    fn product<R: Real, const P: usize>(self, y: &Regressor<R, D>, theta: &SVector<R, P>) -> SVector<R, D> {
+        Plant::product(self, y, theta)
+    }
+    #[inline(always)]
+    fn transpose_product<R: Real, const P: usize>(self, y: &Regressor<R, D>, s: &SVector<R, D>) -> SVector<R, P> {
+        Plant::transpose_product(self, y, s)
+    }
+    #[inline(always)]
+    fn acceleration<R: Real, const P: usize>(
+        self,
+        theta: &SVector<R, P>,
+        x: &SVector<R, D>,
+        v: &SVector<R, D>,
+        tau: &SVector<R, D>,
+        disturbance: R,
+    ) -> SVector<R, D> {
+        Plant::acceleration(self, theta, x, v, tau, disturbance)
+    }
+}
+
+/// [`Plant::SEED`]'s methods on the constant itself, whose branches the compiler then resolves.
+impl<const D: usize> Model<D> for Seed {
+    #[inline(always)]
+    fn regressor<R: Real>(
+        self,
+        x: &SVector<R, D>,
+        v: &SVector<R, D>,
+        xr_dot: &SVector<R, D>,
+        xr_ddot: &SVector<R, D>,
+    ) -> Regressor<R, D> {
+        Plant::<D>::SEED.regressor(x, v, xr_dot, xr_ddot)
+    }
+    #[inline(always)]
+    fn product<R: Real, const P: usize>(self, y: &Regressor<R, D>, theta: &SVector<R, P>) -> SVector<R, D> {
+        Plant::<D>::SEED.product(y, theta)
+    }
+    #[inline(always)]
+    fn transpose_product<R: Real, const P: usize>(self, y: &Regressor<R, D>, s: &SVector<R, D>) -> SVector<R, P> {
+        Plant::<D>::SEED.transpose_product(y, s)
+    }
+    #[inline(always)]
+    fn acceleration<R: Real, const P: usize>(
+        self,
+        theta: &SVector<R, P>,
+        x: &SVector<R, D>,
+        v: &SVector<R, D>,
+        tau: &SVector<R, D>,
+        disturbance: R,
+    ) -> SVector<R, D> {
+        Plant::<D>::SEED.acceleration(theta, x, v, tau, disturbance)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

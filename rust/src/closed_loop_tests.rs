@@ -690,3 +690,62 @@ fn an_obstacle_collision_names_the_robot_and_the_obstacle_and_a_start_inside_is_
         other => panic!("expected the start inside to be refused, got {other:?}"),
     }
 }
+
+#[test]
+fn among_obstacles_every_cpu_path_gives_bitwise_the_same_terms_run_and_collision() {
+    // With obstacles the blocks run in lanes too (each robot's obstacle query, the lanes' law): the
+    // obstacle terms and every rate of an evaluation, a run with its extremes (the closest obstacle
+    // included), and an obstacle collision give the scalar path's bits and names.
+    fn case<const D: usize>() -> (Vec<u64>, Vec<u64>, Recording<D>, RunExtremes) {
+        use crate::obstacles::{Obstacle, ObstacleField};
+        // A sparse swarm (6^2 and 4^3 robots: whole blocks and, in 2-D, a tail) with a small sphere
+        // between robots 0 and 1 and a capsule beside robot 2, within range of them from the start.
+        let side = if D == 2 { 6 } else { 4 };
+        let (closed_loop, state) = swarm_with::<D>(RegionPotential::LogCosh, side, 1.1, |gains, plant, shapes, _| {
+            *shapes = vec![Shape::ball(3.0, SVector::zeros()).unwrap()];
+            for (k, g) in gains.iter_mut().enumerate() {
+                g.k_g = 0.01 + 0.001 * k as f64;
+            }
+            plant.iter_mut().for_each(|p| p.theta[0] = 1.0);
+        });
+        let middle = (state[0].x + state[1].x) / 2.0;
+        let beside = state[2].x + SVector::<f64, D>::from_fn(|c, _| if c == 1 { 0.41 } else { 0.0 });
+        let half = SVector::<f64, D>::from_fn(|c, _| if c == 0 { 0.15 } else { 0.0 });
+        let obstacles = vec![
+            Obstacle::sphere(0.1, middle.as_slice()).unwrap(),
+            Obstacle::capsule((beside - half).as_slice(), (beside + half).as_slice(), 0.05).unwrap(),
+        ];
+        let closed_loop = closed_loop.with_obstacles(ObstacleField::new(obstacles, 0.05, 0.6, 0.05).unwrap());
+        let mut sim = Simulation::new(closed_loop, state.clone()).unwrap();
+        let terms = terms(&mut sim, 0.0, &state);
+        assert!(terms.iter().filter(|tm| tm.obstacle_energy > 0.0).count() >= 3, "obstacles in range");
+        let mut term_bits = vec![];
+        for tm in &terms {
+            let vectors = [tm.obstacle_gradient, tm.zeta, tm.reference_acceleration, tm.tau];
+            term_bits.extend(vectors.iter().flat_map(|v| v.iter().map(|x| x.to_bits())));
+            term_bits.extend(bits(&[tm.rate]));
+            term_bits.extend([
+                tm.obstacle_energy.to_bits(),
+                tm.nearest_obstacle.0.to_bits(),
+                tm.nearest_obstacle.1 as u64,
+            ]);
+        }
+        sim.run(Plan::new(0.3, 0.01, 5, Fields::ALL).unwrap()).unwrap();
+        assert!(sim.extremes().closest_obstacle.0.is_finite());
+        (term_bits, bits(sim.state()), sim.recording().clone(), sim.extremes())
+    }
+    on_every_cpu_path(case::<2>);
+    on_every_cpu_path(case::<3>);
+    on_every_cpu_path(|| {
+        use crate::obstacles::{Obstacle, ObstacleField};
+        let (closed_loop, state) = swarm_with::<2>(RegionPotential::LogCosh, 4, 1.5, |_, _, shapes, _| {
+            *shapes = vec![Shape::ball(4.0, SVector::zeros()).unwrap()];
+        });
+        let wall = Obstacle::capsule(&[-2.0, -10.0], &[-2.0, 10.0], 0.2).unwrap();
+        let field = ObstacleField::new(vec![wall], 0.0, 0.6, 0.1).unwrap();
+        let mut sim = Simulation::new(closed_loop.with_obstacles(field), state).unwrap();
+        let error = sim.run(Plan::new(20.0, 0.01, 10, Fields::NONE).unwrap()).unwrap_err();
+        assert!(matches!(error, Error::ObstacleCollision { .. }), "{error:?}");
+        (format!("{error:?}"), bits(sim.state()))
+    });
+}

@@ -71,6 +71,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         T,
         F: Fn(usize, &AgentTerms<D, P>) -> T,
         M: Model<D>,
+        const OBSTACLES: bool,
     >(
         &self,
         model: M,
@@ -82,12 +83,12 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         let Evaluation { ws, frame, t, state } = *evaluation;
         let mut outcome = ChunkOutcome::<D>::new();
         let mut k = 0;
-        if LANES && self.lanes_apply() {
+        if LANES {
             let frame_lanes: Frame<D, Lanes<BLOCK>> = frame.splat();
             let uniform = self.params.uniform.map(|(g, p)| (g.splat(), p.splat()));
             while k + BLOCK <= out.len() {
                 let Some(terms) =
-                    self.lane_terms::<AVX, AVX512, M>(model, evaluation, &frame_lanes, &uniform, first + k)
+                    self.lane_terms::<AVX, AVX512, M, OBSTACLES>(model, evaluation, &frame_lanes, &uniform, first + k)
                 else {
                     break;
                 };
@@ -119,7 +120,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// the same inputs, each pair sum in its row's order. None when anything fails (a collision, a
     /// non-finite rate); the caller then goes on one agent at a time, which names the failure.
     #[inline(always)]
-    fn lane_terms<const AVX: bool, const AVX512: bool, M: Model<D>>(
+    fn lane_terms<const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(
         &self,
         model: M,
         evaluation: &Evaluation<'_, D, P>,
@@ -161,7 +162,9 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         };
         let block: &[AgentState<D, P>; W] = state[i0..i0 + W].try_into().expect("a whole block");
         let agent = Block::<D, P>::gather(|l| block[l]);
-        let inputs = self.lane_inputs(model, params, &region, &pairs, position_rate, disturbance, &agents);
+        let obstacles = self.lane_obstacles::<OBSTACLES>(&agent.x, &agent.v).ok()?;
+        let obstacle = obstacles.as_ref().map(|o| o.inputs);
+        let inputs = self.lane_inputs(model, params, &region, &pairs, position_rate, disturbance, &agents, obstacle);
         let out = law::closed_loop(frame, &agent, &inputs);
         if !out.rate.all_finite() {
             return None;
@@ -178,9 +181,11 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             nearest_squared: pairs.nearest_squared.lane(l),
             nearest_index: pairs.nearest_index[l],
             violation: violation.lane(l),
-            obstacle_gradient: SVector::zeros(),
-            obstacle_energy: 0.0,
-            nearest_obstacle: (f64::INFINITY, usize::MAX),
+            obstacle_gradient: obstacles.as_ref().map_or_else(SVector::zeros, |o| o.terms[l].gradient),
+            obstacle_energy: obstacles.as_ref().map_or(0.0, |o| o.terms[l].potential),
+            nearest_obstacle: obstacles
+                .as_ref()
+                .map_or((f64::INFINITY, usize::MAX), |o| (o.terms[l].nearest, o.terms[l].nearest_index)),
         }))
     }
 
@@ -317,12 +322,18 @@ impl<'a, const D: usize, const P: usize, T, F: Fn(usize, &AgentTerms<D, P>) -> T
     type Output = ChunkOutcome<D>;
 
     #[inline(always)]
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>>(
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(
         cl: &ClosedLoop<D, P>,
         model: M,
         shared: &ChunkOfEvaluation<'a, D, P, F>,
         out: &mut [T],
     ) -> ChunkOutcome<D> {
-        cl.evaluate_chunk::<LANES, AVX, AVX512, T, F, M>(model, shared.evaluation, shared.first, out, shared.keep)
+        cl.evaluate_chunk::<LANES, AVX, AVX512, T, F, M, OBSTACLES>(
+            model,
+            shared.evaluation,
+            shared.first,
+            out,
+            shared.keep,
+        )
     }
 }

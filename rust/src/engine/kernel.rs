@@ -11,7 +11,8 @@
 
 use super::{ClosedLoop, Workspace};
 use crate::lanes::{self, CpuPath, Lanes, Real};
-use crate::law::{self, Gains, LawInputs};
+use crate::law::{self, Gains, LawInputs, ObstacleInputs};
+use crate::obstacles::ObstacleTerms;
 use crate::plant::{Model, Plant, PlantParams, Seed};
 use crate::potentials::RegionTerms;
 use crate::state::AgentState;
@@ -37,6 +38,12 @@ pub(super) struct LanePairSums<const D: usize, const W: usize> {
 /// BLOCK lane values.
 type L = Lanes<BLOCK>;
 
+/// The obstacle potential at BLOCK agents: each one's terms, and the law's inputs in lanes.
+pub(super) struct LaneObstacles<const D: usize> {
+    pub(super) terms: [ObstacleTerms<D>; BLOCK],
+    pub(super) inputs: ObstacleInputs<L, D>,
+}
+
 /// The gains and plant of BLOCK agents in lanes, referenced (not copied: they are 13 lane values).
 pub(super) type LaneParams<'a, const P: usize> = (&'a Gains<L>, &'a PlantParams<L, P>);
 
@@ -54,8 +61,9 @@ pub(super) trait PathKernel<const D: usize, const P: usize> {
     /// for a path with AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]);
     /// `AVX512`: compiled for the AVX-512 path, whose pair loops read the neighbours one value at a
     /// time ([`lanes::load_alone`]). `model` is the closed loop's plant, or [`Seed`] when it is
-    /// Appendix C's ([`with_model`]).
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>>(
+    /// Appendix C's; `OBSTACLES`: the closed loop may have obstacles (looked up at run time), which
+    /// a kernel without it never reads ([`with_model`]).
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(
         cl: &ClosedLoop<D, P>,
         model: M,
         shared: &Self::Shared,
@@ -102,9 +110,10 @@ pub(super) fn on_path<const D: usize, const P: usize, K: PathKernel<D, P>>(
     }
 }
 
-/// Runs the kernel `K` with the closed loop's plant as its [`Model`]: [`Seed`] for Appendix C's
-/// plant (in two parameter slots), so that its kernel is compiled without the other plants'
-/// branches; the plant itself, matched where it is used, otherwise. Both give the same bits.
+/// Runs the kernel `K` with the closed loop's plant as its [`Model`]: Appendix C's plant (in two
+/// parameter slots) without obstacles runs [`Seed`]'s kernel, compiled without the other plants'
+/// branches and the obstacle term; every other closed loop the general kernel, which matches the
+/// plant where it is used and looks the obstacles up. Both give the same bits.
 #[inline(always)]
 fn with_model<
     const D: usize,
@@ -119,10 +128,10 @@ fn with_model<
     own: &mut K::Own,
 ) -> K::Output {
     // Only the two-slot states hold the seed's plant; the wide ones need no kernel of it.
-    if const { P == 2 } && cl.plant.is_seed() {
-        K::run::<LANES, AVX, AVX512, Seed>(cl, Seed, shared, own)
+    if const { P == 2 } && cl.plant.is_seed() && cl.obstacles.is_none() {
+        K::run::<LANES, AVX, AVX512, Seed, false>(cl, Seed, shared, own)
     } else {
-        K::run::<LANES, AVX, AVX512, &Plant<D>>(cl, &cl.plant, shared, own)
+        K::run::<LANES, AVX, AVX512, &Plant<D>, true>(cl, &cl.plant, shared, own)
     }
 }
 
@@ -161,6 +170,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         position_rate: &SVector<L, D>,
         disturbance: L,
         agents: &[usize; BLOCK],
+        obstacle: Option<ObstacleInputs<L, D>>,
     ) -> LawInputs<'a, L, D, P, M> {
         LawInputs {
             gains,
@@ -177,9 +187,42 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             } else {
                 lanes::gather(|l| self.theta_anchor[agents[l]])
             },
-            // Blocks in lanes run only without obstacles (`ClosedLoop::lanes_apply`).
-            obstacle: None,
+            obstacle,
         }
+    }
+
+    /// The obstacle potential's terms of BLOCK agents at `x` moving at `v` (in lanes), each
+    /// agent's from the field's own query ([`crate::obstacles::ObstacleField::terms`]), and the
+    /// law's inputs from them: g_O and H_O x', computed lane by lane as the scalar law computes
+    /// them. None without obstacles (or without `OBSTACLES`); Err when a lane is at or inside a
+    /// clearance: the block then goes one agent at a time, which names the collision.
+    #[inline(always)]
+    pub(super) fn lane_obstacles<const OBSTACLES: bool>(
+        &self,
+        x: &SVector<L, D>,
+        v: &SVector<L, D>,
+    ) -> Result<Option<LaneObstacles<D>>, ()> {
+        let Some(field) = self.obstacles.as_ref().filter(|_| OBSTACLES) else {
+            return Ok(None);
+        };
+        let none = ObstacleTerms {
+            potential: 0.0,
+            gradient: SVector::zeros(),
+            hessian: nalgebra::SMatrix::zeros(),
+            nearest: f64::INFINITY,
+            nearest_index: usize::MAX,
+        };
+        let mut terms = [none; BLOCK];
+        let mut rates = [SVector::<f64, D>::zeros(); BLOCK];
+        for l in 0..BLOCK {
+            terms[l] = field.terms(&lanes::lane_of(x, l)).map_err(|_| ())?;
+            rates[l] = terms[l].hessian * lanes::lane_of(v, l);
+        }
+        let inputs = ObstacleInputs {
+            gradient: lanes::gather(|l| terms[l].gradient),
+            gradient_rate: lanes::gather(|l| rates[l]),
+        };
+        Ok(Some(LaneObstacles { terms, inputs }))
     }
 
     /// [`ClosedLoop::pair_sums`] of the W agents whose list rows are the entries `rows` of

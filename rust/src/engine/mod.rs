@@ -113,13 +113,6 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         self.obstacles.as_ref()
     }
 
-    /// Whether blocks of agents run in SIMD lanes: only without obstacles, whose parry queries are
-    /// per agent (with obstacles every agent takes the scalar law, with the same results).
-    #[inline(always)]
-    fn lanes_apply(&self) -> bool {
-        self.obstacles.is_none()
-    }
-
     /// A closed loop from one [`Gains`] and one [`PlantParams`] per agent.
     pub fn from_rows(
         region: Region<D>,

@@ -40,7 +40,12 @@ impl Extremes {
         // |tau| as sqrt(tau . tau), the lanes' way (nalgebra's norm is the same value).
         let tau = lanes::dot(&terms.tau, &terms.tau).sqrt();
         self.observe_norm(i, tau, (terms.nearest_squared, terms.nearest_index), terms.violation);
-        let (distance, o) = terms.nearest_obstacle;
+        self.observe_obstacle(i, terms.nearest_obstacle);
+    }
+
+    /// Observes agent i's nearest obstacle (d_o(x_i), o).
+    #[inline(always)]
+    pub(super) fn observe_obstacle(&mut self, i: usize, (distance, o): (f64, usize)) {
         let closest = &self.closest_obstacle;
         if distance < closest.0 || (distance == closest.0 && (i, o) < closest.1) {
             self.closest_obstacle = (distance, (i, o));

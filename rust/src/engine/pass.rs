@@ -316,7 +316,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// kept is the lowest-numbered agent's whatever the slots' order. `AVX` and `AVX512` as in
     /// [`PathKernel::run`].
     #[inline(always)]
-    fn pass_chunk<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>>(
+    fn pass_chunk<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(
         &self,
         model: M,
         pass: &Pass<'_, D, P>,
@@ -325,7 +325,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
         let mut outcome = ChunkOutcome::new();
         let n = chunk.next_t.len();
         let mut k = 0;
-        if LANES && self.lanes_apply() {
+        if LANES {
             let lanes = LaneConstants::<D, P, BLOCK>::new(self, pass);
             // The blocks' drift, lane by lane: folded into the outcome's once, at the chunk's end.
             // Reached through `black_box`, so that the boxes stay whole lane values in memory: as a
@@ -335,7 +335,15 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             while k + BLOCK <= n {
                 self.prefetch_block(pass, chunk, k + PREFETCH_AHEAD * BLOCK);
                 if outcome.failure.is_some()
-                    || !self.lane_block::<AVX, AVX512, M>(model, pass, &lanes, chunk, k, &mut outcome, lane_drift)
+                    || !self.lane_block::<AVX, AVX512, M, OBSTACLES>(
+                        model,
+                        pass,
+                        &lanes,
+                        chunk,
+                        k,
+                        &mut outcome,
+                        lane_drift,
+                    )
                 {
                     for l in 0..BLOCK {
                         self.scalar_agent(model, pass, chunk, k + l, &mut outcome);
@@ -470,7 +478,7 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
     /// the caller redoes the block one agent at a time.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn lane_block<const AVX: bool, const AVX512: bool, M: Model<D>>(
+    fn lane_block<const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(
         &self,
         model: M,
         pass: &Pass<'_, D, P>,
@@ -544,7 +552,11 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             StageUpdate::Second { h } => y.advanced(Lanes::splat(h), &chunk.sum[b]),
             StageUpdate::Mid { .. } | StageUpdate::Last { .. } => chunk.stage[b],
         };
-        let inputs = self.lane_inputs(model, params, &region, &pairs, position_rate, disturbance, &agent_of);
+        let Ok(obstacles) = self.lane_obstacles::<OBSTACLES>(&agent.x, &agent.v) else {
+            return false;
+        };
+        let obstacle = obstacles.as_ref().map(|o| o.inputs);
+        let inputs = self.lane_inputs(model, params, &region, &pairs, position_rate, disturbance, &agent_of, obstacle);
         let out = law::closed_loop(&lanes.frame, &agent, &inputs);
         let rate = &out.rate;
         if !rate.all_finite() {
@@ -603,6 +615,9 @@ impl<const D: usize, const P: usize> ClosedLoop<D, P> {
             for (l, &i) in agent_of.iter().enumerate() {
                 let nearest = (pairs.nearest_squared.lane(l), pairs.nearest_index[l]);
                 outcome.extremes.observe_norm(i, tau_norm.lane(l), nearest, violation.lane(l));
+                if let Some(o) = &obstacles {
+                    outcome.extremes.observe_obstacle(i, (o.terms[l].nearest, o.terms[l].nearest_index));
+                }
             }
         }
         true
@@ -618,12 +633,12 @@ impl<'a, 'c, const D: usize, const P: usize> PathKernel<D, P> for PassKernel<'a,
     type Output = ChunkOutcome<D>;
 
     #[inline(always)]
-    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>>(
+    fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(
         cl: &ClosedLoop<D, P>,
         model: M,
         pass: &Pass<'a, D, P>,
         chunk: &mut Chunk<'c, D, P>,
     ) -> ChunkOutcome<D> {
-        cl.pass_chunk::<LANES, AVX, AVX512, M>(model, pass, chunk)
+        cl.pass_chunk::<LANES, AVX, AVX512, M, OBSTACLES>(model, pass, chunk)
     }
 }

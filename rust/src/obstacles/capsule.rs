@@ -24,6 +24,12 @@ impl<const D: usize> Capsule<D> {
         Ok(Self { a, b, radius })
     }
 
+    /// min(a, b) - radius, max(a, b) + radius, per coordinate
+    pub(super) fn bounds(&self) -> (SVector<f64, D>, SVector<f64, D>) {
+        let lo = self.a.zip_map(&self.b, f64::min).add_scalar(-self.radius);
+        (lo, self.a.zip_map(&self.b, f64::max).add_scalar(self.radius))
+    }
+
     pub(super) fn proximity(&self, x: &SVector<f64, D>) -> Proximity<D> {
         // (inside, the end nearest x when that is the core's nearest point, else None)
         let (inside, end) = match D {

@@ -47,6 +47,12 @@ impl<const D: usize> Cuboid<D> {
         Ok(Self { half_extents, center, rotation })
     }
 
+    /// c -+ |R| h (|R| entrywise): the box's extent along each world axis
+    pub(super) fn bounds(&self) -> (SVector<f64, D>, SVector<f64, D>) {
+        let reach = self.rotation.abs() * self.half_extents;
+        (self.center - reach, self.center + reach)
+    }
+
     pub(super) fn proximity(&self, x: &SVector<f64, D>) -> Proximity<D> {
         let local = self.rotation.transpose() * (x - self.center);
         let (inside, z, feature) = match D {

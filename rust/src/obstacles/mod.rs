@@ -24,6 +24,7 @@
 //!
 //! Theory: docs/obstacles.md.
 
+mod broadphase;
 mod capsule;
 mod cuboid;
 mod parry_math;
@@ -218,6 +219,17 @@ impl<const D: usize> Obstacle<D> {
         }
     }
 
+    /// A box (lo, hi) holding the obstacle, per coordinate (the broadphase's; see
+    /// `broadphase.rs` for the margin its queries add).
+    pub fn bounds(&self) -> (SVector<f64, D>, SVector<f64, D>) {
+        match &self.0 {
+            Kind::Sphere(s) => s.bounds(),
+            Kind::Cuboid(b) => b.bounds(),
+            Kind::Capsule(c) => c.bounds(),
+            Kind::Polytope(p) => p.bounds(),
+        }
+    }
+
     /// The vertices of a polygon or a hull (empty for the other kinds).
     pub fn vertices(&self) -> Vec<SVector<f64, D>> {
         match &self.0 {
@@ -236,5 +248,7 @@ impl<const D: usize> Obstacle<D> {
     }
 }
 
+#[cfg(test)]
+mod broadphase_tests;
 #[cfg(test)]
 mod tests;

@@ -62,6 +62,12 @@ impl<const D: usize> Polytope<D> {
         &self.vertices
     }
 
+    /// The vertices' smallest and largest coordinates.
+    pub(super) fn bounds(&self) -> (SVector<f64, D>, SVector<f64, D>) {
+        let lo = self.vertices.iter().fold(self.vertices[0], |m, v| m.zip_map(v, f64::min));
+        (lo, self.vertices.iter().fold(self.vertices[0], |m, v| m.zip_map(v, f64::max)))
+    }
+
     pub(super) fn faces(&self) -> Vec<Vec<u32>> {
         self.faces.clone()
     }

@@ -10,7 +10,14 @@
 //! With grad s = 2 d grad d and Hess s = 2 grad d grad d^T + 2 d Hess d ([`super::Proximity`]),
 //! grad U_O = U_O' grad s and Hess U_O = U_O'' grad s grad s^T + U_O' Hess s. An obstacle farther
 //! than R_o adds nothing; a robot at d <= r_o has collided with it ([`Violation`]).
+//!
+//! The sum runs over the obstacles in their order, and with [`super::broadphase`] over only those
+//! that can be within R_o of x (the others add exactly nothing), still in their order: the same
+//! sum, bit for bit, as over every obstacle. The nearest obstacle is taken over every obstacle, in
+//! range or not: among the candidates when one of them is within R_o (every other obstacle is
+//! farther), else by the broadphase's nearest-obstacle search.
 
+use super::broadphase::{Broadphase, Candidates};
 use super::Obstacle;
 use crate::error::{check_non_negative, check_positive, Error, Result};
 use nalgebra::{SMatrix, SVector};
@@ -22,6 +29,8 @@ pub struct ObstacleField<const D: usize> {
     gain: f64,
     range: f64,
     clearance: f64,
+    /// parry's BVH over the obstacles (None: the sums run over every obstacle)
+    broadphase: Option<Broadphase>,
 }
 
 /// The sum over the obstacles of U_O and its derivatives at one point.
@@ -68,7 +77,19 @@ impl<const D: usize> ObstacleField<D> {
         if !(clearance < range) {
             return Err(Error::invalid("clearance", format!("a clearance < obstacle_range = {range:?}"), clearance));
         }
-        Ok(Self { obstacles, gain, range, clearance })
+        let broadphase = Broadphase::new(&obstacles)?;
+        Ok(Self { obstacles, gain, range, clearance, broadphase })
+    }
+
+    /// The same field summing over every obstacle at every point (no broadphase), for comparison.
+    pub fn without_broadphase(mut self) -> Self {
+        self.broadphase = None;
+        self
+    }
+
+    /// Whether [`ObstacleField::terms`] uses the broadphase (module doc).
+    pub fn has_broadphase(&self) -> bool {
+        self.broadphase.is_some()
     }
 
     /// The obstacles.
@@ -108,6 +129,28 @@ impl<const D: usize> ObstacleField<D> {
     /// The sum of U_O, its gradient and its Hessian over the obstacles within R_o of x, or the
     /// first obstacle whose clearance x is at or inside.
     pub fn terms(&self, x: &SVector<f64, D>) -> std::result::Result<ObstacleTerms<D>, Violation> {
+        if let Some(broadphase) = &self.broadphase {
+            let mut candidates = Candidates::new();
+            if broadphase.within(x, self.range, &mut candidates) {
+                let mut terms = self.sum(x, candidates.sorted().iter().map(|&o| o as usize))?;
+                if !(terms.nearest <= self.range) {
+                    // Every obstacle left out is farther than R_o, so that the nearest can be any.
+                    let seed = (terms.nearest, terms.nearest_index);
+                    (terms.nearest, terms.nearest_index) =
+                        broadphase.nearest(x, seed, |o| self.obstacles[o].distance(x));
+                }
+                return Ok(terms);
+            }
+        }
+        self.sum(x, 0..self.obstacles.len())
+    }
+
+    /// [`ObstacleField::terms`] over the obstacles numbered `indices`, in increasing order.
+    fn sum(
+        &self,
+        x: &SVector<f64, D>,
+        indices: impl Iterator<Item = usize>,
+    ) -> std::result::Result<ObstacleTerms<D>, Violation> {
         let mut terms = ObstacleTerms {
             potential: 0.0,
             gradient: SVector::zeros(),
@@ -115,8 +158,8 @@ impl<const D: usize> ObstacleField<D> {
             nearest: f64::INFINITY,
             nearest_index: usize::MAX,
         };
-        for (o, obstacle) in self.obstacles.iter().enumerate() {
-            let near = obstacle.proximity(x);
+        for o in indices {
+            let near = self.obstacles[o].proximity(x);
             let d = near.distance;
             if !(d > self.clearance) {
                 return Err(Violation { obstacle: o, distance: d });

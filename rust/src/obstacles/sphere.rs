@@ -21,6 +21,11 @@ impl<const D: usize> Sphere<D> {
         Ok(Self { center, radius })
     }
 
+    /// c -+ radius
+    pub(super) fn bounds(&self) -> (SVector<f64, D>, SVector<f64, D>) {
+        (self.center.add_scalar(-self.radius), self.center.add_scalar(self.radius))
+    }
+
     pub(super) fn proximity(&self, x: &SVector<f64, D>) -> Proximity<D> {
         let local = x - self.center;
         let inside = match D {

@@ -969,7 +969,8 @@ def obstacle_distance_terms(obstacle, points):
     closed form, independently of the core: a sphere's centre, a capsule's or a polygon's edge
     segments, a box's clamped local coordinates give the nearest point z of the obstacle's core and
     P = dz/dx (0 at a vertex, e e^T inside an edge, I - n n^T inside a face), from which
-    grad d = u and Hess d = (I - P - u u^T)/|x - z| (docs/obstacles.md). 3-D hulls are not covered."""
+    grad d = u and Hess d = (I - P - u u^T)/|x - z| (docs/obstacles.md); a 3-D hull's from
+    `hull_distance_terms`."""
     points = np.asarray(points, float)
     m, n = points.shape
     kind = obstacle["kind"]
@@ -1012,7 +1013,90 @@ def obstacle_distance_terms(obstacle, points):
         inside = shapely.contains_xy(shapely.Polygon(vertices), points[:, 0], points[:, 1])
         return (np.where(inside, 0.0, best[0]), np.where(inside[:, None], 0.0, best[1]),
                 np.where(inside[:, None, None], 0.0, best[2]))
+    if kind == "convex_hull":
+        return hull_distance_terms(np.asarray(obstacle["points"], float), points)
     raise NotImplementedError(f"reference obstacle terms for {kind!r}")
+
+
+def _hull_features(corners, tolerance=1e-9):
+    """The faces, edges and vertices of the convex hull of `corners` (3-D) from scipy's Qhull:
+    ([(unit outward normal n, offset b, triangles)], [(a, b)], [v]) with n . x = b on a face, its
+    coplanar Qhull triangles merged (within `tolerance` of the points' extent), the edges those of
+    the triangles not shared by two triangles of one face, the vertices Qhull's."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(corners)
+    scale = tolerance * max(1.0, np.ptp(corners, axis=0).max())
+    faces = []  # (n, b, [triangle rows])
+    for tri, eq in zip(hull.simplices, hull.equations):
+        n, b = eq[:3], -eq[3]
+        for face in faces:
+            if np.abs(face[0] - n).max() < tolerance and abs(face[1] - b) < scale:
+                face[2].append(tri)
+                break
+        else:
+            faces.append((n, b, [tri]))
+    edges = []
+    for n, b, tris in faces:
+        count = {}
+        for tri in tris:
+            for p, q in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):
+                key = (min(p, q), max(p, q))
+                count[key] = count.get(key, 0) + 1
+        # An edge of one triangle of the face only is an edge of the face (a diagonal is in two).
+        edges.extend(key for key, c in count.items() if c == 1)
+    edges = sorted(set(edges))
+    return faces, [(corners[p], corners[q]) for p, q in edges], corners[hull.vertices]
+
+
+def hull_distance_terms(corners, points):
+    """(d, grad d, Hess d) at each row of `points` (m, 3) for the convex hull of `corners`, in
+    closed form: inside (every facet inequality n . x <= b of scipy's Qhull holds) 0, 0, 0; else the
+    nearest of the candidates z of each feature of the hull, with P = dz/dx: the foot of x on a
+    face's plane when it lies in that face (P = I - n n^T), the nearest point of an edge's interior
+    (P = e e^T), a vertex (P = 0); then grad d = u and Hess d = (I - P - u u^T)/|x - z|
+    (docs/obstacles.md)."""
+    points = np.asarray(points, float)
+    m = len(points)
+    faces, edges, vertices = _hull_features(np.asarray(corners, float))
+    normals = np.array([n for n, _, _ in faces])
+    offsets = np.array([b for _, b, _ in faces])
+    inside = np.all(points @ normals.T - offsets <= 0.0, axis=1)
+    best = np.full(m, np.inf)
+    z_best = np.zeros((m, 3))
+    p_best = np.zeros((m, 3, 3))
+
+    def consider(z, projector, valid):
+        nonlocal best, z_best, p_best
+        rho = np.where(valid, np.linalg.norm(points - z, axis=1), np.inf)
+        closer = rho < best
+        best = np.where(closer, rho, best)
+        z_best = np.where(closer[:, None], z, z_best)
+        p_best = np.where(closer[:, None, None], projector, p_best)
+
+    for n, b, tris in faces:
+        height = points @ n - b
+        foot = points - height[:, None] * n
+        in_face = np.zeros(m, bool)
+        for tri in tris:
+            a, p, q = (np.asarray(corners, float)[k] for k in tri)
+            # Barycentric coordinates of the foot in the triangle (a, p, q), inclusive.
+            v0, v1, v2 = p - a, q - a, foot - a
+            d00, d01, d11 = v0 @ v0, v0 @ v1, v1 @ v1
+            d20, d21 = v2 @ v0, v2 @ v1
+            den = d00 * d11 - d01 * d01
+            beta, gamma = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+            in_face |= (beta >= 0) & (gamma >= 0) & (beta + gamma <= 1)
+        consider(foot, np.eye(3) - np.outer(n, n), in_face & (height > 0))
+    for a, b in edges:
+        z, interior = _nearest_on_segment(points, a, b)
+        e = (b - a) / np.linalg.norm(b - a)
+        consider(z, np.outer(e, e), interior)
+    for v in vertices:
+        consider(np.broadcast_to(v, points.shape), np.zeros((3, 3)), np.ones(m, bool))
+    d, grad, hess = _rounded_terms(points, z_best, 0.0, p_best)
+    return (np.where(inside, 0.0, d), np.where(inside[:, None], 0.0, grad),
+            np.where(inside[:, None, None], 0.0, hess))
 
 
 def obstacle_terms(obstacles, points, k_o, obstacle_range, clearance):

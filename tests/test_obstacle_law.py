@@ -82,6 +82,42 @@ def test_the_obstacle_term_is_the_gradient_of_the_independent_distances(dim):
     np.testing.assert_allclose(got.obstacle_energy, u, rtol=1e-6, atol=1e-12)
 
 
+def hull_scenario(seed=0):
+    """obstacle_scenario(3) with a convex hull of random points among the swarm too."""
+    sc, rng = obstacle_scenario(3, seed=seed)
+    points = np.random.default_rng(43).normal(0.0, 0.12, (10, 3)) + [-4.65, -1.3, -0.65]
+    return sc.replace(obstacles=list(sc.obstacles) + [ob.ConvexHull(points)]), rng
+
+
+def test_terms_with_a_hull_match_the_reference_at_random_states():
+    sc, rng = hull_scenario()
+    sim = rt.Simulation(sc)
+    hull = sc.obstacles[-1]
+    near_hull = 0
+    for t in rng.uniform(0.0, 45.0, size=6):
+        state = random_state(sc, rng)
+        expected = ref.evaluate(sc, t, *state)
+        got = sim.evaluate(t, *state)
+        for name in TERMS:
+            assert_close(getattr(got, name), expected[name], 1e-9, f"{name} at t={t}")
+        assert_close(got.obstacle, expected["obstacle"], 1e-9, f"obstacle at t={t}")
+        np.testing.assert_allclose(got.obstacle_energy, expected["U_O"], rtol=1e-9, atol=1e-300)
+        near_hull += int(np.sum(hull.distance(state[0]) < sc.obstacle_range))
+    assert near_hull >= 5, "too few robots within range of the hull to test its term"
+
+
+def test_the_obstacle_term_with_a_hull_is_the_gradient_of_the_independent_distances():
+    sc, rng = hull_scenario(seed=1)
+    x, *rest = random_state(sc, rng)
+    got = rt.Simulation(sc).evaluate(3.0, x, *rest)
+    # Finite differences of U_O built on the closed forms and the distance to scipy's hull triangles.
+    u, gradient = ref.obstacle_potential_and_gradient(ref.scenario_obstacles(sc), x, sc.k_o, sc.obstacle_range,
+                                                      sc.clearance)
+    assert np.sum(sc.obstacles[-1].distance(x) < sc.obstacle_range) >= 2
+    np.testing.assert_allclose(got.obstacle, gradient, rtol=1e-6, atol=1e-6 * np.abs(gradient).max())
+    np.testing.assert_allclose(got.obstacle_energy, u, rtol=1e-6, atol=1e-12)
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_xr_ddot_with_obstacles_is_the_time_derivative_of_xr_dot(dim):
     # xr' = x_o' - A^-1 (A' (x - x_o) + zeta) depends on (t, x) only, so along x' = v its derivative

@@ -82,6 +82,47 @@ def test_hull_vertices_and_faces():
     assert len(cube.vertices) == 8 and len(cube.faces) == 6 and all(len(f) == 4 for f in cube.faces)
 
 
+def hulls():
+    """The hulls of obstacles_3d() and the hull of 12 random points (triangular faces only)."""
+    rng = np.random.default_rng(41)
+    return obstacles_3d()[3:5] + [ob.ConvexHull(rng.normal(0.0, 0.6, (12, 3)) + [0.1, 0.2, -0.1])]
+
+
+@pytest.mark.parametrize("k", range(3))
+def test_hull_distance_and_derivatives_match_the_reference_closed_form(k):
+    hull = hulls()[k]
+    corners = np.asarray(hull.to_dict()["points"], float)
+    # Points all round and points close to the hull, inside it among them.
+    x = np.concatenate([RNG.uniform(-3.0, 3.0, (2000, 3)),
+                        RNG.uniform(corners.min(axis=0) - 0.3, corners.max(axis=0) + 0.3, (1000, 3))])
+    d, gradient, hessian = ref.hull_distance_terms(hull.to_dict()["points"], x)
+    # The core's distance and the reference's two (facets and features; the nearest triangle).
+    np.testing.assert_allclose(hull.distance(x), d, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d, ref.obstacle_distance(hull.to_dict(), x), rtol=0, atol=1e-12)
+    assert (d == 0).sum() > 20 and (d > 1.0).sum() > 100
+    # The reference's own gradient and Hessian by central differences of its distance and gradient.
+    h = 1e-6
+    columns = [ref.hull_distance_terms(hull.to_dict()["points"], x + h * e) for e in np.eye(3)]
+    back = [ref.hull_distance_terms(hull.to_dict()["points"], x - h * e) for e in np.eye(3)]
+    numeric_gradient = np.stack([(p[0] - m[0]) / (2 * h) for p, m in zip(columns, back)], axis=1)
+    numeric_hessian = np.stack([(p[1] - m[1]) / (2 * h) for p, m in zip(columns, back)], axis=2)
+    outside = d > 1e-3
+    np.testing.assert_allclose(numeric_gradient[outside], gradient[outside], rtol=0, atol=1e-6)
+    error = np.abs(numeric_hessian - hessian).max(axis=(1, 2))[outside] / (1.0 + np.abs(hessian[outside]).max(axis=(1, 2)))
+    # A step across a feature boundary (where the Hessian jumps) is the only exception allowed.
+    assert np.mean(error < 1e-5) > 0.97, np.sort(error)[-10:]
+    # Every kind of feature is reached: faces (Hess d = 0), edges and vertices (rank 1 and 2).
+    ranks = np.linalg.matrix_rank(hessian[outside], tol=1e-9)
+    assert {0, 1, 2} <= set(ranks.tolist())
+    # The core's obstacle terms of the hull against the reference's closed forms.
+    near = x[(d > POTENTIAL["clearance"] + 1e-3) & (d < POTENTIAL["obstacle_range"])]
+    assert len(near) > 100
+    got = ob.potential_terms([hull], near, **POTENTIAL)
+    expected = ref.obstacle_terms([hull.to_dict()], near, **POTENTIAL)
+    for g, e, name in zip(got, expected, ("U_O", "dU_O/dx", "d2U_O/dx2")):
+        np.testing.assert_allclose(g, e, rtol=1e-9, atol=1e-9 * np.abs(e).max(), err_msg=name)
+
+
 def test_distance_keeps_the_points_shape():
     disc = ob.Sphere(1.0, [0.0, 0.0])
     assert disc.distance([3.0, 0.0]).shape == ()

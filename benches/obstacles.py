@@ -35,10 +35,12 @@ for i in rng.permutation(n):
     if len(pillars) == k:
         break
     c = x[i] + 0.5
-    if np.min(np.linalg.norm(x - c, axis=1)) < 0.55 or (centres and np.min(np.linalg.norm(np.array(centres) - c, axis=1)) < 0.9):
+    crowded = centres and np.min(np.linalg.norm(np.array(centres) - c, axis=1)) < 0.9
+    if np.min(np.linalg.norm(x - c, axis=1)) < 0.55 or crowded:
         continue
     centres.append(c)
-    pillars.append(rt.obstacles.Sphere(0.1, c) if len(pillars) % 2 else rt.obstacles.Box([0.08, 0.06], c, angle=0.1 * len(pillars)))
+    box = rt.obstacles.Box([0.08, 0.06], c, angle=0.1 * len(pillars))
+    pillars.append(rt.obstacles.Sphere(0.1, c) if len(pillars) % 2 else box)
 assert len(pillars) == k, (len(pillars), k)
 if k:
     sc = sc.replace(obstacles=pillars, k_o=0.5, obstacle_range=0.6, clearance=0.1)
@@ -85,7 +87,8 @@ def main() -> int:
         row = f"  {k:<7d}" + "".join(f"{best[name, k]:14.4g}" for name, _ in builds)
         if args.before:
             same = closest["this tree", k] == closest["before", k]
-            row += f"   {best['this tree', k] / best['before', k]:13.3f}   {closest['this tree', k]} ({'same' if same else 'DIFFERS'})"
+            ratio = best["this tree", k] / best["before", k]
+            row += f"   {ratio:13.3f}   {closest['this tree', k]} ({'same' if same else 'DIFFERS'})"
         print(row)
     return 0
 

@@ -1037,7 +1037,7 @@ def _hull_features(corners, tolerance=1e-9):
         else:
             faces.append((n, b, [tri]))
     edges = []
-    for n, b, tris in faces:
+    for _, _, tris in faces:
         count = {}
         for tri in tris:
             for p, q in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):

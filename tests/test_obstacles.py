@@ -108,7 +108,8 @@ def test_hull_distance_and_derivatives_match_the_reference_closed_form(k):
     numeric_hessian = np.stack([(p[1] - m[1]) / (2 * h) for p, m in zip(columns, back)], axis=2)
     outside = d > 1e-3
     np.testing.assert_allclose(numeric_gradient[outside], gradient[outside], rtol=0, atol=1e-6)
-    error = np.abs(numeric_hessian - hessian).max(axis=(1, 2))[outside] / (1.0 + np.abs(hessian[outside]).max(axis=(1, 2)))
+    scale = 1.0 + np.abs(hessian[outside]).max(axis=(1, 2))
+    error = np.abs(numeric_hessian - hessian).max(axis=(1, 2))[outside] / scale
     # A step across a feature boundary (where the Hessian jumps) is the only exception allowed.
     assert np.mean(error < 1e-5) > 0.97, np.sort(error)[-10:]
     # Every kind of feature is reached: faces (Hess d = 0), edges and vertices (rank 1 and 2).

@@ -12,10 +12,10 @@
 //! - the nearest obstacle: a best-first search that skips a subtree when L(x) of its box is at
 //!   least the nearest distance found so far, and keeps the first (lowest-numbered) of equals.
 //!
-//! L_o is a lower bound of the computed d_o(x) as long as d_o(x) is within EPS (1 + |x|_inf + S)
-//! + EPS d_o(x) of the distance to the exact obstacle (rounding leaves it within a few 1e-16 of
-//! that scale), so what is skipped is farther than the bound it is skipped for, strictly: the sum
-//! over the candidates in index order and the nearest obstacle are those of every obstacle.
+//! L_o is below the computed d_o(x) as long as d_o(x) differs from the exact distance d by less
+//! than EPS (1 + |x|_inf + S + d), since |x - B_o| <= d (rounding leaves d_o(x) within a few 1e-16
+//! of that scale), so what is skipped is farther than the bound it is skipped for, strictly:
+//! the sum over the candidates in index order and the nearest obstacle are those of every obstacle.
 //!
 //! A query walks O(log K) nodes for K obstacles and tests the few obstacles near x. It holds no
 //! memory of its own: the candidates go into a fixed array of [`CAPACITY`] (a point near more

@@ -220,17 +220,32 @@ impl<const D: usize> Polytope<D> {
         if inside {
             return Proximity::inside();
         }
-        let active: Vec<usize> = (0..self.planes.len())
-            .filter(|&f| self.planes[f].0.dot(&y) - self.planes[f].1 >= -self.tolerance)
-            .collect();
-        if let [f] = active[..] {
-            let (normal, offset) = self.planes[f];
+        // The faces through y: how many, and the first two (no allocation: this runs per robot).
+        let (mut count, mut first) = (0usize, [usize::MAX; 2]);
+        for (f, (normal, offset)) in self.planes.iter().enumerate() {
+            if normal.dot(&y) - offset >= -self.tolerance {
+                if count < 2 {
+                    first[count] = f;
+                }
+                count += 1;
+            }
+        }
+        if count == 1 {
+            let (normal, offset) = self.planes[first[0]];
             return Proximity::face(normal.dot(x) - offset, normal);
         }
-        if let (3, [f, g]) = (D, &active[..]) {
-            let shared: Vec<u32> = self.faces[*f].iter().copied().filter(|v| self.faces[*g].contains(v)).collect();
-            if let [a, b] = shared[..] {
-                let (a, b) = (self.vertices[a as usize], self.vertices[b as usize]);
+        if D == 3 && count == 2 {
+            let (f, g) = (first[0], first[1]);
+            // Their common vertices: exactly two when the faces meet in an edge.
+            let (mut shared, mut ends) = (0usize, [0u32; 2]);
+            for &v in self.faces[f].iter().filter(|v| self.faces[g].contains(v)) {
+                if shared < 2 {
+                    ends[shared] = v;
+                }
+                shared += 1;
+            }
+            if shared == 2 {
+                let (a, b) = (self.vertices[ends[0] as usize], self.vertices[ends[1] as usize]);
                 let e = (b - a).normalize();
                 let z = a + e * (x - a).dot(&e);
                 return Proximity::rounded(x, &z, 0.0, Some(e));

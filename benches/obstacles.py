@@ -9,7 +9,8 @@ same runs with that build beside this tree's, each timed in its own child proces
 
 The pillars sit at the centres of the robots' lattice cells (spacing 1), radius 0.1 m, so that every
 robot starts between 0.45 and 0.7 m from its nearest pillars (obstacle_range 0.6, clearance 0.1: most
-robots next to a pillar feel it). A rate is N * steps / wall time of the whole rt.simulate call (the
+robots next to a pillar feel it). With --before, each row also says whether both builds gave bitwise
+the same final x and closest approach. A rate is N * steps / wall time of the whole rt.simulate call (the
 BVH's build included); a shared machine's noise only ever slows a run down, so the best run is kept.
 """
 from __future__ import annotations
@@ -48,16 +49,16 @@ rt.simulate(sc, 0.01, 0.01, record=("x",))  # the thread pool
 began = time.perf_counter()
 result = rt.simulate(sc, steps * 0.01, 0.01, record_every=10**9, record=("x",))
 rate = n * steps / (time.perf_counter() - began)
-print(json.dumps([rate, result.closest_obstacle_distance]))
+print(json.dumps([rate, [result.closest_obstacle_distance, result.x[-1].tobytes().hex()]]))
 """
 
 
-def run(python_path: str, n: int, k: int, steps: int) -> tuple[float, float | None]:
+def run(python_path: str, n: int, k: int, steps: int) -> tuple[float, list]:
     env = dict(os.environ, PYTHONPATH=python_path, PYTHONDONTWRITEBYTECODE="1")
     out = subprocess.run([sys.executable, "-c", CHILD, str(n), str(k), str(steps)], env=env,
                          capture_output=True, text=True, check=True)
-    rate, closest = json.loads(out.stdout.strip().splitlines()[-1])
-    return float(rate), closest
+    rate, outcome = json.loads(out.stdout.strip().splitlines()[-1])
+    return float(rate), outcome
 
 
 def main() -> int:
@@ -73,22 +74,22 @@ def main() -> int:
         builds.append(("before", os.path.join(args.before, "python")))
     counts = [int(k) for k in args.obstacles.split(",")]
     best = {(name, k): 0.0 for name, _ in builds for k in counts}
-    closest = {}
+    outcome = {}
     for _ in range(args.repeats):
         for k in counts:
             for name, path in builds:
-                rate, distance = run(path, args.n, k, args.steps)
+                rate, outcome[name, k] = run(path, args.n, k, args.steps)
                 best[name, k] = max(best[name, k], rate)
-                closest[name, k] = distance
     print(f"2-D, N = {args.n}, {args.steps} RK4 steps (agent-steps/s, best of {args.repeats}):")
     header = "  K      " + "".join(f"{name:>14s}" for name, _ in builds)
-    print(header + ("   this / before   closest approach (same in both)" if args.before else ""))
+    print(header + ("   this / before   closest approach (final x and it bitwise the same in both?)"
+                    if args.before else ""))
     for k in counts:
         row = f"  {k:<7d}" + "".join(f"{best[name, k]:14.4g}" for name, _ in builds)
         if args.before:
-            same = closest["this tree", k] == closest["before", k]
+            same = outcome["this tree", k] == outcome["before", k]
             ratio = best["this tree", k] / best["before", k]
-            row += f"   {ratio:13.3f}   {closest['this tree', k]} ({'same' if same else 'DIFFERS'})"
+            row += f"   {ratio:13.3f}   {outcome['this tree', k][0]} ({'same' if same else 'DIFFERS'})"
         print(row)
     return 0
 

@@ -1,6 +1,10 @@
 """A room of many obstacles (the core sums over the few near each robot through parry's BVH, the
 reference over every obstacle): the obstacle terms, the closed-loop terms, a trajectory and the run's
-closest approach against tests/reference.py."""
+closest approach against tests/reference.py, and a run that does not depend on the thread count."""
+import os
+import subprocess
+import sys
+import textwrap
 import zlib
 
 import numpy as np
@@ -9,6 +13,7 @@ import reference as ref
 import regiontrack as rt
 from regiontrack import obstacles as ob
 from test_against_reference import assert_close, heterogeneous_scenario
+from test_determinism import assert_identical
 from test_obstacle_law import TERMS, random_state
 
 SPACING = 1.3  # the test swarm's lattice (test_against_reference.heterogeneous_scenario)
@@ -96,3 +101,30 @@ def test_the_closest_approach_beyond_the_range_is_the_nearest_of_every_obstacle(
     assert np.isclose(result.closest_obstacle_distance, distances.min(), rtol=1e-3)
     step = np.unravel_index(np.argmin(distances), distances.shape)[1]
     assert result.closest_obstacle == int(np.argmin(distances[:, step]))
+
+
+CHILD = textwrap.dedent("""
+    import sys
+    import numpy as np
+    import regiontrack as rt
+    sc = rt.scenarios.swarm(3000)
+    x = sc.positions
+    # Pillars at the centres of every sixth robot's lattice cell, clear of every robot.
+    centres = [c for c in x[::6] + 0.5 if np.min(np.linalg.norm(x - c, axis=1)) > 0.55]
+    pillars = [rt.obstacles.Sphere(0.1, c) if k % 2 else rt.obstacles.Box([0.08, 0.06], c, angle=0.1 * k)
+               for k, c in enumerate(centres)]
+    sc = sc.replace(obstacles=pillars, k_o=0.5, obstacle_range=0.6, clearance=0.1)
+    rt.simulate(sc, 0.2, 0.01, record_every=4).save(sys.argv[1])
+""")
+
+
+def test_a_run_among_hundreds_of_pillars_does_not_depend_on_the_thread_count(tmp_path):
+    for threads in (1, 2):
+        env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+        # The timeout guards against a hang, not a speed limit.
+        subprocess.run([sys.executable, "-c", CHILD, str(tmp_path / f"{threads}.npz")], env=env, check=True,
+                       timeout=900)
+    one, two = rt.load(tmp_path / "1.npz"), rt.load(tmp_path / "2.npz")
+    assert len(one.scenario.obstacles) > 300
+    assert one.closest_obstacle_distance < one.scenario.obstacle_range
+    assert_identical(one, two)

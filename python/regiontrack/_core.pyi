@@ -18,6 +18,7 @@ __all__ = [
     "check_shape",
     "check_values",
     "plant_parameters",
+    "theta_slots",
     "LiveRobot",
     "LiveSwarm",
     "SimulationError",
@@ -139,6 +140,11 @@ def plant_parameters(plant: _PlantSpec, dim: int) -> list[str]:
     damping (1 or n), drag (0, 1 or n)]: "mass", "damping", "drag", per axis "mass_x", ...; ValueError
     naming the argument for a plant that does not exist there (hills in 3-D, gravity of another
     length)."""
+
+def theta_slots(plant: _PlantSpec, dim: int) -> int:
+    """How many slots a state stores theta of `plant` in, in dimension `dim` (the compiled layout
+    that fits it): p, the number of its parameters, for every plant; ValueError naming the argument
+    for a plant that does not exist there."""
 
 def check_shape(kind: str, parameters: Sequence[float], dim: int) -> None:
     """The core's rules for one shape, its parameters laid out as SHAPE_LAYOUTS[kind] says."""

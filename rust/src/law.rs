@@ -488,6 +488,24 @@ pub fn agent_terms<const D: usize, const P: usize>(
     }
 }
 
+/// |e|^2 of theta's slots, summed in the order nalgebra sums a vector of 3 n values (its dot product
+/// of a length above 4 is unrolled, so its order depends on the length; the slots past P are 0 and add
+/// nothing): V's bits are the same whatever P (>= p) stores theta, as the layouts of 3 n slots gave.
+fn wide_norm_squared<const D: usize, const P: usize>(e: &SVector<f64, P>) -> f64 {
+    if P > 9 {
+        return e.norm_squared();
+    }
+    let mut wide = SVector::<f64, 9>::zeros();
+    for k in 0..P {
+        wide[k] = e[k];
+    }
+    match D {
+        2 => wide.fixed_rows::<6>(0).norm_squared(),
+        3 => wide.norm_squared(),
+        _ => e.norm_squared(),
+    }
+}
+
 /// Agent i's part of the Lyapunov function (B5):
 /// 1/2 s^T M(x) s + |theta_hat - theta|^2/(2 k_theta) + alpha P_G + (beta_hat - beta)^2/(2 k_beta)
 /// `+ (delta - delta_min)/k_delta + 1/2 sum_j U_Rij + sum_o U_O(x_i)`, with beta = a sqrt(n). A term
@@ -504,7 +522,7 @@ pub fn lyapunov_part<const D: usize, const P: usize>(
     let beta = plant.disturbance_amplitude.abs() * (D as f64).sqrt();
     let over = |numerator: f64, gain: f64| if gain > 0.0 { numerator / gain } else { 0.0 };
     model.kinetic(&plant.theta, &agent.x, &terms.sliding_variable)
-        + over(0.5 * theta_error.norm_squared(), gains.k_theta)
+        + over(0.5 * wide_norm_squared::<D, P>(&theta_error), gains.k_theta)
         + gains.alpha * terms.region_energy
         + over(0.5 * (agent.beta_hat - beta).powi(2), gains.k_beta)
         + over(agent.delta - gains.delta_min, gains.k_delta)

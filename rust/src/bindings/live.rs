@@ -122,49 +122,21 @@ fn estimates_of<const P: usize>(
         .collect())
 }
 
-/// The controller of each dimension, theta in 2 slots or in the wide layout ([`wide`]).
-enum Swarm {
-    Two(SwarmController<2>),
-    Three(SwarmController<3>),
-    TwoWide(SwarmController<2, 6>),
-    ThreeWide(SwarmController<3, 9>),
-}
+layouts!(layout_enum!(
+    /// The swarm controller of each dimension and theta layout ([`layout`]).
+    Swarm,
+    SwarmController,
+));
 
-/// Runs `$body` with `$ctrl` bound to the controller of whichever dimension and width this is, as
-/// `const $d` (and `const $p`).
+/// Runs `$body` with `$ctrl` bound to the controller of whichever dimension and layout this is (of
+/// the enum `$variant`), as `const $d` (and `const $p`).
 macro_rules! with_dim {
     ($inner:expr, $variant:ident, $ctrl:ident, $d:ident, $p:ident => $body:expr) => {
-        match $inner {
-            $variant::Two($ctrl) => {
-                const $d: usize = 2;
-                const $p: usize = 2;
-                $body
-            }
-            $variant::Three($ctrl) => {
-                const $d: usize = 3;
-                const $p: usize = 2;
-                $body
-            }
-            $variant::TwoWide($ctrl) => {
-                const $d: usize = 2;
-                const $p: usize = 6;
-                $body
-            }
-            $variant::ThreeWide($ctrl) => {
-                const $d: usize = 3;
-                const $p: usize = 9;
-                $body
-            }
-        }
+        layouts!(layout_match!($inner, $variant, $ctrl, $d, $p, { $body },))
     };
     ($inner:expr, $variant:ident, $ctrl:ident, $d:ident => $body:expr) => {
         with_dim!($inner, $variant, $ctrl, $d, _P => $body)
     };
-}
-
-/// Which of the four (dimension, width) variants a spec of `dim` and p parameters takes.
-fn variant(dim: usize, p: usize) -> (bool, bool) {
-    (dim == 2, wide(p))
 }
 
 /// The swarm controller. Built and driven by `regiontrack.SwarmController`.
@@ -184,12 +156,7 @@ impl LiveSwarm {
     #[pyo3(signature = (**kwargs))]
     fn new(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let (spec, n, dim) = spec_of(kwargs)?;
-        let inner = match variant(dim, spec.theta.len()) {
-            (true, false) => Swarm::Two(swarm_of::<2, 2>(&spec, n).py()?),
-            (true, true) => Swarm::TwoWide(swarm_of::<2, 6>(&spec, n).py()?),
-            (false, false) => Swarm::Three(swarm_of::<3, 2>(&spec, n).py()?),
-            (false, true) => Swarm::ThreeWide(swarm_of::<3, 9>(&spec, n).py()?),
-        };
+        let inner = layouts!(layout_build!(dim, spec.theta.len(), Swarm, swarm_of, (&spec, n),)).py()?;
         Ok(Self { inner })
     }
 
@@ -271,12 +238,11 @@ impl LiveSwarm {
     }
 }
 
-enum Robot {
-    Two(RobotController<2>),
-    Three(RobotController<3>),
-    TwoWide(RobotController<2, 6>),
-    ThreeWide(RobotController<3, 9>),
-}
+layouts!(layout_enum!(
+    /// The robot controller of each dimension and theta layout ([`layout`]).
+    Robot,
+    RobotController,
+));
 
 /// One robot's controller. Built and driven by `regiontrack.RobotController`.
 #[pyclass(module = "regiontrack._core", name = "LiveRobot")]
@@ -311,12 +277,7 @@ impl LiveRobot {
     fn new(index: &Bound<'_, PyAny>, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let index = count("i", index)?;
         let (spec, n, dim) = spec_of(kwargs)?;
-        let inner = match variant(dim, spec.theta.len()) {
-            (true, false) => Robot::Two(robot_of::<2, 2>(&spec, n, index).py()?),
-            (true, true) => Robot::TwoWide(robot_of::<2, 6>(&spec, n, index).py()?),
-            (false, false) => Robot::Three(robot_of::<3, 2>(&spec, n, index).py()?),
-            (false, true) => Robot::ThreeWide(robot_of::<3, 9>(&spec, n, index).py()?),
-        };
+        let inner = layouts!(layout_build!(dim, spec.theta.len(), Robot, robot_of, (&spec, n, index),)).py()?;
         Ok(Self { inner })
     }
 

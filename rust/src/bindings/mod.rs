@@ -5,6 +5,56 @@
 //!
 //! Theory: docs/theory.md, section 1 (the Python names of the symbols).
 
+/// The compiled layouts of theta, the one list: `[variant, dimension n, slots P]`, each a whole
+/// engine's code (every CPU path's kernels, the integrators, the live controllers). [`layout`] maps
+/// a plant of p parameters to the fewest slots P >= p listed for its dimension: p = 2 (Appendix C's
+/// plant, gravity, the terrain), 3 (isotropic drag), 2n (per axis) and 3n (per axis with drag), so
+/// every plant is stored in exactly its p slots. Calls `$callback!($args... [variant, n, P]...)`.
+macro_rules! layouts {
+    ($callback:ident ! ($($args:tt)*)) => {
+        $callback! {
+            $($args)* [D2P2, 2, 2] [D2P3, 2, 3] [D2P4, 2, 4] [D2P6, 2, 6] [D3P2, 3, 2] [D3P3, 3, 3] [D3P6, 3, 6] [D3P9, 3, 9]
+        }
+    };
+}
+
+/// `enum $name { variant($ty<n, P>), ... }`, one variant per layout (through [`layouts`]).
+macro_rules! layout_enum {
+    ($(#[$meta:meta])* $name:ident, $ty:ident, $([$v:ident, $d:literal, $p:literal])*) => {
+        $(#[$meta])*
+        enum $name {
+            $($v($ty<$d, $p>),)*
+        }
+    };
+}
+
+/// `match $inner` over a [`layout_enum`]: `$body` with `$x` bound to the value and `const $d`, `const
+/// $p` its dimension and slots (through [`layouts`]).
+macro_rules! layout_match {
+    ($inner:expr, $name:ident, $x:ident, $d:ident, $p:ident, $body:block, $([$v:ident, $dd:literal, $pp:literal])*) => {
+        match $inner {
+            $($name::$v($x) => {
+                const $d: usize = $dd;
+                const $p: usize = $pp;
+                $body
+            })*
+        }
+    };
+}
+
+/// The [`layout_enum`] variant of dimension `$dim` and p = `$count` parameters, built by
+/// `$make::<n, P>($args...)` (a `crate::Result`): Ok(variant), or the error of `$make` or of a
+/// dimension or count no layout holds (through [`layouts`]).
+macro_rules! layout_build {
+    ($dim:expr, $count:expr, $name:ident, $make:ident, $args:tt, $([$v:ident, $dd:literal, $pp:literal])*) => {
+        match crate::bindings::layout($dim, $count) {
+            $(Ok(($dd, $pp)) => $make::<$dd, $pp>$args.map($name::$v),)*
+            Ok((dim, slots)) => Err(Error::invalid("the layout", "one of LAYOUTS", format!("({dim}, {slots})"))),
+            Err(e) => Err(e),
+        }
+    };
+}
+
 mod live;
 mod motion;
 mod obstacles;
@@ -218,9 +268,27 @@ pub(crate) fn plant_names(spec: &PlantSpec, dim: usize) -> crate::Result<Vec<Str
     }
 }
 
-/// Whether theta of p parameters is stored in the wide layout (3 n slots) rather than in 2.
-pub(crate) fn wide(p: usize) -> bool {
-    p > 2
+/// The compiled (dimension, slots) pairs of [`layouts`].
+macro_rules! layout_table {
+    ($([$v:ident, $d:literal, $p:literal])*) => {
+        &[$(($d, $p)),*]
+    };
+}
+pub(crate) const LAYOUTS: &[(usize, usize)] = layouts!(layout_table!());
+
+/// (n, P): where theta of p parameters in dimension n is stored, the fewest slots P >= p of
+/// [`LAYOUTS`] (the one place that maps a plant to its storage); Err for a dimension or count that no
+/// layout holds.
+pub(crate) fn layout(dim: usize, p: usize) -> crate::Result<(usize, usize)> {
+    LAYOUTS.iter().filter(|&&(d, slots)| d == dim && slots >= p).min_by_key(|&&(_, slots)| slots).copied().ok_or_else(
+        || {
+            let widest = LAYOUTS.iter().filter(|&&(d, _)| d == dim).map(|&(_, slots)| slots).max();
+            match widest {
+                Some(widest) => Error::invalid("plant", format!("at most {widest} parameters in {dim}-D"), p),
+                None => Error::invalid("dim", "2 or 3", dim),
+            }
+        },
+    )
 }
 
 /// Everything a closed loop is built from, as it comes from Python.
@@ -430,6 +498,15 @@ fn plant_parameters(plant: PlantSpec, dim: usize) -> PyResult<Vec<String>> {
     plant_names(&plant, dim).py()
 }
 
+/// `theta_slots(plant, dim)`: how many slots a state stores theta of the plant argument (a
+/// [`PlantSpec`]) in, in dimension `dim` ([`layout`]); ValueError naming the argument for a bad plant.
+#[pyfunction]
+#[pyo3(signature = (plant, dim))]
+fn theta_slots(plant: PlantSpec, dim: usize) -> PyResult<usize> {
+    let p = plant_names(&plant, dim).py()?.len();
+    layout(dim, p).map(|(_, slots)| slots).py()
+}
+
 /// `check_shape(kind, parameters, dim)`: the core's rules for one shape (its layout in SHAPE_LAYOUTS).
 #[pyfunction]
 fn check_shape(kind: &str, parameters: Vec<f64>, dim: usize) -> PyResult<()> {
@@ -520,6 +597,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_values, m)?)?;
     m.add_function(wrap_pyfunction!(check_shape, m)?)?;
     m.add_function(wrap_pyfunction!(plant_parameters, m)?)?;
+    m.add_function(wrap_pyfunction!(theta_slots, m)?)?;
     m.add_function(wrap_pyfunction!(lattice, m)?)?;
     m.add_function(wrap_pyfunction!(mission_scales, m)?)?;
     m.add_function(wrap_pyfunction!(cpu_paths, m)?)?;

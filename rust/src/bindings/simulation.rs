@@ -8,40 +8,17 @@ fn simulation_of<const D: usize, const P: usize>(spec: &Spec<'_>, n: usize) -> c
     Simulation::new(closed_loop, initial)
 }
 
-/// The simulation of each dimension, theta in 2 slots or in the wide layout of 3 n ([`wide`]).
-enum Inner {
-    Two(Simulation<2>),
-    Three(Simulation<3>),
-    TwoWide(Simulation<2, 6>),
-    ThreeWide(Simulation<3, 9>),
-}
+layouts!(layout_enum!(
+    /// The simulation of each dimension and theta layout ([`layout`]).
+    Inner,
+    Simulation,
+));
 
-/// Runs `$body` with `$sim` bound to the simulation of whichever dimension and width this is, as
+/// Runs `$body` with `$sim` bound to the simulation of whichever dimension and layout this is, as
 /// `const $d` and `const $p`.
 macro_rules! with_sim {
     ($inner:expr, $sim:ident, $d:ident, $p:ident => $body:expr) => {
-        match $inner {
-            Inner::Two($sim) => {
-                const $d: usize = 2;
-                const $p: usize = 2;
-                $body
-            }
-            Inner::Three($sim) => {
-                const $d: usize = 3;
-                const $p: usize = 2;
-                $body
-            }
-            Inner::TwoWide($sim) => {
-                const $d: usize = 2;
-                const $p: usize = 6;
-                $body
-            }
-            Inner::ThreeWide($sim) => {
-                const $d: usize = 3;
-                const $p: usize = 9;
-                $body
-            }
-        }
+        layouts!(layout_match!($inner, Inner, $sim, $d, $p, { $body },))
     };
     ($inner:expr, $sim:ident, $d:ident => $body:expr) => {
         with_sim!($inner, $sim, $d, _P => $body)
@@ -226,12 +203,7 @@ impl Core {
         let names = plant_names(&spec.plant, shape[1]).py()?;
         (spec.params, spec.theta) = param_columns(params, shape[0], &names)?;
         let n = shape[0];
-        let inner = match (shape[1], wide(names.len())) {
-            (2, false) => Inner::Two(simulation_of::<2, 2>(&spec, n).py()?),
-            (2, true) => Inner::TwoWide(simulation_of::<2, 6>(&spec, n).py()?),
-            (_, false) => Inner::Three(simulation_of::<3, 2>(&spec, n).py()?),
-            (_, true) => Inner::ThreeWide(simulation_of::<3, 9>(&spec, n).py()?),
-        };
+        let inner = layouts!(layout_build!(shape[1], names.len(), Inner, simulation_of, (&spec, n),)).py()?;
         Ok(Self { inner })
     }
 

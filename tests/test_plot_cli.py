@@ -276,3 +276,56 @@ def test_help_mentions_every_command(capsys):
 def test_console_script():
     proc = subprocess.run([sys.executable, "-m", "regiontrack", "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "paper" in proc.stdout
+
+
+# Plants other than Appendix C's: `regiontrack run` on a TOML with [scenario.plant] draws every figure,
+# and the estimates' figures have one panel per parameter of the plant, labelled by its name.
+# kind -> ([scenario]'s keys of the plant's true values, the [scenario.plant] table)
+PLANT_TABLES = {
+    "per_axis_drag": ("mass = [1.0, 1.5]\ndamping = [0.5, 0.25]\ndrag = [0.1, 0.2]\n",
+                      '[scenario.plant]\nkind = "mass_damper"\nper_axis = true\ndrag = true\n'),
+    "terrain": ("", '[scenario.plant]\nkind = "terrain"\nhills = [[0.6, [1.0, 0.5], 1.5]]\n'),
+}
+SYMBOLS = {"mass": ("M", "kg"), "damping": (r"\eta", "N s/m"), "drag": ("c", "kg/m")}
+
+
+def _plant_toml(kind: str) -> str:
+    values, plant = PLANT_TABLES[kind]
+    # [scenario]'s keys, then its [scenario.plant] sub-table.
+    return SMALL_TOML.replace("k_g = 0.05\n", "k_g = 0.05\n" + values + plant, 1)
+
+
+@pytest.mark.parametrize("kind", sorted(PLANT_TABLES))
+def test_run_draws_every_figure_with_the_plants_parameter_names(kind, tmp_path, capsys):
+    toml = tmp_path / f"{kind}.toml"
+    toml.write_text(_plant_toml(kind))
+    out = tmp_path / "out"
+    assert cli.main(["run", str(toml), "--out", str(out), "--dpi", "40", "--no-progress", "--save-result"]) == 0
+    printed = capsys.readouterr().out
+    res = rt.load(out / f"{kind}.npz")
+    sc = res.scenario
+    names = sc.parameter_names
+    assert names == (("mass_x", "mass_y", "damping_x", "damping_y", "drag_x", "drag_y") if kind == "per_axis_drag"
+                     else ("mass", "damping"))
+    assert sorted(p for p in os.listdir(out) if p.endswith(".png")) == sorted(f"{kind}_{n}.png" for n in plot.FIGURES)
+    # The summary: one row per parameter, with its legend line.
+    row = json.loads((out / "summary.json").read_text())["experiments"][kind]
+    for k, name in enumerate(names):
+        assert row[f"{name}_hat_mean"] == pytest.approx(float(res.theta_hat[-1, :, k].mean()))
+        assert f"{name}_hat_mean" in printed
+    theta = sc.theta()
+    for fn, groups in ((plot.mass_hat, ("mass",)), (plot.damping_hat, ("damping", "drag"))):
+        columns = [k for g in groups for k in sc.plant.columns(g, sc.dim)]
+        axes = _main_axes(fn(res))
+        assert len(axes) == len(columns)
+        for ax, k in zip(axes, columns):
+            group, _, axis = names[k].partition("_")
+            symbol = SYMBOLS[group][0] + "_{i" + (f",{axis}" if axis else "") + "}"
+            unit = SYMBOLS[group][1]
+            assert ax.get_ylabel() == rf"$\hat {symbol}$ ({unit})"
+            np.testing.assert_array_equal(np.sort([ln.get_ydata()[-1] for ln in _lines(ax, "agent")]),
+                                          np.sort(res.theta_hat[-1, :, k]))
+            assert [t.get_text() for t in ax.get_legend().get_texts()] == [f"true ${symbol} = {theta[0, k]:g}$ {unit}"]
+            assert _lines(ax, "true")[0].get_ydata()[0] == pytest.approx(theta[0, k])
+        title = axes[0].get_title()
+        assert ("drag estimates" in title) == (fn is plot.damping_hat and kind == "per_axis_drag")

@@ -214,3 +214,66 @@ def test_the_default_record_interval_keeps_about_max_records():
         steps = _swarm_cli.record_steps(total, every)
         assert steps[0] == 0 and steps[-1] == total and len(steps) <= _swarm_cli.MAX_RECORDS + 2
         assert set(np.diff(steps[:-1]).tolist()) <= {every}
+
+
+# A plant other than Appendix C's: the figures and the summary name its parameters.
+PLANT_TOMLS = {
+    "per_axis_drag": '[plant]\nkind = "mass_damper"\nper_axis = true\ndrag = true\n',
+    "terrain": '[plant]\nkind = "terrain"\nhills = [[0.5, [0.0, 0.0], 8.0]]\ngravity = 9.81\n',
+}
+
+
+def _legend_texts(ax):
+    legend = ax.get_legend()
+    return [] if legend is None else [t.get_text() for t in legend.get_texts()]
+
+
+@pytest.mark.parametrize("kind", sorted(PLANT_TOMLS))
+def test_another_plant_names_its_parameters_in_every_estimate(kind, tmp_path):
+    toml = tmp_path / "plant.toml"
+    toml.write_text(PLANT_TOMLS[kind])
+    out = tmp_path / "out"
+    assert run_cli(out, 200, 2, 0.3, "--record-every", "3", "--sample", "10", "--plant", str(toml)) == 0
+    plant = _swarm_cli.plant_of(str(toml))
+    sc = rt.scenarios.swarm(200, 2, 0).replace(plant=plant)
+    names = sc.parameter_names
+    assert names == (("mass_x", "mass_y", "damping_x", "damping_y", "drag_x", "drag_y") if kind == "per_axis_drag"
+                     else ("mass", "damping"))
+    summary, row, arrays = load(out)
+    assert summary["parameter_names"] == list(names) and summary["plant"] == plant.to_dict()
+    # One kept quantity and one summary row per parameter, equal to those of one direct run.
+    direct = rt.simulate(sc, 0.3, 0.01, record_every=3, record=_swarm_cli.RECORD)
+    for k, name in enumerate(names):
+        values = direct.theta_hat[:, :, k]
+        bands = np.percentile(values, list(arrays["percentiles"]), axis=1).T
+        np.testing.assert_array_equal(arrays[f"{name}_hat"], bands)
+        assert row[f"{name}_hat_mean"] == pytest.approx(float(values[-1].mean()), rel=1e-12)
+    text = open(out / "summary.txt").read()
+    assert f"theta = [{', '.join(names)}]" in text
+    for name in names:
+        assert f"{name}_hat_mean" in text
+    # The estimates figure: a panel per parameter and beta_hat, labelled by the parameter's symbol, with
+    # the true value's legend entry where every robot shares it.
+    stats = {k: arrays[k] for k in arrays}
+    fig = _swarm_cli.estimates_figure(sc, stats)
+    axes = [ax for ax in fig.axes if ax.get_ylabel()]
+    assert len(axes) == len(names) + 1
+    theta = sc.theta()
+    for ax, name, k in zip(axes, names, range(len(names))):
+        group, _, axis = name.partition("_")
+        symbol = {"mass": "M", "damping": r"\eta", "drag": "c"}[group] + "_{i" + (f",{axis}" if axis else "") + "}"
+        assert ax.get_ylabel().startswith(rf"$\hat {symbol}$")
+        assert _legend_texts(ax) == [f"true ${symbol} = {theta[0, k]:g}$ " + ax.get_ylabel().split("(")[-1][:-1]]
+        (true,) = [ln for ln in ax.get_lines() if ln.get_gid() == "true"]
+        assert float(true.get_ydata()[0]) == pytest.approx(theta[0, k])
+    assert axes[-1].get_ylabel() == r"$\hat\beta_i$ (N)"
+    for name in FIGURES:
+        assert os.path.getsize(out / f"{name}.png") > 0
+
+
+def test_a_bad_plant_file_is_an_error_naming_it(tmp_path, capsys):
+    toml = tmp_path / "plant.toml"
+    toml.write_text('[plant]\nkind = "terrain"\n')
+    assert run_cli(tmp_path / "out", 50, 2, 0.1, "--plant", str(toml)) == 2
+    err = capsys.readouterr().err
+    assert "regiontrack swarm: error: " in err and "hills" in err and str(toml) in err

@@ -402,17 +402,24 @@ def tau(res) -> Figure:
 
 
 def _estimate(res, values, true, ylabel, title, true_label, loc="best") -> Figure:
-    fig = figure()
-    ax = fig.add_subplot()
-    colors = _agent_colors(values.shape[1])
-    _per_agent_lines(ax, res.t, values, colors)
-    if true is not None:
-        ax.axhline(true, color="k", ls="--", lw=1.1, gid="true", label=true_label)
-        ax.legend(loc=loc)
-    _time_axis([ax], res)
-    ax.set_ylabel(ylabel)
-    ax.set_title(_title(res, title))
-    _agent_colorbar(fig, ax, values.shape[1])
+    return _estimate_panels(res, [(values, true, ylabel, true_label)], title, loc)
+
+
+def _estimate_panels(res, panels, title, loc="best") -> Figure:
+    """One panel per (values (K, N), true value or None, y label, the true line's label), stacked over
+    the run's time, one line per agent in each."""
+    fig = figure() if len(panels) == 1 else figure((6.4, 1.9 * len(panels) + 0.9))
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+    colors = _agent_colors(panels[0][0].shape[1])
+    for ax, (values, true, ylabel, true_label) in zip(axes, panels):
+        _per_agent_lines(ax, res.t, values, colors)
+        if true is not None:
+            ax.axhline(true, color="k", ls="--", lw=1.1, gid="true", label=true_label)
+            ax.legend(loc=loc)
+        ax.set_ylabel(ylabel)
+    _time_axis(list(axes), res)
+    axes[0].set_title(_title(res, title))
+    _agent_colorbar(fig, list(axes), panels[0][0].shape[1])
     return fig
 
 
@@ -421,36 +428,55 @@ def _uniform(values) -> float | None:
     return float(values[0]) if np.allclose(values, values[0]) else None
 
 
-def _first(res, group: str) -> tuple[np.ndarray, np.ndarray, str]:
-    """The estimates (K, N) and true values (N,) of the first parameter of `group` (per axis: the x
-    axis), and its name (Scenario.parameter_names)."""
+#: Each parameter group's symbol (LaTeX) and unit, for the estimates' labels.
+PARAMETER_SYMBOLS = {"mass": ("M", "kg"), "damping": (r"\eta", "N s/m"), "drag": ("c", "kg/m")}
+
+
+def parameter_symbol(name: str) -> tuple[str, str]:
+    r"""The LaTeX symbol of robot i's parameter `name` (Scenario.parameter_names: "mass", "damping",
+    "drag", or per axis "mass_x", ...), without the hat and the dollars, and its unit: ("M_{i}", "kg"),
+    (r"\eta_{i,x}", "N s/m"), ..."""
+    group, _, axis = name.partition("_")
+    symbol, unit = PARAMETER_SYMBOLS[group]
+    return f"{symbol}_{{i{',' + axis if axis else ''}}}", unit
+
+
+def parameter_columns(res, group: str) -> list[tuple[int, str, float | None]]:
+    """(column of theta_hat, parameter name, the true value shared by every agent or None) of each
+    parameter of `group` ("mass", "damping" or "drag") in the scenario's plant, in theta's order."""
     sc = res.scenario
-    k = sc.plant.columns(group, sc.dim)[0]
-    true = np.asarray(getattr(sc, group))
-    return res.theta_hat[:, :, k], (true[:, 0] if true.ndim == 2 else true), sc.parameter_names[k]
+    theta = sc.theta()
+    return [(k, sc.parameter_names[k], _uniform(theta[:, k])) for k in sc.plant.columns(group, sc.dim)]
+
+
+def _group_panels(res, groups) -> list:
+    panels = []
+    for group in groups:
+        for k, name, true in parameter_columns(res, group):
+            symbol, unit = parameter_symbol(name)
+            panels.append((res.theta_hat[:, :, k], true, rf"$\hat {symbol}$ ({unit})",
+                           f"true ${symbol} = {true or 0:g}$ {unit}"))
+    return panels
 
 
 @_styled
 def mass_hat(res) -> Figure:
     """The mass estimates M_hat_i(t) and the true mass (dashed, when all agents share it); per axis,
-    those of the x axis (`mass_x`)."""
+    one panel per axis (mass_x, mass_y, ...)."""
     _need(res, "theta_hat")
-    values, true, name = _first(res, "mass")
-    suffix = "" if name == "mass" else f" ({name})"
-    return _estimate(res, values, _uniform(true), r"$\hat M_i$ (kg)",
-                     r"Mass estimates $\hat M_i$" + suffix, f"true $M_i = {_uniform(true) or 0:g}$ kg",
-                     loc="center right")
+    return _estimate_panels(res, _group_panels(res, ("mass",)), r"Mass estimates $\hat M_i$", loc="center right")
 
 
 @_styled
 def damping_hat(res) -> Figure:
-    """The damping estimates eta_hat_i(t) and the true damping (dashed)."""
+    """The estimates of D(x'): the damping eta_hat_i(t) and, for a plant with drag, the drag
+    c_hat_i(t), with their true values (dashed, when all agents share them); per axis, one panel per
+    axis (damping_x, ..., drag_x, ...)."""
     _need(res, "theta_hat")
-    values, true, name = _first(res, "damping")
-    suffix = "" if name == "damping" else f" ({name})"
-    return _estimate(res, values, _uniform(true), r"$\hat\eta_i$ (N s/m)",
-                     r"Damping estimates $\hat\eta_i$" + suffix, rf"true $\eta_i = {_uniform(true) or 0:g}$ N s/m",
-                     loc="lower right")
+    drag = res.scenario.plant.drag
+    title = r"Damping estimates $\hat\eta_i$" + (r" and drag estimates $\hat c_i$" if drag else "")
+    return _estimate_panels(res, _group_panels(res, ("damping", "drag") if drag else ("damping",)), title,
+                            loc="lower right")
 
 
 @_styled

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["INSIDE_TOLERANCE", "LEGEND", "format_table", "report", "summarize", "verdict"]
+__all__ = ["INSIDE_TOLERANCE", "LEGEND", "format_table", "legend_for", "report", "summarize", "verdict"]
 
 #: An agent counts as inside for `all_inside_time` when every f_l(T_i) <= this. Agents settle on
 #: the boundary where the region force balances their neighbours' repulsion, a hair outside (the
@@ -46,10 +46,10 @@ def summarize(result, inside_tolerance: float = INSIDE_TOLERANCE) -> dict[str, A
     else:
         out.update(zeta_max_10s=None, zeta_max_final=None)
     sc = result.scenario
-    for name, group in (("mass_hat_mean", "mass"), ("damping_hat_mean", "damping")):
-        # The first parameter of the group (per axis: the x axis).
-        col = sc.plant.columns(group, sc.dim)[0]
-        out[name] = None if result.theta_hat is None else float(result.theta_hat[-1, :, col].mean())
+    # One row per parameter of the plant (Scenario.parameter_names): mass_hat_mean and damping_hat_mean
+    # for Appendix C's plant; per axis mass_x_hat_mean, ...; drag_hat_mean.
+    for k, name in enumerate(sc.parameter_names):
+        out[f"{name}_hat_mean"] = None if result.theta_hat is None else float(result.theta_hat[-1, :, k].mean())
     out["beta_hat_mean"] = None if result.beta_hat is None else float(result.beta_hat[-1].mean())
     finite = result.nearest_distance[np.isfinite(result.nearest_distance)]
     closest = getattr(result, "closest_distance", None)
@@ -78,8 +78,6 @@ LEGEND = {
     "peak_tau_time": "time of that largest input (s)",
     "zeta_max_10s": "largest velocity tracking error |zeta_i| at t = 10 s (m/s)",
     "zeta_max_final": "largest velocity tracking error |zeta_i| at the end (m/s)",
-    "mass_hat_mean": "mean estimated mass M_hat at the end (kg)",
-    "damping_hat_mean": "mean estimated damping eta_hat at the end (N s/m)",
     "beta_hat_mean": "mean estimated disturbance bound beta_hat at the end (N)",
     "nearest_distance": "closest approach of two robots, in T-space (the region's frame) (m)",
     "all_inside_time": f"time from which every robot stays inside, f_l <= {INSIDE_TOLERANCE:g} (s; - = not by the end)",
@@ -87,6 +85,24 @@ LEGEND = {
     "final_max_violation": "largest constraint value f_l(T_i) at the end (<= 0: all inside)",
     "run_seconds": "wall-clock time of the run (s)",
 }
+
+
+#: Each parameter group's words and unit, for the rows of the estimates (`legend_for`).
+_ESTIMATE_WORDS = {"mass": ("mass M_hat", "kg"), "damping": ("damping eta_hat", "N s/m"),
+                   "drag": ("drag c_hat", "kg/m")}
+
+
+def legend_for(key: str, legend: dict[str, str] | None = None) -> str | None:
+    """What the summary's row `key` holds (`legend`, default `LEGEND`), the rows of the estimates
+    included ("<parameter>_hat_mean" for each of the plant's parameter names), or None."""
+    legend = LEGEND if legend is None else legend
+    if key in legend:
+        return legend[key]
+    group, _, axis = key.removesuffix("_hat_mean").partition("_")
+    if key.endswith("_hat_mean") and group in _ESTIMATE_WORDS:
+        words, unit = _ESTIMATE_WORDS[group]
+        return f"mean estimated {words}{f' along {axis}' if axis else ''} at the end ({unit})"
+    return None
 
 
 def format_table(rows: dict[str, dict[str, Any]], legend: bool = False) -> str:
@@ -108,7 +124,7 @@ def format_table(rows: dict[str, dict[str, Any]], legend: bool = False) -> str:
     for k in keys:
         lines.append(k.ljust(width) + "  " + "  ".join(cell(rows[n].get(k)).rjust(col) for n in names))
     if legend:
-        lines += ["", "where"] + [f"  {k.ljust(width)}  {LEGEND[k]}" for k in keys if k in LEGEND]
+        lines += ["", "where"] + [f"  {k.ljust(width)}  {legend_for(k)}" for k in keys if legend_for(k)]
     return "\n".join(lines)
 
 

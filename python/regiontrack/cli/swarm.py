@@ -3,19 +3,21 @@ pictures that suit many robots.
 
     regiontrack swarm --n 100000 --dim 2 --out swarm1e5             # the whole mission, 40c s
     regiontrack swarm --n 100000 --dim 2 --t-end 60 --out swarm1e5  # its first minute
+    regiontrack swarm --n 20000 --plant plant.toml --out drag2e4    # another plant ([plant] of the file)
 
 Memory stays O(N) whatever the length: the run is integrated in segments (`Simulation.run` to successive
 record times with the same dt continues the run bitwise, as one call would), and each segment's records
 are reduced at once to what the pictures need: per record, the order statistics over robots (min, 5th,
-50th, 95th percentile, max; numpy's linear interpolation) and the mean of |zeta_i|, |tau_i|, M_hat_i,
-eta_hat_i and beta_hat_i, the recorded diagnostics (inside fraction, nearest distance, max violation,
+50th, 95th percentile, max; numpy's linear interpolation) and the mean of |zeta_i|, |tau_i|, each of
+theta_hat_i's parameters (named by the plant: mass_hat, damping_hat for Appendix C's plant; per axis
+mass_x_hat, ...; drag_hat) and beta_hat_i, the recorded diagnostics (inside fraction, nearest distance, max violation,
 V), the positions of `--sample` robots (evenly spaced by index) and the x-y positions of every robot at
 a few snapshot times. Everything is written into --out:
 
     summary.txt, summary.json   the report (as printed) and its exact numbers, with the run time
     swarm.npz                   the per-record statistics above (NumPy arrays; names in `_write_npz`)
     density.png                 density of robots (x-y; for 3-D the projection) and the region's outline
-    zeta_tau.png, estimates.png percentile bands of |zeta|, |tau|, M_hat, eta_hat and beta_hat over time
+    zeta_tau.png, estimates.png percentile bands of |zeta|, |tau|, theta_hat's parameters and beta_hat
     safety.png                  the fraction of robots inside and the nearest distance, with r
 """
 from __future__ import annotations
@@ -55,7 +57,8 @@ __all__ = ["register"]
 
 #: The per-agent fields recorded: only what the statistics need.
 RECORD = ("x", "tau", "zeta", "theta_hat", "beta_hat")
-#: The per-agent quantities whose distribution over robots is kept per record.
+#: The per-agent quantities whose distribution over robots is kept per record, for Appendix C's plant
+#: (`quantities`: another plant's).
 QUANTITIES = ("zeta", "tau", "mass_hat", "damping_hat", "beta_hat")
 #: The order statistics kept of each: min, 5th, 50th, 95th percentile, max.
 PERCENTILES = (0.0, 5.0, 50.0, 95.0, 100.0)
@@ -77,11 +80,25 @@ def record_steps(total_steps: int, record_every: int) -> np.ndarray:
     return steps if steps[-1] == total_steps else np.append(steps, total_steps)
 
 
-def per_agent(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """QUANTITIES of recorded fields, each (K, N): |zeta_i|, |tau_i|, M_hat_i, eta_hat_i, beta_hat_i."""
-    return {"zeta": np.linalg.norm(arrays["zeta"], axis=-1), "tau": np.linalg.norm(arrays["tau"], axis=-1),
-            "mass_hat": arrays["theta_hat"][..., 0], "damping_hat": arrays["theta_hat"][..., 1],
-            "beta_hat": arrays["beta_hat"]}
+def estimate_names(parameter_names) -> list[str]:
+    """The kept quantities of theta_hat's parameters: "<name>_hat" for each of the plant's
+    (`Scenario.parameter_names`)."""
+    return [f"{name}_hat" for name in parameter_names]
+
+
+def quantities(sc) -> tuple[str, ...]:
+    """The per-agent quantities kept for the scenario's plant: QUANTITIES for Appendix C's plant."""
+    return ("zeta", "tau", *estimate_names(sc.parameter_names), "beta_hat")
+
+
+def per_agent(arrays: dict[str, np.ndarray], parameter_names) -> dict[str, np.ndarray]:
+    """`quantities` of recorded fields, each (K, N): |zeta_i|, |tau_i|, each column of theta_hat_i (by
+    the plant's `parameter_names`), beta_hat_i."""
+    out = {"zeta": np.linalg.norm(arrays["zeta"], axis=-1), "tau": np.linalg.norm(arrays["tau"], axis=-1)}
+    for k, name in enumerate(estimate_names(parameter_names)):
+        out[name] = arrays["theta_hat"][..., k]
+    out["beta_hat"] = arrays["beta_hat"]
+    return out
 
 
 class _Kept:
@@ -89,8 +106,9 @@ class _Kept:
     once, numpy over whole arrays), the sampled robots' positions, and every robot's x-y position at
     the snapshot steps and at the latest record."""
 
-    def __init__(self, sample: np.ndarray, snapshot_steps: np.ndarray):
+    def __init__(self, sample: np.ndarray, snapshot_steps: np.ndarray, parameter_names=("mass", "damping")):
         self.sample = sample
+        self.parameter_names = tuple(parameter_names)
         self.snapshot_steps = snapshot_steps
         self.parts: list[dict[str, np.ndarray]] = []
         self.snapshots: dict[int, tuple[float, np.ndarray]] = {}  # step -> (t, x-y positions (N, 2), float32)
@@ -104,7 +122,7 @@ class _Kept:
         part = {"t": np.array(res.t), "step": np.array(res.step)}
         for name in ("inside_fraction", "nearest_distance", "max_violation", "lyapunov"):
             part[name] = np.array(getattr(res, name))
-        for name, values in per_agent({f: getattr(res, f) for f in RECORD}).items():
+        for name, values in per_agent({f: getattr(res, f) for f in RECORD}, self.parameter_names).items():
             part[name] = np.percentile(values, PERCENTILES, axis=1).T  # (K, 5)
             part[name + "_mean"] = values.mean(axis=1)
         part["sample_x"] = res.x[:, self.sample].astype(np.float32)
@@ -256,7 +274,7 @@ def summary_row(sc, stats: dict[str, np.ndarray], res) -> dict[str, Any]:
     # summarize's "at 10 s": the record nearest to 10 s, when the run reached it.
     k10 = int(np.argmin(np.abs(t - 10.0))) if t[-1] >= 10.0 - 1e-9 else None
     row.update(zeta_max_10s=None if k10 is None else float(zeta_max[k10]), zeta_max_final=float(zeta_max[-1]))
-    for name in ("mass_hat", "damping_hat", "beta_hat"):
+    for name in (*estimate_names(sc.parameter_names), "beta_hat"):  # summarize's <parameter>_hat_mean rows
         row[name + "_mean"] = float(stats[name + "_mean"][-1])
     closest = res.closest_distance
     row.update(nearest_distance=None if closest is None or not math.isfinite(closest) else closest,
@@ -278,14 +296,14 @@ def _report(title: str, notes: list[str], row: dict[str, Any], res) -> str:
     legend = dict(summary.LEGEND, **LEGEND)
     width = max(len(k) for k in row)
     lines = [title, "=" * len(title), *notes, "", summary.format_table({"swarm": row}), "", "where"]
-    lines += [f"  {k.ljust(width)}  {legend[k]}" for k in row if k in legend]
+    lines += [f"  {k.ljust(width)}  {summary.legend_for(k, legend)}" for k in row if summary.legend_for(k, legend)]
     lines += ["", "verdict: " + summary.verdict(row, res)]
     return "\n".join(lines)
 
 
 def _write_npz(path: str, stats: dict[str, np.ndarray], sample: np.ndarray) -> None:
     """swarm.npz: t, step (K,); inside_fraction, nearest_distance, max_violation, lyapunov (K,) as
-    recorded; for q in QUANTITIES, q (K, 5) its order statistics at `percentiles` and q_mean (K,);
+    recorded; for q in `quantities` (the plant's), q (K, 5) its order statistics at `percentiles` and q_mean (K,);
     sample_index (M,) and sample_x (K, M, dim) float32, the sampled robots' positions."""
     arrays: dict[str, Any] = dict(stats, percentiles=np.array(PERCENTILES), sample_index=sample)
     np.savez(path, **arrays)
@@ -452,23 +470,28 @@ def zeta_tau_figure(sc, stats: dict[str, np.ndarray]):
 
 
 def estimates_figure(sc, stats: dict[str, np.ndarray]):
-    """M_hat_i, eta_hat_i, beta_hat_i over robots: percentile bands over time, with the true mass and
-    damping and the disturbance bound a sqrt(n) (dashed, when every robot shares them)."""
+    """Each of theta_hat_i's parameters (the plant's, `Scenario.parameter_names`: M_hat_i and eta_hat_i
+    for Appendix C's plant; per axis one panel per axis; the drag c_hat_i) and beta_hat_i over robots:
+    percentile bands over time, with the true values and the disturbance bound a sqrt(n) (dashed, when
+    every robot shares them)."""
     from .. import plot  # matplotlib, imported when drawing
 
-
     t = stats["t"]
-    fig = plot.figure((6.6, 6.8))
-    axes = fig.subplots(3, 1, sharex=True)
+    theta = sc.theta()
     amplitude = plot._uniform(np.abs(sc.disturbance_amplitude))
-    rows = [("mass_hat", r"$\hat M_i$ (kg)", plot._uniform(sc.mass), "true $M = {:g}$ kg"),
-            ("damping_hat", r"$\hat\eta_i$ (N s/m)", plot._uniform(sc.damping), r"true $\eta = {:g}$ N s/m"),
-            ("beta_hat", r"$\hat\beta_i$ (N)", None if amplitude is None else amplitude * math.sqrt(sc.dim),
-             r"bound $a\sqrt{{n}} = {:.3g}$ N")]
+    rows = []
+    for k, (name, quantity) in enumerate(zip(sc.parameter_names, estimate_names(sc.parameter_names))):
+        symbol, unit = plot.parameter_symbol(name)
+        truth = plot._uniform(theta[:, k])
+        rows.append((quantity, rf"$\hat {symbol}$ ({unit})", truth, f"true ${symbol} = {truth or 0:g}$ {unit}"))
+    bound = None if amplitude is None else amplitude * math.sqrt(sc.dim)
+    rows.append(("beta_hat", r"$\hat\beta_i$ (N)", bound, rf"bound $a\sqrt{{n}} = {bound or 0:.3g}$ N"))
+    fig = plot.figure((6.6, 1.7 * len(rows) + 1.7))
+    axes = fig.subplots(len(rows), 1, sharex=True)
     for ax, (name, label, truth, true_label) in zip(axes, rows):
         _bands(ax, t, stats[name], plot.TRAJECTORY_COLOR, label)
         if truth is not None:
-            ax.axhline(truth, color="k", ls="--", lw=1.0, gid="true", label=true_label.format(truth))
+            ax.axhline(truth, color="k", ls="--", lw=1.0, gid="true", label=true_label)
             ax.legend(loc="best")
     axes[0].set_title(_title(sc, "Distributions over robots of the estimates"))
     _finish(list(axes), sc, t)
@@ -531,10 +554,26 @@ def _named(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {first_line(exc)}"
 
 
+def plant_of(path: str):
+    """The plant of `--plant FILE`: the file's [plant] table, in the schema of `regiontrack run`'s
+    [scenario.plant] (kind = "mass_damper" with per_axis, drag, gravity; or "terrain" with hills and
+    gravity). Errors (ValueError, TypeError) name the file, the table and the key."""
+    from .. import _validate as v
+    from .._toml import load
+    from ..plants import plant_from_dict
+
+    place = v.Place(os.fspath(path))
+    doc = v.table(place, load(path), ("plant",), required=("plant",))
+    return plant_from_dict(doc["plant"], place / "plant")
+
+
 def _cli_swarm(args: argparse.Namespace) -> int:
     began = time.perf_counter()
     try:
         sc = scenarios.swarm(args.n, args.dim, args.seed)
+        plant = None if args.plant is None else plant_of(args.plant)
+        if plant is not None:
+            sc = sc.replace(plant=plant)
         mission = scenarios.mission_time(args.n, args.dim)
         t_end = mission if args.t_end is None else args.t_end
     except (ValueError, TypeError, MemoryError) as exc:
@@ -546,14 +585,15 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     records = total // record_every + 1 + (total % record_every != 0)
     sample_size = min(args.sample, sc.n_agents)
     # Per record: the sample's float32 positions, 6 numbers per quantity and 6 more (t, step, diagnostics).
-    kept_bytes = records * (sample_size * sc.dim * 4 + (6 * len(QUANTITIES) + 6) * 8)
+    kept_bytes = records * (sample_size * sc.dim * 4 + (6 * len(quantities(sc)) + 6) * 8)
     if kept_bytes > STATISTICS_BUDGET:
         print(f"regiontrack swarm: error: --sample {args.sample} robots over {records:,} records would keep "
               f"{kept_bytes / 2**30:.1f} GiB; lower --sample or raise --record-every", file=sys.stderr)
         return 2
     steps = record_steps(total, record_every)
     sample = evenly(sc.n_agents, args.sample)
-    bytes_per_record = sc.n_agents * (3 * sc.dim + 3) * 8  # x, tau, zeta; theta_hat (2) and beta_hat, float64
+    # x, tau, zeta; theta_hat (p) and beta_hat, float64
+    bytes_per_record = sc.n_agents * (3 * sc.dim + len(sc.parameter_names) + 1) * 8
     per_segment = max(1, min(SEGMENT_BYTES // bytes_per_record, math.ceil(len(steps) / MIN_SEGMENTS)))
     segment_steps = [int(s) for s in steps[per_segment::per_segment]]
     if not segment_steps or segment_steps[-1] != total:
@@ -564,8 +604,9 @@ def _cli_swarm(args: argparse.Namespace) -> int:
           f"c = {scale:.4g}-fold (mission 40c = {mission:.5g} s); t_end = {t_end:g} s, dt = {args.dt:g} s, "
           f"{total:,} steps, record every {record_every} ({len(steps):,} records)", file=sys.stderr)
     os.makedirs(args.out, exist_ok=True)
-    kept = _Kept(sample, steps[evenly(len(steps), PANELS)])
-    identity = {"command": "swarm", "n": args.n, "dim": args.dim, "seed": args.seed, "t_end": t_end, "dt": args.dt,
+    kept = _Kept(sample, steps[evenly(len(steps), PANELS)], sc.parameter_names)
+    identity = {"command": "swarm", "n": args.n, "dim": args.dim, "seed": args.seed,
+                **({} if plant is None else {"plant": plant.to_dict()}), "t_end": t_end, "dt": args.dt,
                 "record_every": record_every, "sample": args.sample}
     try:
         sim, loaded = checkpointed_simulation(args, "swarm", sc, args.out, identity)
@@ -597,7 +638,8 @@ def _cli_swarm(args: argparse.Namespace) -> int:
     rate = sc.n_agents * done / simulated if simulated > 0 else None
     meta: dict[str, Any] = {
         "command": "regiontrack " + " ".join(args.argv),
-        "n": sc.n_agents, "dim": sc.dim, "seed": args.seed, "radius": radius, "time_scale": scale,
+        "n": sc.n_agents, "dim": sc.dim, "seed": args.seed, "plant": sc.plant.to_dict(),
+        "parameter_names": list(sc.parameter_names), "radius": radius, "time_scale": scale,
         "mission_time": mission, "t_end": t_end, "dt": args.dt, "steps": done, "record_every": record_every,
         "records": int(len(stats["t"])), "sample": int(sample.size), "complete": stopped is None,
         "stopped": None if stopped is None else _named(stopped),
@@ -614,6 +656,8 @@ def _cli_swarm(args: argparse.Namespace) -> int:
              f"{record_every} step(s); units s, m, kg, N.",
              f"run: {simulated:.1f} s of integration" + (f", {rate / 1e6:.3g}M agent-steps/s" if rate else "") +
              f" (plus {kept.seconds:.1f} s reducing the records); {meta['machine']}."]
+    if not sc.plant.is_seed():
+        notes.append(f"plant: {sc.plant!r}, theta = [{', '.join(sc.parameter_names)}].")
     if stopped is not None:
         notes.append(f"stopped at t = {row['t_end']:g} s: the numbers are those of the run up to there.")
     text = _report(f"regiontrack swarm: {sc.n_agents:,} robots, {sc.dim}-D", notes, row, res)
@@ -650,6 +694,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--dt", type=positive_float, default=0.01, help="RK4 step (s)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the lattice's jitter")
+    p.add_argument("--plant", default=None, metavar="FILE",
+                   help="a TOML file whose [plant] table is the robots' plant, as [scenario.plant] of "
+                        "`regiontrack run` (default: Appendix C's); the figures show its parameters")
     p.add_argument("--record-every", type=positive_int, default=None, metavar="K",
                    help=f"record every K-th step (default: about {MAX_RECORDS} records over the run)")
     p.add_argument("--sample", type=nonnegative_int, default=20000, metavar="M",

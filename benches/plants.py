@@ -1,26 +1,41 @@
 """The plants' cost (regiontrack.plants): agent-steps/s of the mission preset `rt.scenarios.swarm(n,
 dim)` (compare.py's scenario) with each plant, RK4 at dt = 0.01, the best of --repeats interleaved
-runs; and, with --before PATH (a source tree whose python/ holds an older build), the seed's plant
-before and after in one run, each timed in its own child process importing that tree.
+runs, each timed in its own child process; with --before FOLDER (an earlier build, as
+`bash scripts/baseline.sh COMMIT FOLDER` writes it, or a source tree whose python/ holds one), every
+plant also on that build, its runs interleaved with this build's.
 
     python benches/plants.py                               # N = 2e4, 2-D and 3-D
-    python benches/plants.py --before /path/to/tree        # plus the seed's plant with that build
+    python benches/plants.py --before /path/to/folder      # every plant before and after
 
-A rate is N * steps / wall time of the whole run (set-up included); a shared machine's noise only
-ever slows a run down, so the best run is kept.
+A rate is N * steps / wall time of the whole run (set-up included), or with --cpu-time on one thread
+per second of the process's CPU time; a shared machine's noise only ever slows a run down, so the
+best run is kept. Each run is saved as JSON in benches/results/
+(plants_*.json; --no-save writes none), which `python scripts/performance_doc.py` renders as
+docs/performance.md's plants section.
 """
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
+import platform
+import re
 import subprocess
 import sys
+import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+RESULTS = os.path.join(HERE, "results")
+#: The layout of this script's JSON files (scripts/performance_doc.py reads it).
+RESULTS_FORMAT = 1
+#: The "kind" of this script's JSON files in benches/results/ (compare.py's have none).
+KIND = "plants"
 DT = 0.01
 
-#: name -> the plant's constructor code in dimension d (the child evaluates it).
+#: name -> the plant's constructor code in dimension d (the child evaluates it): p = 2 (the seed,
+#: gravity, the terrain), 3 (drag), 2n (per axis) and 3n (per axis with drag).
 PLANTS = {
     "seed": "MassDamper()",
     "per_axis": "MassDamper(per_axis=True)",
@@ -35,21 +50,78 @@ import json, sys, time
 import regiontrack as rt
 n, d, steps, plant = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 sc = rt.scenarios.swarm(n, d)
-if plant != "-":
-    from regiontrack.plants import MassDamper, Terrain
-    sc = sc.replace(plant=eval(plant))
+from regiontrack.plants import MassDamper, Terrain
+sc = sc.replace(plant=eval(plant))
 rt.simulate(sc, 0.01, 0.01, record=("x",))  # the thread pool
-began = time.perf_counter()
+began, cpu = time.perf_counter(), time.process_time()
 rt.simulate(sc, steps * 0.01, 0.01, record_every=10**9, record=("x",))
-print(json.dumps(n * steps / (time.perf_counter() - began)))
+wall, cpu = time.perf_counter() - began, time.process_time() - cpu
+print(json.dumps([n * steps / wall, n * steps / cpu, len(sc.parameter_names), rt.cpu_path()]))
 """
 
 
-def rate(python_path: str, n: int, dim: int, steps: int, plant: str) -> float:
-    env = dict(os.environ, PYTHONPATH=python_path, PYTHONDONTWRITEBYTECODE="1")
+def python_path(folder: str) -> str:
+    """The folder holding the `regiontrack` package of `folder`: itself (scripts/baseline.sh's layout)
+    or its python/ (a source tree)."""
+    for candidate in (folder, os.path.join(folder, "python")):
+        if os.path.isdir(os.path.join(candidate, "regiontrack")):
+            return os.path.abspath(candidate)
+    raise SystemExit(f"{folder}: holds no regiontrack package (neither regiontrack/ nor python/regiontrack/)")
+
+
+def commit_of(folder: str) -> str:
+    """The commit line scripts/baseline.sh wrote into `folder`, else that of the git tree there, else
+    "unknown"."""
+    try:
+        with open(os.path.join(folder, "COMMIT")) as fh:
+            return fh.read().strip() or "unknown"
+    except OSError:
+        pass
+    try:
+        out = subprocess.run(["git", "-C", folder, "log", "-1", "--format=%H %s"], capture_output=True, text=True,
+                             check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", folder, "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return out + (" (with uncommitted changes)" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def rate(path: str, n: int, dim: int, steps: int, plant: str, cpu_time: bool) -> tuple[float, int, str]:
+    """(agent-steps/s, p, CPU path) of one run in a child process importing regiontrack from `path`:
+    per second of wall time, or with `cpu_time` on one thread per second of the process's CPU time."""
+    env = dict(os.environ, PYTHONPATH=path, PYTHONDONTWRITEBYTECODE="1")
+    if cpu_time:
+        env["RAYON_NUM_THREADS"] = "1"
     out = subprocess.run([sys.executable, "-c", CHILD, str(n), str(dim), str(steps), plant], env=env,
                          capture_output=True, text=True, check=True)
-    return float(json.loads(out.stdout.strip().splitlines()[-1]))
+    wall, cpu, p, path_name = json.loads(out.stdout.strip().splitlines()[-1])
+    return float(cpu if cpu_time else wall), int(p), str(path_name)
+
+
+def cpu_model() -> str:
+    """The CPU's model name as the kernel reports it."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def save(record: dict, folder: str) -> str:
+    """Writes the run's JSON into `folder` as plants_<cpu>_<path>_<time>.json; returns the path."""
+    slug = re.sub(r"[^a-z0-9]+", "-", record["machine"]["cpu"].lower()).strip("-") or "unknown-cpu"
+    stamp = record["date"].replace(":", "").replace("-", "")
+    path = os.path.join(folder, f"{KIND}_{slug}_{record['cpu_path']}_{stamp}.json")
+    os.makedirs(folder, exist_ok=True)
+    with open(path + ".tmp", "w") as fh:
+        json.dump(record, fh, indent=2)
+        fh.write("\n")
+    os.replace(path + ".tmp", path)
+    return path
 
 
 def main() -> int:
@@ -58,21 +130,66 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--dims", default="2,3")
-    parser.add_argument("--before", help="a source tree whose python/ holds the build to compare with")
+    parser.add_argument("--before",
+                        help="a folder holding an earlier build (scripts/baseline.sh's, or a tree's python/)")
+    parser.add_argument("--cpu-time", action="store_true",
+                        help="one thread (RAYON_NUM_THREADS=1) and rates per second of the process's CPU time, "
+                             "which a shared host's other work disturbs less than the wall time")
+    parser.add_argument("--out", default=RESULTS, help="folder of the run's JSON file (default benches/results)")
+    parser.add_argument("--no-save", action="store_true", help="write no JSON file")
     args = parser.parse_args()
-    here = os.path.join(os.path.dirname(HERE), "python")
+    builds = {"after": python_path(ROOT)}
+    if args.before:
+        builds["before"] = python_path(args.before)
+    record: dict = {
+        "format": RESULTS_FORMAT, "kind": KIND,
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "command": "python benches/plants.py " + " ".join(sys.argv[1:]),
+        "machine": {"cpu": cpu_model(), "arch": platform.machine(), "cores": os.cpu_count()},
+        "commit": commit_of(ROOT),
+        "settings": {"n": args.n, "steps": args.steps, "repeats": args.repeats, "dt": DT,
+                     "clock": "cpu, one thread" if args.cpu_time else "wall"},
+        # The host's load (1, 5 and 15 minute averages) says how shared the cores were.
+        "load_average": {"start": list(os.getloadavg())},
+        "tables": [],
+    }
+    if args.before:
+        record["baseline"] = {"commit": commit_of(args.before)}
+        print(f"before: {record['baseline']['commit']}")
+    began = time.perf_counter()
     for dim in (int(d) for d in args.dims.split(",")):
-        runs = [(name, here, code) for name, code in PLANTS.items() if not (name == "terrain" and dim == 3)]
-        if args.before:
-            runs.insert(0, ("seed, before", os.path.join(args.before, "python"), "-"))
-        best = {name: 0.0 for name, _, _ in runs}
+        names = [name for name in PLANTS if not (name == "terrain" and dim != 2)]
+        best = {(name, build): 0.0 for name in names for build in builds}
+        counts: dict[str, int] = {}
         for _ in range(args.repeats):
-            for name, path, code in runs:
-                best[name] = max(best[name], rate(path, args.n, dim, args.steps, code.replace("d - 1", str(dim - 1))))
-        seed = best["seed"]
-        print(f"{dim}-D, N = {args.n}, {args.steps} RK4 steps (agent-steps/s, best of {args.repeats}):")
-        for name, value in best.items():
-            print(f"  {name:24s} {value:12.4g}   {value / seed:6.3f} x the seed's plant")
+            for name in names:
+                code = PLANTS[name].replace("d - 1", str(dim - 1))
+                for build, path in builds.items():
+                    value, counts[name], record["cpu_path"] = rate(path, args.n, dim, args.steps, code, args.cpu_time)
+                    best[name, build] = max(best[name, build], value)
+        rows = []
+        for name in names:
+            row = {"name": name, "plant": PLANTS[name], "p": counts[name], "rate": best[name, "after"]}
+            if "before" in builds:
+                row["rate_before"] = best[name, "before"]
+            rows.append(row)
+        record["tables"].append({"dim": dim, "plants": rows})
+        seed = best["seed", "after"]
+        clock = record["settings"]["clock"]
+        print(f"{dim}-D, N = {args.n}, {args.steps} RK4 steps (agent-steps/s of {clock} time, best of {args.repeats}):")
+        for row in rows:
+            line = (f"  {row['name']:24s} p = {row['p']}  {row['rate']:12.4g}   {row['rate'] / seed:6.3f} x the seed's "
+                    "plant")
+            if "rate_before" in row:
+                seed_before = best["seed", "before"]
+                line += (f";  before {row['rate_before']:12.4g}   {row['rate_before'] / seed_before:6.3f} x its seed's"
+                         f";  after / before {row['rate'] / row['rate_before']:5.3f}")
+            print(line)
+    record["load_average"]["end"] = list(os.getloadavg())
+    record["wall_seconds"] = time.perf_counter() - began
+    print(f"load average (1, 5, 15 min): start {record['load_average']['start']}, end {record['load_average']['end']}")
+    if not args.no_save:
+        print(f"wrote {os.path.relpath(save(record, args.out), ROOT)}")
     return 0
 
 

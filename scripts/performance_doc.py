@@ -1,9 +1,11 @@
-"""Writes docs/performance.md from one run of benches/compare.py (a JSON file in benches/results/), and
-prints whether that run meets each of issue 9's targets.
+"""Writes docs/performance.md from one run of benches/compare.py (a JSON file in benches/results/) and,
+when there is one, one run of benches/plants.py (a plants_*.json file there), and prints whether the
+compare.py run meets each of issue 9's targets.
 
-    python scripts/performance_doc.py                 # the newest full run in benches/results/
-    python scripts/performance_doc.py RUN.json        # a given run
-    python scripts/performance_doc.py --check         # exit 1 if docs/performance.md is not what the run gives
+    python scripts/performance_doc.py                 # the newest full runs in benches/results/
+    python scripts/performance_doc.py RUN.json        # a given compare.py run
+    python scripts/performance_doc.py --plants P.json # a given benches/plants.py run
+    python scripts/performance_doc.py --check         # exit 1 if docs/performance.md is not what the runs give
 
 Every number in docs/performance.md comes from the JSON file, so the page cannot drift from a run: to
 change it, run `python benches/compare.py` and then this script, and commit both files. Needs only the
@@ -22,6 +24,9 @@ RESULTS = os.path.join(ROOT, "benches", "results")
 DOC = os.path.join(ROOT, "docs", "performance.md")
 #: The layout of benches/compare.py's JSON files that this script reads (its RESULTS_FORMAT).
 FORMAT = 1
+#: The layout of benches/plants.py's JSON files that this script reads (its RESULTS_FORMAT), and their kind.
+PLANTS_FORMAT = 1
+PLANTS_KIND = "plants"
 
 #: Issue 9's sizes and targets.
 TARGET_N = 20_000
@@ -85,24 +90,85 @@ def before_and_after(record: dict) -> list[str]:
 
 
 def newest_run(folder: str) -> str:
-    """The full (not --quick) run with the latest date in `folder`."""
+    """The full (not --quick) run of benches/compare.py with the latest date in `folder`."""
     runs = []
     for path in glob.glob(os.path.join(folder, "*.json")):
         with open(path) as fh:
             record = json.load(fh)
-        if not record.get("settings", {}).get("quick", True):
+        if "kind" not in record and not record.get("settings", {}).get("quick", True):
             runs.append((record["date"], path))
     if not runs:
         raise SystemExit(f"{os.path.relpath(folder)}: no full run of benches/compare.py (run it without --quick)")
     return max(runs)[1]
 
 
-def load(path: str) -> dict:
+def newest_plants(folder: str) -> str | None:
+    """The run of benches/plants.py with the latest date in `folder`, or None."""
+    runs = []
+    for path in glob.glob(os.path.join(folder, "*.json")):
+        with open(path) as fh:
+            record = json.load(fh)
+        if record.get("kind") == PLANTS_KIND:
+            runs.append((record["date"], path))
+    return max(runs)[1] if runs else None
+
+
+def load(path: str, fmt: int = FORMAT, kind: str | None = None) -> dict:
     with open(path) as fh:
         record = json.load(fh)
-    if record.get("format") != FORMAT:
-        raise SystemExit(f"{path}: results format {record.get('format')!r}, this script reads {FORMAT}")
+    if record.get("format") != fmt or record.get("kind") != kind:
+        raise SystemExit(f"{path}: results format {record.get('format')!r} of kind {record.get('kind')!r}, this "
+                         f"script reads format {fmt} of kind {kind!r} here")
     return record
+
+
+#: The clocks of benches/plants.py's rates, in words.
+CLOCKS = {"wall": "wall-clock time", "cpu, one thread": "the process's CPU time on one thread (RAYON_NUM_THREADS=1)"}
+
+
+def plants_section(record: dict | None, source: str | None, out_dir: str) -> list[str]:
+    """The section of each plant's rate relative to the seed's plant, from a benches/plants.py run (and
+    the same for its --before build, if the run has one)."""
+    if record is None or source is None:
+        return []
+    settings = record["settings"]
+    before = record.get("baseline")
+    lines = [
+        "## Plants",
+        "",
+        f"Each plant of `regiontrack.plants` on the mission preset `rt.scenarios.swarm(N, dim)`, N = "
+        f"{settings['n']:,}, {settings['steps']} RK4 steps at dt = {settings['dt']:g}, best of "
+        f"{settings['repeats']} interleaved runs, each in its own process, agent-steps per second of "
+        f"{CLOCKS.get(settings.get('clock', 'wall'), settings.get('clock'))}: one run of `{record['command']}`",
+        f"([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}), build "
+        f"`{record['commit'][:10]}`" + (" with uncommitted changes" if "uncommitted" in record["commit"] else "")
+        + f", CPU path `{record['cpu_path']}`, host load average (1, 5, 15 min) "
+        f"{load_text(record['load_average'])}). p is the number of theta's parameters; the plants (d the "
+        "dimension):",
+        "",
+        *[f"- {row['name']}: `{row['plant']}`" for row in record["tables"][0]["plants"]],
+    ]
+    if before:
+        lines += ["", f"\"Before\" is the build of commit `{before['commit'][:10]}`, its runs interleaved with this "
+                      "build's; the after / before of a plant whose code the two builds share shows how much the "
+                      "host's noise moves a rate."]
+    for table in record["tables"]:
+        rows = {row["name"]: row for row in table["plants"]}
+        seed = rows["seed"]
+        head = "| plant | p | M agent-steps/s | x the seed's plant |"
+        rule = "| --- | --- | --- | --- |"
+        if before:
+            head += " before: M agent-steps/s | before: x its seed's plant | after / before |"
+            rule += " --- | --- | --- |"
+        lines += ["", f"{table['dim']}-D:", "", head, rule]
+        for row in table["plants"]:
+            line = (f"| {row['name']} | {row['p']} | {sig(row['rate'] / 1e6)} | "
+                    f"{row['rate'] / seed['rate']:.2f} |")
+            if before:
+                line += (f" {sig(row['rate_before'] / 1e6)} | {row['rate_before'] / seed['rate_before']:.2f} | "
+                         f"{row['rate'] / row['rate_before']:.2f} |")
+            lines.append(line)
+    return lines + [""]
 
 
 def sig(value: float, digits: int = 3) -> str:
@@ -148,7 +214,8 @@ def verdict(met: bool | None) -> str:
     return {True: "met", False: "**not met**", None: "not measured at issue 9's size"}[met]
 
 
-def render(record: dict, source: str, out_dir: str) -> str:
+def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
+           plants_source: str | None = None) -> str:
     machine, versions, threads = record["machine"], record["versions"], record["threads"]
     rayon = threads["RAYON_NUM_THREADS"] or "unset (one worker per core)"
     memory_text = f", {machine['memory_gib']:g} GiB of memory" if machine.get("memory_gib") else ""
@@ -156,7 +223,8 @@ def render(record: dict, source: str, out_dir: str) -> str:
         "# Performance",
         "",
         "<!-- Generated by scripts/performance_doc.py from the JSON file named below; do not edit by hand.",
-        "     To update: python benches/compare.py, then python scripts/performance_doc.py, and commit both. -->",
+        "     To update: python benches/compare.py (and python benches/plants.py), then",
+        "     python scripts/performance_doc.py, and commit them. -->",
         "",
         f"The numbers on this page are one run of `{record['command']}`, read from",
         f"[`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}) by",
@@ -255,6 +323,7 @@ def render(record: dict, source: str, out_dir: str) -> str:
         f"simulation and run), {memory['process_mib']:.0f} MiB for the whole process.",
         "",
         *before_and_after(record),
+        *plants_section(plants, plants_source, out_dir),
         "## Issue 9's targets",
         "",
         "| quantity | target | this run | |",
@@ -286,13 +355,17 @@ def render(record: dict, source: str, out_dir: str) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run", nargs="?", help="a JSON file of benches/compare.py (default: the newest full run)")
+    parser.add_argument("--plants", help="a JSON file of benches/plants.py (default: the newest one, if any)")
     parser.add_argument("--out", default=DOC, help="the page to write (default docs/performance.md)")
     parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if the page differs")
     args = parser.parse_args()
     path = os.path.abspath(args.run or newest_run(RESULTS))
     record = load(path)
     source = os.path.relpath(path, ROOT)
-    text = render(record, source, os.path.dirname(os.path.abspath(args.out)))
+    plants_path = os.path.abspath(args.plants) if args.plants else newest_plants(RESULTS)
+    plants = None if plants_path is None else load(plants_path, PLANTS_FORMAT, PLANTS_KIND)
+    plants_source = None if plants_path is None else os.path.relpath(plants_path, ROOT)
+    text = render(record, source, os.path.dirname(os.path.abspath(args.out)), plants, plants_source)
 
     print(f"{source}: {record['machine']['cpu']}, CPU path {record['cpu_path']}")
     for what, target, value, met in targets(record):

@@ -130,9 +130,9 @@ def kernels(dim: int):
     L_ENERGY = L_RHO_RATE + 3
     N_LANE_FIELDS = L_ENERGY + 1
     # Fields of a block of candidates (pairs), field f of candidate k at edges[f * EDGE_BLOCK + k]: dT
-    # (then g dT), dT' (then J_ij (T_i' - T_j')), near (1.0 or 0.0), q, U_Rij.
-    E_OFFSET, E_RATE, E_NEAR, E_Q, E_ENERGY = 0, 3, 6, 7, 8
-    N_EDGE_FIELDS = 9
+    # (then g dT), dT' (then J_ij (T_i' - T_j')), q, U_Rij; the candidate's lane in a second array.
+    E_OFFSET, E_RATE, E_Q, E_ENERGY = 0, 3, 6, 7
+    N_EDGE_FIELDS = 8
 
     # ---- 3-vectors (x, y, z) whose z is only read and written in 3-D, and block matrices
     # (m00, m01, m10, m11, m22): in 2-D the z lanes are dead code that the compiler drops.
@@ -305,20 +305,28 @@ def kernels(dim: int):
             edges[(f + 2) * EDGE_BLOCK + k] = u[2]
 
     @inline_jit
-    def pair_differences(first, n_edges, tt, owner, neighbours, distances, d_max, edges):
-        """For candidates first .. first + n_edges - 1 (pairs i = owner[e], j = neighbours[e]), at
-        their index from `first`: dT = T_i - T_j, dT' = T_i' - T_j' and whether the build distance is
-        below d_max (1.0 or 0.0; rows are sorted by it, so a scan could end at the first that is not)."""
-        for k in range(n_edges):
-            e = first + k
-            i, j = owner[e], neighbours[e]
-            set_edge_vector(edges, E_OFFSET, k, sub(get(tt, i, 0), get(tt, j, 0)))
-            set_edge_vector(edges, E_RATE, k, sub(get(tt, i, D), get(tt, j, D)))
-            edges[E_NEAR * EDGE_BLOCK + k] = 1.0 if distances[e] < d_max else 0.0
+    def pair_differences(i, ln, e, end, tt, neighbours, distances, d_max, edges, edge_lanes, k):
+        """Gathers agent i's candidates e .. end - 1 (pairs i, j = neighbours[e]) whose build distance is
+        below d_max into the block from index k on: dT = T_i - T_j, dT' = T_i' - T_j', and the lane ln
+        of i. Rows ascend in build distance, so the scan ends at the first candidate that cannot be in
+        range, or when the block is full. Returns (the next candidate, the next index in the block, the
+        row is done)."""
+        position = get(tt, i, 0)
+        position_rate = get(tt, i, D)
+        while e < end and k < EDGE_BLOCK:
+            if distances[e] >= d_max:
+                return e, k, True
+            j = neighbours[e]
+            set_edge_vector(edges, E_OFFSET, k, sub(position, get(tt, j, 0)))
+            set_edge_vector(edges, E_RATE, k, sub(position_rate, get(tt, j, D)))
+            edge_lanes[k] = ln
+            e += 1
+            k += 1
+        return e, k, e == end
 
     @inline_jit
     def pair_terms(n_edges, g, edges):
-        """In place, for each candidate with q = |dT|^2 < R^2 (and near): (dT, dT') becomes
+        """In place, for each candidate with q = |dT|^2 < R^2: (dT, dT') becomes
         (g(q) dT, J_ij (T_i' - T_j')) = (g dT, g dT' + 2 g'(q) (dT . dT') dT), with its q and U_Rij, where
             g  = 4 k_p (R^2 - r^2) (q - R^2) / (q - r^2)^3,
             g' = 4 k_p (R^2 - r^2) [1 / (q - r^2)^3 - 3 (q - R^2) / (q - r^2)^4],
@@ -330,7 +338,7 @@ def kernels(dim: int):
             offset = edge_vector(edges, E_OFFSET, k)
             relative_rate = edge_vector(edges, E_RATE, k)
             q = dot(offset, offset)
-            inside = (q < range2) & (edges[E_NEAR * EDGE_BLOCK + k] != 0.0)
+            inside = q < range2
             m = q - range2
             inv_d = 1.0 / (q - min2)
             inv_d3 = inv_d * inv_d * inv_d
@@ -344,16 +352,16 @@ def kernels(dim: int):
             edges[E_ENERGY * EDGE_BLOCK + k] = k_p * m * m * inv_d * inv_d if inside else 0.0
 
     @inline_jit
-    def pair_sums(first, n_edges, i0, owner, edges, lanes):
-        """Adds the terms of candidates first .. first + n_edges - 1 to their agents' lanes (L_RHO,
-        L_RHO_RATE, L_ENERGY of lane owner[e] - i0), in the rows' order; returns the nearest q."""
+    def pair_sums(n_edges, edges, edge_lanes, lanes):
+        """Adds the terms of the block's candidates 0 .. n_edges - 1 to their agents' lanes (L_RHO,
+        L_RHO_RATE, L_ENERGY of lane edge_lanes[k]), in the rows' order; returns the nearest q."""
         q_min = INF
-        ln = owner[first] - i0
+        ln = edge_lanes[0]
         rho = lane(lanes, L_RHO, ln)
         rho_rate = lane(lanes, L_RHO_RATE, ln)
         energy = lanes[L_ENERGY * CHUNK + ln]
         for k in range(n_edges):
-            now = owner[first + k] - i0
+            now = edge_lanes[k]
             if now != ln:  # the next agent's row
                 set_lane(lanes, L_RHO, ln, rho)
                 set_lane(lanes, L_RHO_RATE, ln, rho_rate)
@@ -372,21 +380,30 @@ def kernels(dim: int):
         return q_min
 
     @inline_jit
-    def chunk_pairs(i0, n, tt, offsets, owner, neighbours, distances, d_max, g, edges, lanes):
+    def chunk_pairs(i0, n, tt, offsets, neighbours, distances, d_max, g, edges, edge_lanes, lanes):
         """rho_i = sum_j g(q) dT, its rate sum_j J_ij (T_i' - T_j') and sum_j U_Rij over the pairs with
         q < R^2 in the rows of agents i0 .. i0 + n - 1, into their lanes (each sum in its row's order,
-        from 0); returns the nearest q among them. The candidates go through `edges` EDGE_BLOCK at a
-        time: gathered from the neighbours' rows, their terms computed, then summed."""
+        from 0); returns the nearest q among them. The candidates whose build distance is below d_max
+        go through `edges` EDGE_BLOCK at a time: gathered from the neighbours' rows, their terms
+        computed, then summed."""
         for f in range(L_RHO, L_ENERGY + 1):
             for ln in range(CHUNK):
                 lanes[f * CHUNK + ln] = 0.0
         q_min = INF
-        end = offsets[i0 + n]
-        for first in range(offsets[i0], end, EDGE_BLOCK):
-            n_edges = min(EDGE_BLOCK, end - first)
-            pair_differences(first, n_edges, tt, owner, neighbours, distances, d_max, edges)
-            pair_terms(n_edges, g, edges)
-            q_min = min(q_min, pair_sums(first, n_edges, i0, owner, edges, lanes))
+        k = 0
+        for ln in range(n):
+            i = i0 + ln
+            e, end = offsets[i], offsets[i + 1]
+            done = e == end
+            while not done:
+                e, k, done = pair_differences(i, ln, e, end, tt, neighbours, distances, d_max, edges, edge_lanes, k)
+                if k == EDGE_BLOCK:
+                    pair_terms(k, g, edges)
+                    q_min = min(q_min, pair_sums(k, edges, edge_lanes, lanes))
+                    k = 0
+        if k > 0:
+            pair_terms(k, g, edges)
+            q_min = min(q_min, pair_sums(k, edges, edge_lanes, lanes))
         return q_min
 
     # ---- passes over all agents: a prange over chunks whose bodies are inlined
@@ -426,7 +443,7 @@ def kernels(dim: int):
 
     @inline_jit
     def stage_chunk(c, stage, t, dt, frame, origin, next_frame, next_origin, staying, rows, tt, tt_next,
-                    offsets, owner, neighbours, distances, d_max, fresh_disturbance, law, stats):
+                    offsets, neighbours, distances, d_max, fresh_disturbance, law, stats):
         g = scalars(law)
         # (one tuple per statement: the parfor pass's array analysis misreads unpacked tuples of tuples)
         a = block(frame, A)
@@ -447,8 +464,9 @@ def kernels(dim: int):
         n = min(CHUNK, rows.shape[0] - i0)
         lanes = np.empty(N_LANE_FIELDS * CHUNK)
         edges = np.empty(N_EDGE_FIELDS * EDGE_BLOCK)
+        edge_lanes = np.empty(EDGE_BLOCK, dtype=np.int64)
 
-        q_min = chunk_pairs(i0, n, tt, offsets, owner, neighbours, distances, d_max, g, edges, lanes)
+        q_min = chunk_pairs(i0, n, tt, offsets, neighbours, distances, d_max, g, edges, edge_lanes, lanes)
         for ln in range(n):
             i = i0 + ln
             position = get(tt, i, 0)
@@ -504,16 +522,16 @@ def kernels(dim: int):
 
     @parallel_jit
     def stage_pass(stage, t, dt, frame, origin, next_frame, next_origin, staying, rows, tt, tt_next,
-                   offsets, owner, neighbours, distances, d_max, fresh_disturbance, law, stats):
+                   offsets, neighbours, distances, d_max, fresh_disturbance, law, stats):
         """RK4 stage `stage` at time t for every agent: pair sums from (T, T') in tt, controller and
         plant, RK4 bookkeeping, then the next stage's (T, T') (at `next_frame`) into tt_next. Chunk c
         writes stats[c] (see N_STATS) for the next stage's T, with M = `staying`."""
         for c in prange(stats.shape[0]):
             stage_chunk(c, stage, t, dt, frame, origin, next_frame, next_origin, staying, rows, tt, tt_next,
-                        offsets, owner, neighbours, distances, d_max, fresh_disturbance, law, stats)
+                        offsets, neighbours, distances, d_max, fresh_disturbance, law, stats)
 
     @jit  # a plain call per chunk: the checks' pass, not a hot one (and array analysis cannot take its tuples)
-    def evaluate_chunk(c, t, frame, origin, rows, tt, offsets, owner, neighbours, distances, d_max, law, out_vectors,
+    def evaluate_chunk(c, t, frame, origin, rows, tt, offsets, neighbours, distances, d_max, law, out_vectors,
                        out_numbers):
         g = scalars(law)
         a, a_rate, a_accel, a_inv, b = (block(frame, A), block(frame, A_RATE), block(frame, A_ACCEL),
@@ -522,7 +540,8 @@ def kernels(dim: int):
         i0, i1 = c * CHUNK, min((c + 1) * CHUNK, rows.shape[0])
         lanes = np.empty(N_LANE_FIELDS * CHUNK)
         edges = np.empty(N_EDGE_FIELDS * EDGE_BLOCK)
-        q_min = chunk_pairs(i0, i1 - i0, tt, offsets, owner, neighbours, distances, d_max, g, edges, lanes)
+        edge_lanes = np.empty(EDGE_BLOCK, dtype=np.int64)
+        q_min = chunk_pairs(i0, i1 - i0, tt, offsets, neighbours, distances, d_max, g, edges, edge_lanes, lanes)
         for i in range(i0, i1):
             ln = i - i0
             position, position_rate = get(tt, i, 0), get(tt, i, D)
@@ -545,12 +564,12 @@ def kernels(dim: int):
             out_numbers[6, i], out_numbers[7, i] = disturbance, q_min
 
     @parallel_jit
-    def evaluate_terms(t, frame, origin, rows, tt, offsets, owner, neighbours, distances, d_max, law, out_vectors,
+    def evaluate_terms(t, frame, origin, rows, tt, offsets, neighbours, distances, d_max, law, out_vectors,
                        out_numbers):
         """Every term (TERM_VECTORS, TERM_NUMBERS) of the closed loop at the state y, whose (T, T')
         are in tt (for the checks)."""
         for c in prange(-(-rows.shape[0] // CHUNK)):
-            evaluate_chunk(c, t, frame, origin, rows, tt, offsets, owner, neighbours, distances, d_max, law,
+            evaluate_chunk(c, t, frame, origin, rows, tt, offsets, neighbours, distances, d_max, law,
                            out_vectors, out_numbers)
 
     # ---- the Verlet list: a cell grid, agents renumbered into cell order, rows sorted by distance
@@ -656,7 +675,7 @@ def kernels(dim: int):
     @jit
     def rebuild(rows, tt, order, frame, reference, law):
         """A fresh list at T (the first D columns of tt), the agents renumbered into cell order;
-        T_ref = T and reference = [A, A^-1] of `frame`. Returns the list (offsets, owner,
+        T_ref = T and reference = [A, A^-1] of `frame`. Returns the list (offsets,
         neighbours, distances)."""
         perm, offsets, neighbours, distances = build_list(tt[:, :D].copy(), law[CUTOFF])
         permute(rows, tt, order, perm)
@@ -665,11 +684,7 @@ def kernels(dim: int):
                 rows[i, REF + k] = tt[i, k]
         reference[0] = frame[A]
         reference[1] = frame[A_INV]
-        owner = np.empty(neighbours.shape[0], dtype=np.int32)  # the agent whose row holds each candidate
-        for i in range(rows.shape[0]):
-            for e in range(offsets[i], offsets[i + 1]):
-                owner[e] = i
-        return offsets, owner, neighbours, distances
+        return offsets, neighbours, distances
 
     @jit
     def box_diagonal(stats, first):
@@ -681,12 +696,12 @@ def kernels(dim: int):
         return math.sqrt(d2)
 
     @jit
-    def advance(first_step, steps, dt, motion, law, rows, tt, tt_other, order, offsets, owner, neighbours, distances,
+    def advance(first_step, steps, dt, motion, law, rows, tt, tt_other, order, offsets, neighbours, distances,
                 reference, stats, fresh_list):
         """RK4 steps first_step .. first_step + steps - 1 (step k at time k dt, stage times t, t + dt/2,
         t + dt/2, (k + 1) dt) from the state y, with its (T, T') in tt and `stats` describing them
         (unless `fresh_list`: then the list is built first); tt_other is the other stage's buffer.
-        Returns (status, steps taken, the buffer now holding (T, T') of y, the list (offsets, owner,
+        Returns (status, steps taken, the buffer now holding (T, T') of y, the list (offsets,
         neighbours, distances), builds, nearest q)."""
         center_t, center_v, scale_t, scale_v, angle_t, angle_v = motion
         sensing_range = math.sqrt(law[RANGE2])
@@ -709,7 +724,7 @@ def kernels(dim: int):
                 next_fr, next_org = (half_frame, half_origin) if stage < 3 else (end_frame, end_origin)
                 if not fresh_list:
                     if np.min(stats[:, 0]) == 0.0:
-                        return NON_FINITE, step - first_step, tt, offsets, owner, neighbours, distances, builds, INF
+                        return NON_FINITE, step - first_step, tt, offsets, neighbours, distances, builds, INF
                     ride, stay = box_diagonal(stats, RIDE), box_diagonal(stats, STAY)
                     change = matmul(reference[0], fr[A_INV]) - np.eye(D)
                     shrink = 1.0 / (1.0 + math.sqrt(np.sum(change * change)))  # <= sigma_min(A A_ref^-1)
@@ -718,7 +733,7 @@ def kernels(dim: int):
                              or shrink * cutoff - stay >= sensing_range + MARGIN)
                     d_max = min(sensing_range + ride, (sensing_range + stay) / shrink) + MARGIN
                 if fresh_list or not valid:
-                    offsets, owner, neighbours, distances = rebuild(rows, tt, order, fr, reference, law)
+                    offsets, neighbours, distances = rebuild(rows, tt, order, fr, reference, law)
                     builds += 1
                     fresh_list = False
                     d_max = sensing_range + MARGIN
@@ -727,13 +742,13 @@ def kernels(dim: int):
                 # stage 1 has its time), and at the first stage of the run
                 fresh = stage == 2 or stage == 4 or (stage == 1 and step == first_step)
                 stage_pass(stage, stage_t, dt, fr, org, next_fr, next_org, staying, rows, tt, tt_other,
-                           offsets, owner, neighbours, distances, d_max, fresh, law, stats)
+                           offsets, neighbours, distances, d_max, fresh, law, stats)
                 tt, tt_other = tt_other, tt
                 q_min = np.min(stats[:, 1])
                 if q_min <= min2:
-                    return COLLISION, step - first_step, tt, offsets, owner, neighbours, distances, builds, q_min
+                    return COLLISION, step - first_step, tt, offsets, neighbours, distances, builds, q_min
             frame, origin = end_frame, end_origin
-        return OK, steps, tt, offsets, owner, neighbours, distances, builds, INF
+        return OK, steps, tt, offsets, neighbours, distances, builds, INF
 
     return transform_pass, evaluate_terms, rebuild, advance, N_STATS
 
@@ -780,10 +795,10 @@ class NumbaPeer:
         frame, origin = common.frame(*self.p.motion, float(t))
         self._transform(frame, origin, rows, tt)
         reference = np.zeros((2, self.p.dim, self.p.dim))  # rebuild writes [A, A^-1] of the frame here
-        offsets, owner, neighbours, distances = self._rebuild(rows, tt, order, frame, reference, self.law)
+        offsets, neighbours, distances = self._rebuild(rows, tt, order, frame, reference, self.law)
         out_vectors = np.empty((len(TERM_VECTORS), rows.shape[0], self.p.dim))
         out_numbers = np.empty((len(TERM_NUMBERS), rows.shape[0]))
-        self._evaluate(float(t), frame, origin, rows, tt, offsets, owner, neighbours, distances,
+        self._evaluate(float(t), frame, origin, rows, tt, offsets, neighbours, distances,
                        self.p.sensing_range + MARGIN, self.law, out_vectors, out_numbers)
         terms = {}
         for names, values in ((TERM_VECTORS, out_vectors), (TERM_NUMBERS, out_numbers)):
@@ -797,6 +812,9 @@ class NumbaPeer:
         terms["Y"] = np.stack([terms["xr_ddot"], terms["xr_dot"]], axis=-1)
         terms["tau_d"] = np.repeat(terms.pop("disturbance")[:, None], self.p.dim, axis=1)
         terms["U"] = float(terms.pop("pair_energy").sum())
+        # the obstacle terms of tests/reference.py: the peer's scenarios have no obstacles
+        terms["U_O"] = np.zeros(rows.shape[0])
+        terms["obstacle"] = np.zeros((rows.shape[0], self.p.dim))
         del terms["nearest_q"]
         return terms
 
@@ -810,10 +828,9 @@ class NumbaPeer:
         self._transform(frame, origin, rows, tt)
         n_chunks = -(-rows.shape[0] // CHUNK)
         stats = np.zeros((n_chunks, self._n_stats))
-        status, taken, _, _, _, _, _, self.builds, q_min = self._advance(
+        status, taken, _, _, _, _, self.builds, q_min = self._advance(
             0, int(steps), float(dt), p.motion, self.law, rows, tt, np.zeros_like(tt), order,
-            np.zeros(rows.shape[0] + 1, dtype=np.int64), np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int32),
-            np.empty(0),
+            np.zeros(rows.shape[0] + 1, dtype=np.int64), np.empty(0, dtype=np.int32), np.empty(0),
             np.zeros((2, dim, dim)), stats, True)
         if status == COLLISION:
             raise common.Collision(

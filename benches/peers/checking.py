@@ -38,6 +38,10 @@ REGIONTRACK_TERMS = dict(zeta="zeta", xr_dot="xr_dot", xr_ddot="xr_ddot", s="s",
                          P_G="region_energy")
 
 
+#: The terms of tests/reference.py's obstacle potential (U_O, and its gradient in the law).
+OBSTACLE_TERMS = ("U_O", "obstacle")
+
+
 def error(value, expected) -> float:
     """max |value - expected| / max |expected| (0 when both are 0)."""
     value, expected = np.asarray(value, dtype=float), np.asarray(expected, dtype=float)
@@ -109,6 +113,9 @@ def evaluation_errors(peer, sc: rt.Scenario, t: float, state, regiontrack: bool 
     `Simulation.evaluate` returns (with `regiontrack`)}."""
     expected = reference.evaluate(sc, t, *state, pairs="kdtree")
     got = peer.evaluate(t, *state)
+    # The peers implement the seed's closed loop, without obstacles: the reference's obstacle terms
+    # must then be zero, and are checked against zero.
+    got = {**{name: np.zeros_like(expected[name]) for name in OBSTACLE_TERMS}, **got}
     errors = {"reference": {name: error(got[name], value) for name, value in expected.items() if name != "transform"}}
     frame, origin = common.frame(*peer.p.motion, t)  # the frame both peers use
     for name, value in (("A", frame[0]), ("A_dot", frame[1]), ("A_ddot", frame[2]), ("A_inv", frame[3]),

@@ -812,9 +812,6 @@ class NumbaPeer:
         terms["Y"] = np.stack([terms["xr_ddot"], terms["xr_dot"]], axis=-1)
         terms["tau_d"] = np.repeat(terms.pop("disturbance")[:, None], self.p.dim, axis=1)
         terms["U"] = float(terms.pop("pair_energy").sum())
-        # the obstacle terms of tests/reference.py: the peer's scenarios have no obstacles
-        terms["U_O"] = np.zeros(rows.shape[0])
-        terms["obstacle"] = np.zeros((rows.shape[0], self.p.dim))
         del terms["nearest_q"]
         return terms
 

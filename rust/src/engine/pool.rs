@@ -34,13 +34,22 @@ struct Slot {
 /// The current slot (null before the first use); slots are leaked, never freed.
 static SLOT: AtomicPtr<Slot> = AtomicPtr::new(std::ptr::null_mut());
 
+/// Each worker's stack. A worker waiting in a join runs stolen work on top of its own stack, so nested
+/// passes stack their frames; the fused pass's frames are large in an unoptimised (debug) build, where
+/// every lane value has its own stack slot, and overflowed rayon's default 2 MiB. The stack is
+/// reserved address space: only the pages a worker touches become resident.
+const WORKER_STACK_BYTES: usize = 32 << 20;
+
 /// A pool for this process: as many threads as rayon's default, else one, else none can be started.
 fn build() -> ThreadPool {
     let named = |i: usize| format!("regiontrack-{i}");
     rayon::ThreadPoolBuilder::new()
         .thread_name(named)
+        .stack_size(WORKER_STACK_BYTES)
         .build()
-        .or_else(|_| rayon::ThreadPoolBuilder::new().num_threads(1).thread_name(named).build())
+        .or_else(|_| {
+            rayon::ThreadPoolBuilder::new().num_threads(1).thread_name(named).stack_size(WORKER_STACK_BYTES).build()
+        })
         .expect("regiontrack: the operating system refused to start a thread for the engine's pool")
 }
 

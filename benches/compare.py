@@ -29,9 +29,7 @@ newest full run into docs/performance.md.
 from __future__ import annotations
 
 import argparse
-import datetime
 import importlib.util
-import json
 import os
 import platform
 import re
@@ -40,11 +38,11 @@ import sys
 import time
 
 import numpy as np
+import results_io
 
 import regiontrack as rt
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-RESULTS = os.path.join(HERE, "results")
 #: The layout of the JSON files in benches/results/ (scripts/performance_doc.py reads it).
 RESULTS_FORMAT = 1
 DT = 0.01
@@ -272,27 +270,6 @@ def check(n: int, dims) -> bool:
     return worst <= checking.TOLERANCE
 
 
-def cpu_model() -> str:
-    """The CPU's model name as the kernel reports it (platform.processor() is often empty on Linux)."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def memory_gib() -> float | None:
-    try:
-        with open("/proc/meminfo") as fh:
-            kib = next(int(line.split()[1]) for line in fh if line.startswith("MemTotal:"))
-        return round(kib / 2**20, 1)
-    except (OSError, StopIteration):
-        return None
-
-
 def rustc_version() -> str:
     """The rustc that compiled the imported extension (rustc writes its version into the library's
     .comment section), else the one on PATH, marked as such."""
@@ -315,8 +292,7 @@ def environment() -> dict:
     import numba
 
     return {
-        "machine": {"cpu": cpu_model(), "arch": platform.machine(), "cores": os.cpu_count(),
-                    "memory_gib": memory_gib(), "os": platform.platform()},
+        "machine": results_io.machine(details=True),
         "cpu_path": rt.cpu_path(),
         "cpu_paths": list(rt.cpu_paths()),
         "versions": {"python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
@@ -324,20 +300,6 @@ def environment() -> dict:
         "threads": {"RAYON_NUM_THREADS": os.environ.get("RAYON_NUM_THREADS"),
                     "numba": numba.config.NUMBA_NUM_THREADS},
     }
-
-
-def save(record: dict, folder: str) -> str:
-    """Writes one run's JSON into `folder`, named by machine, CPU path and time; returns the path."""
-    slug = re.sub(r"[^a-z0-9]+", "-", record["machine"]["cpu"].lower()).strip("-") or "unknown-cpu"
-    stamp = record["date"].replace(":", "").replace("-", "")
-    name = f"{slug}_{record['cpu_path']}_{'quick_' if record['settings']['quick'] else ''}{stamp}.json"
-    os.makedirs(folder, exist_ok=True)
-    path = os.path.join(folder, name)
-    with open(path + ".tmp", "w") as fh:
-        json.dump(record, fh, indent=2)
-        fh.write("\n")
-    os.replace(path + ".tmp", path)
-    return path
 
 
 def main() -> int:
@@ -348,7 +310,8 @@ def main() -> int:
     parser.add_argument("--steps", type=int, help="RK4 steps of the compiled runs (default 100)")
     parser.add_argument("--repeats", type=int, default=5, help="interleaved runs; the best of each is kept")
     parser.add_argument("--dims", default="2,3", help="dimensions, e.g. 2 or 2,3")
-    parser.add_argument("--out", default=RESULTS, help="folder of the run's JSON file (default benches/results)")
+    parser.add_argument("--out", default=results_io.RESULTS,
+                        help="folder of the run's JSON file (default benches/results)")
     parser.add_argument("--no-save", action="store_true", help="print only; write no JSON file")
     parser.add_argument("--baseline", metavar="FOLDER",
                         help="an earlier build (made by scripts/baseline.sh) to run beside this one")
@@ -365,7 +328,7 @@ def main() -> int:
 
     began = time.perf_counter()
     record = {"format": RESULTS_FORMAT,
-              "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+              "date": results_io.utc_now(),
               "command": " ".join(["python benches/compare.py", *sys.argv[1:]]),
               **environment(),
               # The host's load (1, 5 and 15 minute averages) says how shared the cores were.
@@ -411,7 +374,7 @@ def main() -> int:
     record["load_average"]["end"] = list(os.getloadavg())
     record["wall_seconds"] = time.perf_counter() - began
     if not args.no_save:
-        print(f"\nwritten: {os.path.relpath(save(record, args.out))}")
+        print(f"\nwritten: {os.path.relpath(results_io.save(record, args.out))}")
     return 0
 
 

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
 
 import numpy as np
+import results_io
 
 import regiontrack as rt
 
@@ -82,7 +82,7 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=50)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, regiontrack {rt.__version__}")
+    print(f"{results_io.cpu_model()}, {os.cpu_count()} CPUs, regiontrack {rt.__version__}")
     for n in (10_000,) if args.quick else (1_000, 10_000, 100_000):
         bench_swarm(n, args.calls if n <= 10_000 else max(5, args.calls // 10), args.repeats)
     bench_robot(20 * args.calls, args.repeats)

@@ -16,18 +16,16 @@ docs/performance.md's plants section.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
-import re
 import subprocess
 import sys
 import time
 
+import results_io
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-RESULTS = os.path.join(HERE, "results")
 #: The layout of this script's JSON files (scripts/performance_doc.py reads it).
 RESULTS_FORMAT = 1
 #: The "kind" of this script's JSON files in benches/results/ (compare.py's have none).
@@ -99,31 +97,6 @@ def rate(path: str, n: int, dim: int, steps: int, plant: str, cpu_time: bool) ->
     return float(cpu if cpu_time else wall), int(p), str(path_name)
 
 
-def cpu_model() -> str:
-    """The CPU's model name as the kernel reports it."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def save(record: dict, folder: str) -> str:
-    """Writes the run's JSON into `folder` as plants_<cpu>_<path>_<time>.json; returns the path."""
-    slug = re.sub(r"[^a-z0-9]+", "-", record["machine"]["cpu"].lower()).strip("-") or "unknown-cpu"
-    stamp = record["date"].replace(":", "").replace("-", "")
-    path = os.path.join(folder, f"{KIND}_{slug}_{record['cpu_path']}_{stamp}.json")
-    os.makedirs(folder, exist_ok=True)
-    with open(path + ".tmp", "w") as fh:
-        json.dump(record, fh, indent=2)
-        fh.write("\n")
-    os.replace(path + ".tmp", path)
-    return path
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n", type=int, default=20000)
@@ -135,7 +108,8 @@ def main() -> int:
     parser.add_argument("--cpu-time", action="store_true",
                         help="one thread (RAYON_NUM_THREADS=1) and rates per second of the process's CPU time, "
                              "which a shared host's other work disturbs less than the wall time")
-    parser.add_argument("--out", default=RESULTS, help="folder of the run's JSON file (default benches/results)")
+    parser.add_argument("--out", default=results_io.RESULTS,
+                        help="folder of the run's JSON file (default benches/results)")
     parser.add_argument("--no-save", action="store_true", help="write no JSON file")
     args = parser.parse_args()
     builds = {"after": python_path(ROOT)}
@@ -143,9 +117,9 @@ def main() -> int:
         builds["before"] = python_path(args.before)
     record: dict = {
         "format": RESULTS_FORMAT, "kind": KIND,
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "date": results_io.utc_now(),
         "command": "python benches/plants.py " + " ".join(sys.argv[1:]),
-        "machine": {"cpu": cpu_model(), "arch": platform.machine(), "cores": os.cpu_count()},
+        "machine": results_io.machine(),
         "commit": commit_of(ROOT),
         "settings": {"n": args.n, "steps": args.steps, "repeats": args.repeats, "dt": DT,
                      "clock": "cpu, one thread" if args.cpu_time else "wall"},
@@ -189,7 +163,7 @@ def main() -> int:
     record["wall_seconds"] = time.perf_counter() - began
     print(f"load average (1, 5, 15 min): start {record['load_average']['start']}, end {record['load_average']['end']}")
     if not args.no_save:
-        print(f"wrote {os.path.relpath(save(record, args.out), ROOT)}")
+        print(f"wrote {os.path.relpath(results_io.save(record, args.out), ROOT)}")
     return 0
 
 

@@ -14,7 +14,7 @@ import regiontrack as rt
 from regiontrack import obstacles as ob
 from test_against_reference import assert_close, heterogeneous_scenario
 from test_determinism import assert_identical
-from test_obstacle_law import TERMS, random_state
+from test_obstacle_law import assert_terms_match_reference, random_states
 
 SPACING = 1.3  # the test swarm's lattice (test_against_reference.heterogeneous_scenario)
 
@@ -64,14 +64,9 @@ def test_the_obstacle_terms_among_200_pillars_match_the_sum_over_every_obstacle(
 def test_terms_among_200_pillars_match_the_reference_at_random_states():
     sc, rng = pillar_scenario()
     sim = rt.Simulation(sc)
-    for t in rng.uniform(0.0, 45.0, size=3):
-        state = random_state(sc, rng)
+    for t, state in random_states(sc, rng, 3):
         expected = ref.evaluate(sc, t, *state)
-        got = sim.evaluate(t, *state)
-        for name in TERMS:
-            assert_close(getattr(got, name), expected[name], 1e-9, f"{name} at t={t}")
-        assert_close(got.obstacle, expected["obstacle"], 1e-9, f"obstacle at t={t}")
-        np.testing.assert_allclose(got.obstacle_energy, expected["U_O"], rtol=1e-9, atol=1e-300)
+        assert_terms_match_reference(sim.evaluate(t, *state), expected, t)
         assert np.count_nonzero(np.any(expected["obstacle"] != 0, axis=1)) == sc.n_agents
 
 

@@ -41,6 +41,21 @@ def random_state(sc, rng):
     return x, v, theta, rng.uniform(0, 1, sc.n_agents), rng.uniform(0.01, 5, sc.n_agents)
 
 
+def random_states(sc, rng, count):
+    """`count` pairs (t, state): the times uniform on [0, 45] s (drawn first), each with a random_state."""
+    for t in rng.uniform(0.0, 45.0, size=count):
+        yield t, random_state(sc, rng)
+
+
+def assert_terms_match_reference(got, expected, t):
+    """Simulation.evaluate's terms `got` against reference.evaluate's `expected` at the same t and
+    state: the law's terms (TERMS), the obstacle term and U_O, each to 1e-9 relative."""
+    for name in TERMS:
+        assert_close(getattr(got, name), expected[name], 1e-9, f"{name} at t={t}")
+    assert_close(got.obstacle, expected["obstacle"], 1e-9, f"obstacle at t={t}")
+    np.testing.assert_allclose(got.obstacle_energy, expected["U_O"], rtol=1e-9, atol=1e-300)
+
+
 def active_count(sc, x):
     return int(np.sum(np.any(ref.obstacle_terms(ref.scenario_obstacles(sc), x, sc.k_o, sc.obstacle_range,
                                                 sc.clearance)[1] != 0, axis=1)))
@@ -52,19 +67,14 @@ def test_terms_with_obstacles_match_the_reference_at_random_states(dim, shapes):
     sc, rng = obstacle_scenario(dim, shapes)
     sim = rt.Simulation(sc)
     active = 0
-    for t in rng.uniform(0.0, 45.0, size=6):
-        state = random_state(sc, rng)
+    for t, state in random_states(sc, rng, 6):
         try:
             expected = ref.evaluate(sc, t, *state)
         except ref.ReferenceCollision:
             with pytest.raises(rt.CollisionError):
                 sim.evaluate(t, *state)
             continue
-        got = sim.evaluate(t, *state)
-        for name in TERMS:
-            assert_close(getattr(got, name), expected[name], 1e-9, f"{name} at t={t}")
-        assert_close(got.obstacle, expected["obstacle"], 1e-9, f"obstacle at t={t}")
-        np.testing.assert_allclose(got.obstacle_energy, expected["U_O"], rtol=1e-9, atol=1e-300)
+        assert_terms_match_reference(sim.evaluate(t, *state), expected, t)
         active += active_count(sc, state[0])
     assert active >= 5, "too few robots within range of an obstacle to test the term"
 
@@ -94,14 +104,8 @@ def test_terms_with_a_hull_match_the_reference_at_random_states():
     sim = rt.Simulation(sc)
     hull = sc.obstacles[-1]
     near_hull = 0
-    for t in rng.uniform(0.0, 45.0, size=6):
-        state = random_state(sc, rng)
-        expected = ref.evaluate(sc, t, *state)
-        got = sim.evaluate(t, *state)
-        for name in TERMS:
-            assert_close(getattr(got, name), expected[name], 1e-9, f"{name} at t={t}")
-        assert_close(got.obstacle, expected["obstacle"], 1e-9, f"obstacle at t={t}")
-        np.testing.assert_allclose(got.obstacle_energy, expected["U_O"], rtol=1e-9, atol=1e-300)
+    for t, state in random_states(sc, rng, 6):
+        assert_terms_match_reference(sim.evaluate(t, *state), ref.evaluate(sc, t, *state), t)
         near_hull += int(np.sum(hull.distance(state[0]) < sc.obstacle_range))
     assert near_hull >= 5, "too few robots within range of the hull to test its term"
 

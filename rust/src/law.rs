@@ -272,7 +272,7 @@ pub struct AgentInputs<'a, const D: usize, const P: usize = 2, M = &'a Plant<D>>
     /// the agent's gains
     pub gains: &'a Gains,
     /// the plant's structure (Y, M(x), ...), which the controller knows: a [`Plant`], or
-    /// [`crate::plant::Seed`] for a kernel compiled for Appendix C's plant
+    /// a kind of plant for a kernel compiled for it ([`crate::plant::MassDamper`], ...)
     pub model: M,
     /// the agent's true plant (used only for the plant's acceleration, never by the controller)
     pub plant: &'a PlantParams<f64, P>,

@@ -13,7 +13,7 @@ use super::{ClosedLoop, Workspace};
 use crate::lanes::{self, CpuPath, Lanes, Real};
 use crate::law::{self, Gains, LawInputs, ObstacleInputs};
 use crate::obstacles::ObstacleTerms;
-use crate::plant::{Model, Plant, PlantParams, Seed};
+use crate::plant::{MassDamper, Model, Plant, PlantParams, Terrain};
 use crate::potentials::RegionTerms;
 use crate::state::AgentState;
 use nalgebra::SVector;
@@ -60,8 +60,8 @@ pub(super) trait PathKernel<const D: usize, const P: usize> {
     /// The work: whole blocks in lanes with `LANES` (one agent at a time without); `AVX`: compiled
     /// for a path with AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]);
     /// `AVX512`: compiled for the AVX-512 path, whose pair loops read the neighbours one value at a
-    /// time ([`lanes::load_alone`]). `model` is the closed loop's plant, or [`Seed`] when it is
-    /// Appendix C's; `OBSTACLES`: the closed loop may have obstacles (looked up at run time), which
+    /// time ([`lanes::load_alone`]). `model` is the closed loop's plant, or its kind when compiled
+    /// for it ([`with_model`]); `OBSTACLES`: the closed loop may have obstacles (looked up at run time), which
     /// a kernel without it never reads ([`with_model`]).
     fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(
         cl: &ClosedLoop<D, P>,
@@ -110,10 +110,12 @@ pub(super) fn on_path<const D: usize, const P: usize, K: PathKernel<D, P>>(
     }
 }
 
-/// Runs the kernel `K` with the closed loop's plant as its [`Model`]: Appendix C's plant (in two
-/// parameter slots) without obstacles runs [`Seed`]'s kernel, compiled without the other plants'
-/// branches and the obstacle term; every other closed loop the general kernel, which matches the
-/// plant where it is used and looks the obstacles up. Both give the same bits.
+/// Runs the kernel `K` with the closed loop's plant as its [`Model`]. Without obstacles, a plant
+/// whose parameters fill exactly the P slots runs the kernel of its kind, compiled without the other
+/// plants' branches and the obstacle term: [`MassDamper`] with or without gravity (P says per axis
+/// and drag), [`Terrain`] in 2-D. Every other closed loop (among obstacles, or a plant in wider
+/// slots) runs the general kernel, which matches the plant where it is used and looks the obstacles
+/// up. Every kernel does the same arithmetic and gives the same bits.
 #[inline(always)]
 fn with_model<
     const D: usize,
@@ -127,12 +129,31 @@ fn with_model<
     shared: &K::Shared,
     own: &mut K::Own,
 ) -> K::Output {
-    // Only the two-slot states hold the seed's plant; the wide ones need no kernel of it.
-    if const { P == 2 } && cl.plant.is_seed() && cl.obstacles.is_none() {
-        K::run::<LANES, AVX, AVX512, Seed, false>(cl, Seed, shared, own)
-    } else {
-        K::run::<LANES, AVX, AVX512, &Plant<D>, true>(cl, &cl.plant, shared, own)
+    if cl.obstacles.is_none() {
+        match &cl.plant {
+            &Plant::MassDamper { per_axis, drag, gravity }
+                if per_axis == MassDamper::<D, P, false>::PER_AXIS && drag == MassDamper::<D, P, false>::DRAG =>
+            {
+                return match gravity {
+                    None => {
+                        let model = MassDamper::<D, P, false> { gravity: SVector::zeros() };
+                        K::run::<LANES, AVX, AVX512, _, false>(cl, model, shared, own)
+                    }
+                    Some(gravity) => {
+                        let model = MassDamper::<D, P, true> { gravity };
+                        K::run::<LANES, AVX, AVX512, _, false>(cl, model, shared, own)
+                    }
+                };
+            }
+            // Only the 2-D two-slot states hold the terrain's plant; no other needs its kernel.
+            Plant::Terrain { hills, gravity } if const { D == 2 && P == 2 } => {
+                let model = Terrain { hills, gravity: *gravity };
+                return K::run::<LANES, AVX, AVX512, _, false>(cl, model, shared, own);
+            }
+            _ => {}
+        }
     }
+    K::run::<LANES, AVX, AVX512, &Plant<D>, true>(cl, &cl.plant, shared, own)
 }
 
 impl<const D: usize, const P: usize> ClosedLoop<D, P> {

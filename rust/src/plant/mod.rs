@@ -12,9 +12,13 @@
 //!
 //! Theory: docs/theory.md, sections 1, 7 and 18.
 
+pub mod mass_damper;
 pub mod model;
+pub mod terrain;
 
-pub use model::{Hill, Model, Plant, Seed};
+pub use mass_damper::MassDamper;
+pub use model::{Model, Plant};
+pub use terrain::{Hill, Terrain};
 
 use crate::lanes::{Lanes, Real};
 use crate::sine;

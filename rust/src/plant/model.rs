@@ -15,22 +15,15 @@
 //!   g(x) = m a0 grad h: y_m = (I + grad h grad h^T) xr'' + grad h (x'^T H_h xr') + a0 grad h,
 //!   y_eta = xr'.
 //!
+//! The arithmetic of each family lives in its own module ([`super::mass_damper`], [`super::terrain`]),
+//! with the structure as arguments; [`Plant`] passes its fields at run time.
+//!
 //! Theory: docs/theory.md, section 19.
 
+pub use super::terrain::{terrain_at, Hill};
 use crate::error::{Error, Result};
 use crate::lanes::{dot, Real};
-use nalgebra::{SMatrix, SVector};
-
-/// One Gaussian hill a exp(-|x - c|^2 / (2 w^2)) of a [`Plant::Terrain`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Hill {
-    /// a, the hill's height (negative: a hollow). Unit: m.
-    pub height: f64,
-    /// c, its centre in the plane. Unit: m.
-    pub center: [f64; 2],
-    /// w > 0, its width. Unit: m.
-    pub width: f64,
-}
+use nalgebra::SVector;
 
 /// The robots' plant (the seed's eq. (1)): which M(x), C, D, g and Y, and theta's layout.
 #[derive(Debug, Clone, PartialEq)]
@@ -91,7 +84,7 @@ pub struct Regressor<R, const D: usize> {
 /// theta[k], or 0 past its P slots (never reached for a plant that fits: checked once by
 /// [`Plant::check_slots`]; with P and k known when compiled, this is a plain load).
 #[inline(always)]
-fn slot<R: Real, const P: usize>(theta: &SVector<R, P>, k: usize) -> R {
+pub(super) fn slot<R: Real, const P: usize>(theta: &SVector<R, P>, k: usize) -> R {
     if k < P {
         theta[k]
     } else {
@@ -105,33 +98,6 @@ fn set_slot<R: Real, const P: usize>(out: &mut SVector<R, P>, k: usize, value: R
     if k < P {
         out[k] = value;
     }
-}
-
-/// (h(x), grad h(x), H_h(x)) of the hills at x (the plane's first two coordinates).
-#[inline(always)]
-pub fn terrain_at<R: Real, const D: usize>(hills: &[Hill], x: &SVector<R, D>) -> (R, SVector<R, D>, SMatrix<R, D, D>) {
-    let mut h = R::zero();
-    let mut grad: SVector<R, D> = crate::lanes::zeros();
-    let mut hess: SMatrix<R, D, D> = crate::lanes::zeros();
-    for hill in hills {
-        let d: SVector<R, D> = SVector::from_fn(|k, _| x[k] - R::splat(hill.center.get(k).copied().unwrap_or(0.0)));
-        let inv_w2 = 1.0 / (hill.width * hill.width);
-        let q = dot(&d, &d);
-        // a exp(-q / (2 w^2)), lane by lane (libm's exp: the same bits in every lane and as f64).
-        let ae = (q * R::splat(-0.5 * inv_w2)).map_lanes(f64::exp) * R::splat(hill.height);
-        h += ae;
-        // grad = -a e d / w^2; H = a e (d d^T / w^4 - I / w^2)
-        let s = ae * R::splat(-inv_w2);
-        grad += d * s;
-        let s2 = ae * R::splat(inv_w2 * inv_w2);
-        for r in 0..D {
-            for c in 0..D {
-                hess[(r, c)] += d[r] * d[c] * s2;
-            }
-            hess[(r, r)] += s;
-        }
-    }
-    (h, grad, hess)
 }
 
 impl<const D: usize> Plant<D> {
@@ -240,20 +206,9 @@ impl<const D: usize> Plant<D> {
     ) -> Regressor<R, D> {
         match self {
             Plant::MassDamper { drag, gravity, .. } => {
-                let mass = match gravity {
-                    None => *xr_ddot,
-                    Some(a) => SVector::from_fn(|k, _| xr_ddot[k] - R::splat(a[k])),
-                };
-                let drag = if *drag { xr_dot * dot(v, v).sqrt() } else { crate::lanes::zeros() };
-                Regressor { mass, damping: *xr_dot, drag }
+                super::mass_damper::regressor(*drag, gravity.as_ref(), v, xr_dot, xr_ddot)
             }
-            Plant::Terrain { hills, gravity } => {
-                let (_, grad, hess) = terrain_at(hills, x);
-                // (I + g g^T) xr'' + g (x'^T H xr') + a0 g = xr'' + g (g . xr'' + x'^T H xr' + a0)
-                let curvature = dot(v, &(hess * xr_dot));
-                let along = dot(&grad, xr_ddot) + curvature + R::splat(*gravity);
-                Regressor { mass: xr_ddot + grad * along, damping: *xr_dot, drag: crate::lanes::zeros() }
-            }
+            Plant::Terrain { hills, gravity } => super::terrain::regressor(hills, *gravity, x, v, xr_dot, xr_ddot),
         }
     }
 
@@ -261,46 +216,14 @@ impl<const D: usize> Plant<D> {
     #[inline(always)]
     pub fn product<R: Real, const P: usize>(&self, y: &Regressor<R, D>, theta: &SVector<R, P>) -> SVector<R, D> {
         let layout = self.layout();
-        if layout.mass == 1 {
-            let out = y.mass * slot(theta, 0) + y.damping * slot(theta, 1);
-            if layout.drag == 1 {
-                out + y.drag * slot(theta, 2)
-            } else {
-                out
-            }
-        } else {
-            SVector::from_fn(|k, _| {
-                let out = y.mass[k] * slot(theta, k) + y.damping[k] * slot(theta, D + k);
-                if layout.drag == D {
-                    out + y.drag[k] * slot(theta, 2 * D + k)
-                } else {
-                    out
-                }
-            })
-        }
+        product(layout.mass != 1, layout.drag != 0, y, theta)
     }
 
     /// Y^T s from Y's columns (the unused slots 0).
     #[inline(always)]
     pub fn transpose_product<R: Real, const P: usize>(&self, y: &Regressor<R, D>, s: &SVector<R, D>) -> SVector<R, P> {
         let layout = self.layout();
-        let mut out: SVector<R, P> = crate::lanes::zeros();
-        if layout.mass == 1 {
-            set_slot(&mut out, 0, dot(&y.mass, s));
-            set_slot(&mut out, 1, dot(&y.damping, s));
-            if layout.drag == 1 {
-                set_slot(&mut out, 2, dot(&y.drag, s));
-            }
-        } else {
-            for k in 0..D {
-                set_slot(&mut out, k, y.mass[k] * s[k]);
-                set_slot(&mut out, D + k, y.damping[k] * s[k]);
-                if layout.drag == D {
-                    set_slot(&mut out, 2 * D + k, y.drag[k] * s[k]);
-                }
-            }
-        }
-        out
+        transpose_product(layout.mass != 1, layout.drag != 0, y, s)
     }
 
     /// x'' = M(x)^-1 (tau - C(x, x') x' - D(x, x') x' - g(x) - tau_d) of the true plant theta, with
@@ -315,40 +238,11 @@ impl<const D: usize> Plant<D> {
         disturbance: R,
     ) -> SVector<R, D> {
         match self {
-            Plant::MassDamper { per_axis: false, drag, gravity } => {
-                let (mass, damping) = (slot(theta, 0), slot(theta, 1));
-                let mut force = tau - v * damping;
-                if *drag {
-                    force -= v * (slot(theta, 2) * dot(v, v).sqrt());
-                }
-                if let Some(a) = gravity {
-                    force += SVector::from_fn(|k, _| R::splat(a[k])) * mass;
-                }
-                force.add_scalar(-disturbance) / mass
-            }
-            Plant::MassDamper { per_axis: true, drag, gravity } => {
-                let speed = if *drag { dot(v, v).sqrt() } else { R::zero() };
-                SVector::from_fn(|k, _| {
-                    let mass = slot(theta, k);
-                    let mut force = tau[k] - v[k] * slot(theta, D + k);
-                    if *drag {
-                        force -= v[k] * (slot(theta, 2 * D + k) * speed);
-                    }
-                    if let Some(a) = gravity {
-                        force += R::splat(a[k]) * mass;
-                    }
-                    (force - disturbance) / mass
-                })
+            Plant::MassDamper { per_axis, drag, gravity } => {
+                super::mass_damper::acceleration(*per_axis, *drag, gravity.as_ref(), theta, v, tau, disturbance)
             }
             Plant::Terrain { hills, gravity } => {
-                let (mass, damping) = (slot(theta, 0), slot(theta, 1));
-                let (_, grad, hess) = terrain_at(hills, x);
-                // f = tau - eta x' - m grad h (x'^T H x' + a0) - d 1; M^-1 f by Sherman-Morrison:
-                // (I + g g^T)^-1 = I - g g^T / (1 + |g|^2).
-                let lift = mass * (dot(v, &(hess * v)) + R::splat(*gravity));
-                let force = (tau - v * damping - grad * lift).add_scalar(-disturbance);
-                let along = dot(&grad, &force) / (R::one() + dot(&grad, &grad));
-                (force - grad * along) / mass
+                super::terrain::acceleration(hills, *gravity, theta, x, v, tau, disturbance)
             }
         }
     }
@@ -378,11 +272,67 @@ impl<const D: usize> Plant<D> {
     }
 }
 
+/// Y theta from Y's columns: isotropic y_m m + y_eta eta (+ y_c c), or per axis
+/// (Y theta)_k = y_m,k m_k + y_eta,k eta_k (+ y_c,k c_k).
+#[inline(always)]
+pub(super) fn product<R: Real, const D: usize, const P: usize>(
+    per_axis: bool,
+    drag: bool,
+    y: &Regressor<R, D>,
+    theta: &SVector<R, P>,
+) -> SVector<R, D> {
+    if !per_axis {
+        let out = y.mass * slot(theta, 0) + y.damping * slot(theta, 1);
+        if drag {
+            out + y.drag * slot(theta, 2)
+        } else {
+            out
+        }
+    } else {
+        SVector::from_fn(|k, _| {
+            let out = y.mass[k] * slot(theta, k) + y.damping[k] * slot(theta, D + k);
+            if drag {
+                out + y.drag[k] * slot(theta, 2 * D + k)
+            } else {
+                out
+            }
+        })
+    }
+}
+
+/// Y^T s from Y's columns (the unused slots 0): [y_m . s, y_eta . s (, y_c . s)], or per axis
+/// [y_m,k s_k, y_eta,k s_k (, y_c,k s_k)].
+#[inline(always)]
+pub(super) fn transpose_product<R: Real, const D: usize, const P: usize>(
+    per_axis: bool,
+    drag: bool,
+    y: &Regressor<R, D>,
+    s: &SVector<R, D>,
+) -> SVector<R, P> {
+    let mut out: SVector<R, P> = crate::lanes::zeros();
+    if !per_axis {
+        set_slot(&mut out, 0, dot(&y.mass, s));
+        set_slot(&mut out, 1, dot(&y.damping, s));
+        if drag {
+            set_slot(&mut out, 2, dot(&y.drag, s));
+        }
+    } else {
+        for k in 0..D {
+            set_slot(&mut out, k, y.mass[k] * s[k]);
+            set_slot(&mut out, D + k, y.damping[k] * s[k]);
+            if drag {
+                set_slot(&mut out, 2 * D + k, y.drag[k] * s[k]);
+            }
+        }
+    }
+    out
+}
+
 /// The plant's structure as the law reads it: Y's columns, Y theta, Y^T s and the true plant's
 /// x'' = M(x)^-1 (tau - C x' - D x' - g - tau_d). Implemented by a [`Plant`] chosen at run time and by
-/// [`Seed`], Appendix C's plant known when compiled: the engine picks one once per chunk, so a
-/// kernel of the seed's plant has none of the other plants' branches in it (the same arithmetic,
-/// bitwise the same results).
+/// the kinds known when compiled ([`MassDamper`](super::MassDamper), [`Terrain`](super::Terrain)):
+/// the engine picks one once per chunk, so a kernel of one kind of plant has none of the other
+/// plants' branches in it. Both call the same arithmetic (bitwise the same results).
 pub trait Model<const D: usize>: Copy {
     /// Y's columns at (x, x', xr', xr''), see [`Plant::regressor`].
     fn regressor<R: Real>(
@@ -406,11 +356,6 @@ pub trait Model<const D: usize>: Copy {
         disturbance: R,
     ) -> SVector<R, D>;
 }
-
-/// Appendix C's plant M x'' + eta x' (theta = [M, eta]) as a type: [`Plant::SEED`]'s arithmetic with
-/// the plant known when compiled.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Seed;
 
 impl<const D: usize> Model<D> for &Plant<D> {
     #[inline(always)]
@@ -444,42 +389,10 @@ impl<const D: usize> Model<D> for &Plant<D> {
     }
 }
 
-/// [`Plant::SEED`]'s methods on the constant itself, whose branches the compiler then resolves.
-impl<const D: usize> Model<D> for Seed {
-    #[inline(always)]
-    fn regressor<R: Real>(
-        self,
-        x: &SVector<R, D>,
-        v: &SVector<R, D>,
-        xr_dot: &SVector<R, D>,
-        xr_ddot: &SVector<R, D>,
-    ) -> Regressor<R, D> {
-        Plant::<D>::SEED.regressor(x, v, xr_dot, xr_ddot)
-    }
-    #[inline(always)]
-    fn product<R: Real, const P: usize>(self, y: &Regressor<R, D>, theta: &SVector<R, P>) -> SVector<R, D> {
-        Plant::<D>::SEED.product(y, theta)
-    }
-    #[inline(always)]
-    fn transpose_product<R: Real, const P: usize>(self, y: &Regressor<R, D>, s: &SVector<R, D>) -> SVector<R, P> {
-        Plant::<D>::SEED.transpose_product(y, s)
-    }
-    #[inline(always)]
-    fn acceleration<R: Real, const P: usize>(
-        self,
-        theta: &SVector<R, P>,
-        x: &SVector<R, D>,
-        v: &SVector<R, D>,
-        tau: &SVector<R, D>,
-        disturbance: R,
-    ) -> SVector<R, D> {
-        Plant::<D>::SEED.acceleration(theta, x, v, tau, disturbance)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lanes::Lanes;
     use nalgebra::{Vector2, Vector3};
 
     fn hills() -> Vec<Hill> {
@@ -554,6 +467,65 @@ mod tests {
         let lhs = s.dot(&plant.product(&y, &theta));
         let rhs = theta.dot(&plant.transpose_product::<f64, 9>(&y, &s));
         assert!((lhs - rhs).abs() < 1e-12);
+    }
+
+    /// One model's four terms at pseudo-random states (masses > 0), as bits, in f64 and in 4 lanes.
+    fn terms<const D: usize, const P: usize, M: Model<D>>(model: M, seed: u64) -> Vec<u64> {
+        let mut state = seed;
+        let mut next = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut bits = vec![];
+        for _ in 0..16 {
+            let mut vector = || SVector::<f64, D>::from_fn(|_, _| next());
+            let (x, v, xr, xrr, tau) = (vector(), vector(), vector(), vector(), vector());
+            let theta = SVector::<f64, P>::from_fn(|_, _| 0.2 + next().abs());
+            let y = model.regressor(&x, &v, &xr, &xrr);
+            let terms = [model.product(&y, &theta), model.acceleration(&theta, &x, &v, &tau, 0.3)];
+            bits.extend(terms.iter().flat_map(|t| t.iter().map(|z| z.to_bits())));
+            bits.extend(model.transpose_product::<f64, P>(&y, &v).iter().map(|z| z.to_bits()));
+            // The same states in lane 2 of four, the other lanes shifted.
+            let lanes = |u: &SVector<f64, D>| u.map(|z| Lanes::<4>::from_fn(|l| z + (l as f64 - 2.0) * 0.125));
+            let theta4 = theta.map(|z| Lanes::<4>::from_fn(|l| z + l as f64 * 0.0625));
+            let (x4, v4, xr4, xrr4, tau4) = (lanes(&x), lanes(&v), lanes(&xr), lanes(&xrr), lanes(&tau));
+            let y4 = model.regressor(&x4, &v4, &xr4, &xrr4);
+            let d4 = Lanes::<4>::from_fn(|l| 0.3 - l as f64 * 0.01);
+            for t in [
+                model.product(&y4, &theta4).as_slice().to_vec(),
+                model.transpose_product::<Lanes<4>, P>(&y4, &v4).as_slice().to_vec(),
+                model.acceleration(&theta4, &x4, &v4, &tau4, d4).as_slice().to_vec(),
+            ] {
+                bits.extend(t.iter().flat_map(|z| z.0.map(f64::to_bits)));
+            }
+        }
+        bits
+    }
+
+    /// The kernels compiled for one kind of plant ([`MassDamper`], [`Terrain`]) do the general
+    /// `&Plant` model's arithmetic bit for bit: the same terms at the same states, in f64 and lanes.
+    #[test]
+    fn each_kind_gives_the_general_plants_bits() {
+        use crate::plant::{MassDamper, Terrain};
+        fn both<const D: usize, const P: usize, const G: bool>(gravity: Option<&[f64]>) {
+            type Kind<const D: usize, const P: usize, const G: bool> = MassDamper<D, P, G>;
+            let plant = Plant::<D>::mass_damper(Kind::<D, P, G>::PER_AXIS, Kind::<D, P, G>::DRAG, gravity).unwrap();
+            assert_eq!(plant.parameter_count(), P, "{plant:?}");
+            let kind = Kind::<D, P, G> { gravity: gravity.map_or(SVector::zeros(), SVector::from_column_slice) };
+            assert_eq!(terms::<D, P, _>(kind, 7), terms::<D, P, _>(&plant, 7), "{plant:?}");
+        }
+        both::<2, 2, false>(None);
+        both::<2, 3, true>(Some(&[0.5, -9.81]));
+        both::<2, 4, false>(None);
+        both::<2, 6, true>(Some(&[0.5, -9.81]));
+        both::<3, 2, true>(Some(&[0.0, 0.0, -9.81]));
+        both::<3, 3, false>(None);
+        both::<3, 6, true>(Some(&[0.1, 0.2, -9.81]));
+        both::<3, 9, false>(None);
+        let plant = Plant::<2>::terrain(hills(), 9.81).unwrap();
+        let Plant::Terrain { hills, gravity } = &plant else { unreachable!() };
+        let kind = Terrain { hills, gravity: *gravity };
+        assert_eq!(terms::<2, 2, _>(kind, 11), terms::<2, 2, _>(&plant, 11));
     }
 
     /// Bad plants are refused naming the argument.

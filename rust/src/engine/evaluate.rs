@@ -320,6 +320,10 @@ impl<'a, const D: usize, const P: usize, T, F: Fn(usize, &AgentTerms<D, P>) -> T
     type Shared = ChunkOfEvaluation<'a, D, P, F>;
     type Own = [T];
     type Output = ChunkOutcome<D>;
+    // Compiled once per closure that keeps a part of the terms (the recorded terms, the adaptive
+    // integrators' rates, the sampled loop's commands): Appendix C's plant has its own kernel, the
+    // others run the general one.
+    const EVERY_PLANT_KIND: bool = false;
 
     #[inline(always)]
     fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(

@@ -57,6 +57,9 @@ pub(super) trait PathKernel<const D: usize, const P: usize> {
     type Own: ?Sized;
     /// What the chunk reports.
     type Output;
+    /// Whether every kind of plant gets a kernel of its own ([`with_model`]); without, only Appendix
+    /// C's does, and the other plants run the general kernel (the same bits, fewer kernels to compile).
+    const EVERY_PLANT_KIND: bool;
     /// The work: whole blocks in lanes with `LANES` (one agent at a time without); `AVX`: compiled
     /// for a path with AVX2, whose lanes may use its instructions directly ([`lanes::gather_run`]);
     /// `AVX512`: compiled for the AVX-512 path, whose pair loops read the neighbours one value at a
@@ -113,7 +116,8 @@ pub(super) fn on_path<const D: usize, const P: usize, K: PathKernel<D, P>>(
 /// Runs the kernel `K` with the closed loop's plant as its [`Model`]. Without obstacles, a plant
 /// whose parameters fill exactly the P slots runs the kernel of its kind, compiled without the other
 /// plants' branches and the obstacle term: [`MassDamper`] with or without gravity (P says per axis
-/// and drag), [`Terrain`] in 2-D. Every other closed loop (among obstacles, or a plant in wider
+/// and drag), [`Terrain`] in 2-D; a kernel without [`PathKernel::EVERY_PLANT_KIND`] has only Appendix
+/// C's (`MassDamper<D, 2, false>`). Every other closed loop (among obstacles, or a plant in wider
 /// slots) runs the general kernel, which matches the plant where it is used and looks the obstacles
 /// up. Every kernel does the same arithmetic and gives the same bits.
 #[inline(always)]
@@ -134,19 +138,24 @@ fn with_model<
             &Plant::MassDamper { per_axis, drag, gravity }
                 if per_axis == MassDamper::<D, P, false>::PER_AXIS && drag == MassDamper::<D, P, false>::DRAG =>
             {
-                return match gravity {
+                // Each `if const` leaves the kernels it does not take uncompiled.
+                match gravity {
                     None => {
-                        let model = MassDamper::<D, P, false> { gravity: SVector::zeros() };
-                        K::run::<LANES, AVX, AVX512, _, false>(cl, model, shared, own)
+                        if const { K::EVERY_PLANT_KIND || P == 2 } {
+                            let model = MassDamper::<D, P, false> { gravity: SVector::zeros() };
+                            return K::run::<LANES, AVX, AVX512, _, false>(cl, model, shared, own);
+                        }
                     }
                     Some(gravity) => {
-                        let model = MassDamper::<D, P, true> { gravity };
-                        K::run::<LANES, AVX, AVX512, _, false>(cl, model, shared, own)
+                        if const { K::EVERY_PLANT_KIND } {
+                            let model = MassDamper::<D, P, true> { gravity };
+                            return K::run::<LANES, AVX, AVX512, _, false>(cl, model, shared, own);
+                        }
                     }
-                };
+                }
             }
             // Only the 2-D two-slot states hold the terrain's plant; no other needs its kernel.
-            Plant::Terrain { hills, gravity } if const { D == 2 && P == 2 } => {
+            Plant::Terrain { hills, gravity } if const { K::EVERY_PLANT_KIND && D == 2 && P == 2 } => {
                 let model = Terrain { hills, gravity: *gravity };
                 return K::run::<LANES, AVX, AVX512, _, false>(cl, model, shared, own);
             }

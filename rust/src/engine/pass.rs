@@ -631,6 +631,8 @@ impl<'a, 'c, const D: usize, const P: usize> PathKernel<D, P> for PassKernel<'a,
     type Shared = Pass<'a, D, P>;
     type Own = Chunk<'c, D, P>;
     type Output = ChunkOutcome<D>;
+    // The fused pass is where the time goes.
+    const EVERY_PLANT_KIND: bool = true;
 
     #[inline(always)]
     fn run<const LANES: bool, const AVX: bool, const AVX512: bool, M: Model<D>, const OBSTACLES: bool>(

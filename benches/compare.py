@@ -69,15 +69,26 @@ def regiontrack_run(sc: rt.Scenario, steps: int):
     return sc.n_agents * steps / (time.perf_counter() - began), result.x[-1]
 
 
-def scalar_path_run(sc: rt.Scenario, steps: int):
-    """regiontrack_run on the engine's scalar path (no SIMD lanes: one robot at a time), the
-    before-and-after of the lanes in one process."""
-    best = rt.cpu_path()
-    rt.set_cpu_path("scalar")
-    try:
-        return regiontrack_run(sc, steps)
-    finally:
-        rt.set_cpu_path(best)
+def path_runner(path: str):
+    """regiontrack_run forced onto the CPU path `path`: "scalar" (no SIMD lanes, one robot at a time:
+    the before-and-after of the lanes in one process), or a SIMD path below the one picked at run time
+    (AVX2 on an AVX-512 machine)."""
+
+    def run(sc: rt.Scenario, steps: int):
+        best = rt.cpu_path()
+        rt.set_cpu_path(path)
+        try:
+            return regiontrack_run(sc, steps)
+        finally:
+            rt.set_cpu_path(best)
+
+    return run
+
+
+def other_paths() -> list[str]:
+    """The wide SIMD paths this CPU also runs below the one regiontrack picks: avx2 where it picks
+    avx512 (both are issue 32's paths)."""
+    return ["avx2"] if rt.cpu_path() == "avx512" and "avx2" in rt.cpu_paths() else []
 
 
 def load_baseline(folder: str):
@@ -148,7 +159,9 @@ def side_by_side(n: int, dim: int, steps: int, repeats: int, before=None) -> dic
     NumbaPeer(sc).simulate(1, DT)  # compiles the kernels for this dimension
     compile_seconds = time.perf_counter() - began
     rt.simulate(sc, DT, DT, record=("x",))  # starts regiontrack's thread pool
-    runs = (("regiontrack", regiontrack_run, steps), ("regiontrack, scalar path", scalar_path_run, steps),
+    runs = (("regiontrack", regiontrack_run, steps),
+            *((f"regiontrack, {path} path", path_runner(path), steps) for path in other_paths()),
+            ("regiontrack, scalar path", path_runner("scalar"), steps),
             ("Numba peer", numba_run, steps), ("NumPy peer", numpy_run, numpy_steps))
     if before is not None:
         runs = runs[:1] + ((BEFORE, before_runner(before, n, dim), steps),) + runs[1:]

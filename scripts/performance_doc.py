@@ -42,9 +42,19 @@ IMPLEMENTATIONS = ("regiontrack", "regiontrack, scalar path", "Numba peer", "Num
 BEFORE = "regiontrack, before"
 
 
+def other_paths(record: dict) -> tuple[str, ...]:
+    """The rows of regiontrack forced onto a wide SIMD path below the one it picked (benches/compare.py
+    times "regiontrack, avx2 path" on an AVX-512 machine)."""
+    rates = record["side_by_side"][0]["rates"]
+    return tuple(name for name in rates if name.startswith("regiontrack, ") and name.endswith(" path")
+                 and name != "regiontrack, scalar path")
+
+
 def implementations(record: dict) -> tuple[str, ...]:
-    """The rows of the side-by-side tables: the earlier build's second, if the run has one."""
-    return IMPLEMENTATIONS[:1] + ((BEFORE,) if "baseline" in record else ()) + IMPLEMENTATIONS[1:]
+    """The rows of the side-by-side tables: the earlier build's second, if the run has one, then the
+    other wide SIMD paths."""
+    return (IMPLEMENTATIONS[:1] + ((BEFORE,) if "baseline" in record else ()) + other_paths(record)
+            + IMPLEMENTATIONS[1:])
 
 
 def before_label(record: dict) -> str:
@@ -186,10 +196,14 @@ def targets(record: dict) -> list[tuple[str, str, str, bool | None]]:
     for table in record["side_by_side"]:
         rates, dim = table["rates"], table["dim"]
         at_size = table["n"] == TARGET_N
-        for peer, target in (("Numba peer", NUMBA_TARGET), ("NumPy peer", NUMPY_TARGET)):
-            ratio = rates["regiontrack"] / rates[peer]
-            rows.append((f"regiontrack / {peer}, {dim}-D, N = {table['n']:,}", f">= {target:g}x", f"{sig(ratio)}x",
-                         ratio >= target if at_size else None))
+        for ours in ("regiontrack",) + other_paths(record):
+            label = ours if ours == "regiontrack" else f"regiontrack ({ours.split(', ')[1]})"
+            if ours == "regiontrack" and other_paths(record):
+                label = f"regiontrack ({record['cpu_path']} path)"
+            for peer, target in (("Numba peer", NUMBA_TARGET), ("NumPy peer", NUMPY_TARGET)):
+                ratio = rates[ours] / rates[peer]
+                rows.append((f"{label} / {peer}, {dim}-D, N = {table['n']:,}", f">= {target:g}x",
+                             f"{sig(ratio)}x", ratio >= target if at_size else None))
     sizes = record["scaling"]["sizes"]
     for dim, costs in record["scaling"]["ns_per_agent_step"].items():
         if len(sizes) > 1:
@@ -211,7 +225,7 @@ def load_text(load: dict) -> str:
 
 
 def verdict(met: bool | None) -> str:
-    return {True: "met", False: "**not met**", None: "not measured at issue 9's size"}[met]
+    return {True: "met", False: "**not met**", None: "not measured at the issues' size"}[met]
 
 
 def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
@@ -252,7 +266,8 @@ def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
         "its initial state, in one process, with four implementations of the same closed loop:",
         "",
         "- **regiontrack** on the CPU path it picks at run time, and forced onto its **scalar path** (the same",
-        "  engine, one robot at a time, no SIMD lanes);",
+        "  engine, one robot at a time, no SIMD lanes)"
+        + ("; on this AVX-512 machine also onto its **avx2 path**;" if other_paths(record) else ";"),
         "- the **Numba peer** (`benches/peers/numba_peer.py`): one compiled driver for every step, a fused",
         "  parallel pass per RK4 stage over chunks of 64 robots (helpers inlined at Numba-IR level, each",
         "  robot's data in one row, per-chunk partials instead of reductions), over a Verlet list with rows",
@@ -324,7 +339,7 @@ def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
         "",
         *before_and_after(record),
         *plants_section(plants, plants_source, out_dir),
-        "## Issue 9's targets",
+        "## Issues 9 and 32's targets",
         "",
         "| quantity | target | this run | |",
         "| --- | --- | --- | --- |",

@@ -103,6 +103,26 @@ def test_rk4_trajectory_matches_reference(name, dim):
 
 
 @pytest.mark.parametrize("name,dim", CASES)
+def test_every_cpu_path_runs_each_plant_to_the_same_bits(name, dim):
+    # Each plant without obstacles runs a fused pass compiled for its kind, in lanes of 8 robots on
+    # the SIMD paths (3-D: 27 robots, a partial block) and one at a time on the scalar path.
+    rng = np.random.default_rng(zlib.crc32(f"paths-{name}-{dim}".encode()))
+    sc = plant_scenario(name, dim, rng)
+    before = rt.cpu_path()
+    runs = {}
+    try:
+        for path in rt.cpu_paths():
+            rt.set_cpu_path(path)
+            runs[path] = rt.simulate(sc, 0.5, 0.01, record_every=10).arrays()
+    finally:
+        rt.set_cpu_path(before)
+    for path, arrays in runs.items():
+        for field, values in runs["scalar"].items():
+            np.testing.assert_array_equal(np.asarray(arrays[field]).view(np.uint64),
+                                          np.asarray(values).view(np.uint64), err_msg=f"{path}: {field}")
+
+
+@pytest.mark.parametrize("name,dim", CASES)
 def test_regressor_identity(name, dim):
     """Y(x, x', x', x'') theta = tau - tau_d: the core's plant acceleration x'' under its own tau, put
     into the reference's regressor with the true theta, gives back tau - tau_d; and the reference's

@@ -1,10 +1,12 @@
 """Writes docs/performance.md from one run of benches/compare.py (a JSON file in benches/results/) and,
-when there is one, one run of benches/plants.py (a plants_*.json file there), and prints whether the
-compare.py run meets each of issue 9's targets.
+when there is one, one run of benches/plants.py (a plants_*.json file there) and of
+benches/plant_instructions.py (plant_instructions_*.json), and prints whether the compare.py run meets
+each of issues 9 and 32's targets.
 
     python scripts/performance_doc.py                 # the newest full runs in benches/results/
     python scripts/performance_doc.py RUN.json        # a given compare.py run
     python scripts/performance_doc.py --plants P.json # a given benches/plants.py run
+    python scripts/performance_doc.py --instructions I.json  # a given benches/plant_instructions.py run
     python scripts/performance_doc.py --check         # exit 1 if docs/performance.md is not what the runs give
 
 Every number in docs/performance.md comes from the JSON file, so the page cannot drift from a run: to
@@ -27,6 +29,9 @@ FORMAT = 1
 #: The layout of benches/plants.py's JSON files that this script reads (its RESULTS_FORMAT), and their kind.
 PLANTS_FORMAT = 1
 PLANTS_KIND = "plants"
+#: The same of benches/plant_instructions.py's.
+INSTRUCTIONS_FORMAT = 1
+INSTRUCTIONS_KIND = "plant_instructions"
 
 #: Issue 9's sizes and targets.
 TARGET_N = 20_000
@@ -112,13 +117,14 @@ def newest_run(folder: str) -> str:
     return max(runs)[1]
 
 
-def newest_plants(folder: str) -> str | None:
-    """The run of benches/plants.py with the latest date in `folder`, or None."""
+def newest_of_kind(folder: str, kind: str) -> str | None:
+    """The run of the given kind (benches/plants.py's, benches/plant_instructions.py's) with the latest
+    date in `folder`, or None."""
     runs = []
     for path in glob.glob(os.path.join(folder, "*.json")):
         with open(path) as fh:
             record = json.load(fh)
-        if record.get("kind") == PLANTS_KIND:
+        if record.get("kind") == kind:
             runs.append((record["date"], path))
     return max(runs)[1] if runs else None
 
@@ -181,6 +187,41 @@ def plants_section(record: dict | None, source: str | None, out_dir: str) -> lis
     return lines + [""]
 
 
+def instructions_section(record: dict | None, source: str | None, out_dir: str, plants: dict | None) -> list[str]:
+    """Each plant's instructions per agent-step relative to the seed's plant, from a
+    benches/plant_instructions.py run, beside the cost in time of the plants section (seed's rate / rate)."""
+    if record is None or source is None:
+        return []
+    settings = record["settings"]
+    short, long = settings["steps"]
+    times = {(table["dim"], row["name"]): row["rate"] for table in (plants or {}).get("tables", [])
+             for row in table["plants"]}
+    lines = [
+        "Instructions per agent-step in the engine's kernels (`engine::kernel::on_path::avx2`: the fused "
+        "passes and evaluations with all they call; not the neighbour lists), counted by callgrind ("
+        + settings["counter"].split(" --")[0] + ") on one "
+        f"thread: the mission preset at N = {settings['n']:,}, the difference of a {long}-step and a "
+        f"{short}-step RK4 run (set-up and the first evaluation left out), CPU path "
+        f"`{record['cpu_path']}`, build `{record['commit'][:10]}`"
+        + (" with uncommitted changes" if "uncommitted" in record["commit"] else "")
+        + f": one run of `{record['command'].strip()}` "
+        f"([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)})). "
+        "Every plant starts from the same state, so the counts compare the plants' "
+        "arithmetic; the rates above also hold their different motions (gravity and drag move the "
+        "robots differently, with other neighbours and list rebuilds) and the host's noise.",
+    ]
+    for table in record["tables"]:
+        seed = table["plants"][0]["instructions_per_agent_step"]
+        lines += ["", f"{table['dim']}-D:", "", "| plant | p | instructions per agent-step | x the seed's plant | "
+                  "time x the seed's plant (above) |", "| --- | --- | --- | --- | --- |"]
+        for row in table["plants"]:
+            per = row["instructions_per_agent_step"]
+            rate, seed_rate = times.get((table["dim"], row["name"])), times.get((table["dim"], "seed"))
+            cost = f"{seed_rate / rate:.2f}" if rate and seed_rate else "-"
+            lines.append(f"| {row['name']} | {row['p']} | {per:,.0f} | {per / seed:.2f} | {cost} |")
+    return lines + [""]
+
+
 def sig(value: float, digits: int = 3) -> str:
     """`value` to `digits` significant figures, without an exponent for the magnitudes shown here."""
     text = f"{value:.{digits}g}"
@@ -229,7 +270,8 @@ def verdict(met: bool | None) -> str:
 
 
 def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
-           plants_source: str | None = None) -> str:
+           plants_source: str | None = None, instructions: dict | None = None,
+           instructions_source: str | None = None) -> str:
     machine, versions, threads = record["machine"], record["versions"], record["threads"]
     rayon = threads["RAYON_NUM_THREADS"] or "unset (one worker per core)"
     memory_text = f", {machine['memory_gib']:g} GiB of memory" if machine.get("memory_gib") else ""
@@ -237,7 +279,7 @@ def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
         "# Performance",
         "",
         "<!-- Generated by scripts/performance_doc.py from the JSON file named below; do not edit by hand.",
-        "     To update: python benches/compare.py (and python benches/plants.py), then",
+        "     To update: python benches/compare.py (and benches/plants.py, benches/plant_instructions.py), then",
         "     python scripts/performance_doc.py, and commit them. -->",
         "",
         f"The numbers on this page are one run of `{record['command']}`, read from",
@@ -339,6 +381,7 @@ def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
         "",
         *before_and_after(record),
         *plants_section(plants, plants_source, out_dir),
+        *instructions_section(instructions, instructions_source, out_dir, plants),
         "## Issues 9 and 32's targets",
         "",
         "| quantity | target | this run | |",
@@ -371,16 +414,23 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run", nargs="?", help="a JSON file of benches/compare.py (default: the newest full run)")
     parser.add_argument("--plants", help="a JSON file of benches/plants.py (default: the newest one, if any)")
+    parser.add_argument("--instructions",
+                        help="a JSON file of benches/plant_instructions.py (default: the newest one, if any)")
     parser.add_argument("--out", default=DOC, help="the page to write (default docs/performance.md)")
     parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if the page differs")
     args = parser.parse_args()
     path = os.path.abspath(args.run or newest_run(RESULTS))
     record = load(path)
     source = os.path.relpath(path, ROOT)
-    plants_path = os.path.abspath(args.plants) if args.plants else newest_plants(RESULTS)
+    plants_path = os.path.abspath(args.plants) if args.plants else newest_of_kind(RESULTS, PLANTS_KIND)
     plants = None if plants_path is None else load(plants_path, PLANTS_FORMAT, PLANTS_KIND)
     plants_source = None if plants_path is None else os.path.relpath(plants_path, ROOT)
-    text = render(record, source, os.path.dirname(os.path.abspath(args.out)), plants, plants_source)
+    counts_path = (os.path.abspath(args.instructions) if args.instructions
+                   else newest_of_kind(RESULTS, INSTRUCTIONS_KIND))
+    counts = None if counts_path is None else load(counts_path, INSTRUCTIONS_FORMAT, INSTRUCTIONS_KIND)
+    counts_source = None if counts_path is None else os.path.relpath(counts_path, ROOT)
+    text = render(record, source, os.path.dirname(os.path.abspath(args.out)), plants, plants_source, counts,
+                  counts_source)
 
     print(f"{source}: {record['machine']['cpu']}, CPU path {record['cpu_path']}")
     for what, target, value, met in targets(record):

@@ -234,13 +234,14 @@ def targets(record: dict) -> list[tuple[str, str, str, bool | None]]:
     """(what, target, value, met) for each target and dimension; met is None if the run did not
     measure it at issue 9's sizes."""
     rows: list[tuple[str, str, str, bool | None]] = []
+    others = other_paths(record)
+    # The picked path's row is named by its path only beside another path's ("regiontrack, avx2 path").
+    labels = {"regiontrack": f"regiontrack ({record['cpu_path']} path)" if others else "regiontrack",
+              **{ours: f"regiontrack ({ours.split(', ')[1]})" for ours in others}}
     for table in record["side_by_side"]:
         rates, dim = table["rates"], table["dim"]
         at_size = table["n"] == TARGET_N
-        for ours in ("regiontrack",) + other_paths(record):
-            label = ours if ours == "regiontrack" else f"regiontrack ({ours.split(', ')[1]})"
-            if ours == "regiontrack" and other_paths(record):
-                label = f"regiontrack ({record['cpu_path']} path)"
+        for ours, label in labels.items():
             for peer, target in (("Numba peer", NUMBA_TARGET), ("NumPy peer", NUMPY_TARGET)):
                 ratio = rates[ours] / rates[peer]
                 rows.append((f"{label} / {peer}, {dim}-D, N = {table['n']:,}", f">= {target:g}x",

@@ -409,6 +409,8 @@ impl<const D: usize> Bounds<D> {
 /// Agents per leaf of the broadphase's BVH: fewer leaves make the tree cheaper to build and to
 /// traverse, more agents per leaf more pairs to test in each pair of overlapping leaves.
 pub const LEAF: usize = 8;
+// A leaf's members are the bits of a u32 ([`LeafPoints`]).
+const _: () = assert!(LEAF <= 32);
 
 /// Bits of a cell coordinate in the Z-order key, per dimension (2 x 16 or 3 x 10 bits, so that the
 /// key and the agent's index share one u64).
@@ -489,10 +491,10 @@ pub fn candidate_pairs<const D: usize>(
     let keys = sorted_keys(points, cutoff)?;
     let mut pairs = Pairs { points, cutoff2: cutoff * cutoff, out, failed: false };
     for leaf in keys.chunks(LEAF) {
+        let members = LeafPoints::of(points, leaf);
         for (a, &i) in leaf.iter().enumerate() {
-            for &j in &leaf[a + 1..] {
-                pairs.test(i as u32, j as u32);
-            }
+            // Only the members after i: each pair once, j in the leaf's order.
+            pairs.push_hits(i as u32, &members, !0u32 << (a + 1));
         }
     }
     if keys.len() > LEAF {
@@ -563,12 +565,11 @@ macro_rules! bvh_pairs {
             bvh.traverse_bvtt_single_tree::<false>(&mut BvhWorkspace::default(), &mut |a, b| {
                 let (a, b) = (leaf(a), leaf(b));
                 let (lo, hi) = leaf_bounds(points, b);
+                let members = LeafPoints::of(points, b);
                 for &i in a {
                     let p = &points[i as u32 as usize];
                     if (0..D).all(|k| p[k] - lo[k] > -cutoff && p[k] - hi[k] < cutoff) {
-                        for &j in b {
-                            pairs.test(i as u32, j as u32);
-                        }
+                        pairs.push_hits(i as u32, &members, !0u32);
                     }
                 }
             });
@@ -588,17 +589,63 @@ struct Pairs<'a, const D: usize> {
 }
 
 impl<const D: usize> Pairs<'_, D> {
+    /// Pushes (i, j) for every member j of `members` selected by `lanes` (bit m: member m) with
+    /// |p_i - p_j|^2 < c^2, in the members' order. The squares are summed coordinate by coordinate
+    /// from the first, as `norm_squared` sums them, so a pair is listed exactly when the one-pair
+    /// test would list it; the members' distances are computed side by side, in whole registers.
     #[inline(always)]
-    fn test(&mut self, i: u32, j: u32) {
-        let q = (self.points[i as usize] - self.points[j as usize]).norm_squared();
-        if self.failed || !(q < self.cutoff2) {
+    fn push_hits(&mut self, i: u32, members: &LeafPoints<D>, lanes: u32) {
+        if self.failed {
             return;
         }
-        if self.out.len() == self.out.capacity() && self.out.try_reserve(self.out.len().max(4096)).is_err() {
-            self.failed = true;
-            return;
+        let p = &self.points[i as usize];
+        let mut q = [0.0; LEAF];
+        for k in 0..D {
+            for (m, q) in q.iter_mut().enumerate() {
+                let d = p[k] - members.coordinates[k][m];
+                *q = if k == 0 { d * d } else { *q + d * d };
+            }
         }
-        self.out.push((i.min(j), i.max(j)));
+        let mut hits = 0u32;
+        for (m, &q) in q.iter().enumerate() {
+            hits |= u32::from(q < self.cutoff2) << m;
+        }
+        hits &= lanes & members.present;
+        while hits != 0 {
+            let j = members.index[hits.trailing_zeros() as usize];
+            hits &= hits - 1;
+            if self.out.len() == self.out.capacity() && self.out.try_reserve(self.out.len().max(4096)).is_err() {
+                self.failed = true;
+                return;
+            }
+            self.out.push((i.min(j), i.max(j)));
+        }
+    }
+}
+
+/// A leaf's points by coordinate, [`LEAF`] slots (member m in slot m; the slots past the leaf's end
+/// hold zeros and are never listed).
+struct LeafPoints<const D: usize> {
+    coordinates: [[f64; LEAF]; D],
+    index: [u32; LEAF],
+    /// bit m: slot m holds a member
+    present: u32,
+}
+
+impl<const D: usize> LeafPoints<D> {
+    /// The points of the agents of `leaf` (broadphase keys, the agent's index in the low 32 bits).
+    fn of(points: &[SVector<f64, D>], leaf: &[u64]) -> Self {
+        let mut members = Self { coordinates: [[0.0; LEAF]; D], index: [0; LEAF], present: 0 };
+        for (m, &key) in leaf.iter().take(LEAF).enumerate() {
+            let i = key as u32;
+            let p = &points[i as usize];
+            for k in 0..D {
+                members.coordinates[k][m] = p[k];
+            }
+            members.index[m] = i;
+            members.present |= 1 << m;
+        }
+        members
     }
 }
 

@@ -22,6 +22,10 @@ commit's build), that build runs the same mission beside the others, as "regiont
 side-by-side tables (its final x compared with regiontrack's), the scaling rows and the peak memory,
 the before of a before/after pair measured in the same process and host state.
 
+With --busy K, K other processes spin on the host's cores while the side-by-side tables are timed
+(a shared machine's load, made on purpose); such a run times only those tables, and
+docs/performance.md shows its newest one beside the quiet run's.
+
 Every run also writes what it printed, with the machine, the CPU path and the versions, as one JSON
 file in benches/results/ (--out; --no-save writes none). `python scripts/performance_doc.py` turns the
 newest full run into docs/performance.md.
@@ -104,15 +108,6 @@ def load_baseline(folder: str):
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
-
-
-def baseline_commit(folder: str) -> str:
-    """The commit line scripts/baseline.sh wrote into `folder` (hash and subject), else "unknown"."""
-    try:
-        with open(os.path.join(folder, "COMMIT")) as fh:
-            return fh.read().strip() or "unknown"
-    except OSError:
-        return "unknown"
 
 
 def before_runner(before, n: int, dim: int):
@@ -300,6 +295,28 @@ def rustc_version() -> str:
         return "unknown"
 
 
+#: What each --busy process runs: a pure-Python loop, one core's worth of load, until it is killed.
+SPIN = "while True: pass"
+
+
+class Busy:
+    """`count` processes that keep the host's cores busy while the block runs (`with Busy(k): ...`)."""
+
+    def __init__(self, count: int):
+        self.count = count
+        self.processes: list[subprocess.Popen] = []
+
+    def __enter__(self) -> Busy:
+        self.processes = [subprocess.Popen([sys.executable, "-c", SPIN]) for _ in range(self.count)]
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for process in self.processes:
+            process.kill()
+        for process in self.processes:
+            process.wait()
+
+
 def environment() -> dict:
     """The machine, the CPU path and the versions a run is measured with."""
     import numba
@@ -328,7 +345,12 @@ def main() -> int:
     parser.add_argument("--no-save", action="store_true", help="print only; write no JSON file")
     parser.add_argument("--baseline", metavar="FOLDER",
                         help="an earlier build (made by scripts/baseline.sh) to run beside this one")
+    parser.add_argument("--busy", type=int, default=0, metavar="K",
+                        help="K processes spin on the cores while the side-by-side tables are timed (a loaded "
+                             "host); times only those tables")
     args = parser.parse_args()
+    if args.busy < 0:
+        parser.error(f"--busy: expected 0 or more processes, got {args.busy}")
     dims = [int(d) for d in args.dims.split(",")]
     if any(d not in (2, 3) for d in dims):
         parser.error(f"--dims: expected 2, 3 or 2,3, got {args.dims}")
@@ -343,6 +365,7 @@ def main() -> int:
     record = {"format": RESULTS_FORMAT,
               "date": results_io.utc_now(),
               "command": " ".join(["python benches/compare.py", *sys.argv[1:]]),
+              "commit": results_io.commit_of(os.path.dirname(HERE)),
               **environment(),
               # The host's load (1, 5 and 15 minute averages) says how shared the cores were.
               "load_average": {"start": list(os.getloadavg())}}
@@ -354,12 +377,17 @@ def main() -> int:
     print("scenario: `mission(N, dim)` of benches/compare.py (Ball of radius D = 0.75 N^(1/dim), the seed's motion "
           "slowed D/4-fold)")
     if before is not None:
-        record["baseline"] = {"commit": baseline_commit(args.baseline), "regiontrack": before.__version__,
+        record["baseline"] = {"commit": results_io.commit_of(args.baseline), "regiontrack": before.__version__,
                               "cpu_path": before.cpu_path()}
         print(f"before: {record['baseline']['commit']} (CPU path {before.cpu_path()})")
     record["settings"] = {"n": n, "steps": steps, "repeats": args.repeats, "dims": dims, "dt": DT,
-                          "quick": args.quick}
-    record["side_by_side"] = [side_by_side(n, dim, steps, args.repeats, before) for dim in dims]
+                          "quick": args.quick, "busy": args.busy}
+    if args.busy:
+        print(f"loaded: {args.busy} other processes spin on the cores while the tables are timed")
+    with Busy(args.busy):
+        record["side_by_side"] = [side_by_side(n, dim, steps, args.repeats, before) for dim in dims]
+    if args.busy:
+        return finish(record, began, args)
 
     scaling_steps = min(steps, 20)
     sizes = [n, 16 * n] + ([] if args.quick or 16 * n >= 1_000_000 else [1_000_000])
@@ -384,6 +412,11 @@ def main() -> int:
         per_agent_before, _ = peak_memory(memory_n, memory_steps, os.path.abspath(args.baseline))
         print(f"the earlier build: {per_agent_before:.0f} B/agent")
         record["memory"]["bytes_per_agent_before"] = per_agent_before
+    return finish(record, began, args)
+
+
+def finish(record: dict, began: float, args: argparse.Namespace) -> int:
+    """Closes the run's record (the load at its end, its wall time) and writes it unless --no-save."""
     record["load_average"]["end"] = list(os.getloadavg())
     record["wall_seconds"] = time.perf_counter() - began
     if not args.no_save:

@@ -26,7 +26,7 @@ import tempfile
 import time
 
 import results_io
-from plants import PLANTS, ROOT, commit_of, python_path
+from plants import PLANTS, ROOT, python_path
 
 #: The layout of this script's JSON files (scripts/performance_doc.py reads it).
 RESULTS_FORMAT = 1
@@ -84,7 +84,7 @@ def main() -> int:
         "date": results_io.utc_now(),
         "command": " ".join(["python benches/plant_instructions.py", *sys.argv[1:]]),
         "machine": results_io.machine(),
-        "commit": commit_of(ROOT),
+        "commit": results_io.commit_of(ROOT),
         "settings": {"n": args.n, "steps": [short, long], "dt": 0.01,
                      "counter": f"{version} --tool=callgrind --toggle-collect={KERNELS}"},
         "tables": [],

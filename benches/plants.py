@@ -67,24 +67,6 @@ def python_path(folder: str) -> str:
     raise SystemExit(f"{folder}: holds no regiontrack package (neither regiontrack/ nor python/regiontrack/)")
 
 
-def commit_of(folder: str) -> str:
-    """The commit line scripts/baseline.sh wrote into `folder`, else that of the git tree there, else
-    "unknown"."""
-    try:
-        with open(os.path.join(folder, "COMMIT")) as fh:
-            return fh.read().strip() or "unknown"
-    except OSError:
-        pass
-    try:
-        out = subprocess.run(["git", "-C", folder, "log", "-1", "--format=%H %s"], capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", folder, "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return out + (" (with uncommitted changes)" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def rate(path: str, n: int, dim: int, steps: int, plant: str, cpu_time: bool) -> tuple[float, int, str]:
     """(agent-steps/s, p, CPU path) of one run in a child process importing regiontrack from `path`:
     per second of wall time, or with `cpu_time` on one thread per second of the process's CPU time."""
@@ -120,7 +102,7 @@ def main() -> int:
         "date": results_io.utc_now(),
         "command": "python benches/plants.py " + " ".join(sys.argv[1:]),
         "machine": results_io.machine(),
-        "commit": commit_of(ROOT),
+        "commit": results_io.commit_of(ROOT),
         "settings": {"n": args.n, "steps": args.steps, "repeats": args.repeats, "dt": DT,
                      "clock": "cpu, one thread" if args.cpu_time else "wall"},
         # The host's load (1, 5 and 15 minute averages) says how shared the cores were.
@@ -128,7 +110,7 @@ def main() -> int:
         "tables": [],
     }
     if args.before:
-        record["baseline"] = {"commit": commit_of(args.before)}
+        record["baseline"] = {"commit": results_io.commit_of(args.before)}
         print(f"before: {record['baseline']['commit']}")
     began = time.perf_counter()
     for dim in (int(d) for d in args.dims.split(",")):

@@ -11,6 +11,7 @@ import json
 import os
 import platform
 import re
+import subprocess
 
 #: The folder of the bench scripts' JSON files.
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
@@ -72,3 +73,21 @@ def save(record: dict, folder: str = RESULTS) -> str:
         fh.write("\n")
     os.replace(path + ".tmp", path)
     return path
+
+
+def commit_of(folder: str) -> str:
+    """The commit line scripts/baseline.sh wrote into `folder`, else that of the git tree there, else
+    "unknown"."""
+    try:
+        with open(os.path.join(folder, "COMMIT")) as fh:
+            return fh.read().strip() or "unknown"
+    except OSError:
+        pass
+    try:
+        out = subprocess.run(["git", "-C", folder, "log", "-1", "--format=%H %s"], capture_output=True, text=True,
+                             check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", folder, "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return out + (" (with uncommitted changes)" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"

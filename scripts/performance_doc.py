@@ -7,6 +7,7 @@ each of issues 9 and 32's targets.
     python scripts/performance_doc.py RUN.json        # a given compare.py run
     python scripts/performance_doc.py --plants P.json # a given benches/plants.py run
     python scripts/performance_doc.py --instructions I.json  # a given benches/plant_instructions.py run
+    python scripts/performance_doc.py --loaded L.json # a given compare.py --busy run
     python scripts/performance_doc.py --check         # exit 1 if docs/performance.md is not what the runs give
 
 Every number in docs/performance.md comes from the JSON file, so the page cannot drift from a run: to
@@ -104,17 +105,17 @@ def before_and_after(record: dict) -> list[str]:
     return lines
 
 
-def newest_run(folder: str) -> str:
-    """The full (not --quick) run of benches/compare.py with the latest date in `folder`."""
+def newest_run(folder: str, loaded: bool = False) -> str | None:
+    """The full (not --quick) run of benches/compare.py with the latest date in `folder`: of the quiet
+    runs, or with `loaded` of the --busy runs (None if there is none)."""
     runs = []
     for path in glob.glob(os.path.join(folder, "*.json")):
         with open(path) as fh:
             record = json.load(fh)
-        if "kind" not in record and not record.get("settings", {}).get("quick", True):
+        settings = record.get("settings", {})
+        if "kind" not in record and not settings.get("quick", True) and bool(settings.get("busy", 0)) == loaded:
             runs.append((record["date"], path))
-    if not runs:
-        raise SystemExit(f"{os.path.relpath(folder)}: no full run of benches/compare.py (run it without --quick)")
-    return max(runs)[1]
+    return max(runs)[1] if runs else None
 
 
 def newest_of_kind(folder: str, kind: str) -> str | None:
@@ -142,6 +143,14 @@ def load(path: str, fmt: int = FORMAT, kind: str | None = None) -> dict:
 CLOCKS = {"wall": "wall-clock time", "cpu, one thread": "the process's CPU time on one thread (RAYON_NUM_THREADS=1)"}
 
 
+def build_text(record: dict) -> str:
+    """The build a run measured: its commit (and whether the tree had uncommitted changes), if recorded."""
+    commit = record.get("commit")
+    if commit is None:
+        return f"regiontrack {record['versions']['regiontrack']}"
+    return f"build `{commit[:10]}`" + (" with uncommitted changes" if "uncommitted" in commit else "")
+
+
 def plants_section(record: dict | None, source: str | None, out_dir: str) -> list[str]:
     """The section of each plant's rate relative to the seed's plant, from a benches/plants.py run (and
     the same for its --before build, if the run has one)."""
@@ -156,9 +165,8 @@ def plants_section(record: dict | None, source: str | None, out_dir: str) -> lis
         f"{settings['n']:,}, {settings['steps']} RK4 steps at dt = {settings['dt']:g}, best of "
         f"{settings['repeats']} interleaved runs, each in its own process, agent-steps per second of "
         f"{CLOCKS.get(settings.get('clock', 'wall'), settings.get('clock'))}: one run of `{record['command']}`",
-        f"([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}), build "
-        f"`{record['commit'][:10]}`" + (" with uncommitted changes" if "uncommitted" in record["commit"] else "")
-        + f", CPU path `{record['cpu_path']}`, host load average (1, 5, 15 min) "
+        f"([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}), {build_text(record)}"
+        f", CPU path `{record['cpu_path']}`, host load average (1, 5, 15 min) "
         f"{load_text(record['load_average'])}). p is the number of theta's parameters; the plants (d the "
         "dimension):",
         "",
@@ -202,9 +210,8 @@ def instructions_section(record: dict | None, source: str | None, out_dir: str, 
         + settings["counter"].split(" --")[0] + ") on one "
         f"thread: the mission preset at N = {settings['n']:,}, the difference of a {long}-step and a "
         f"{short}-step RK4 run (set-up and the first evaluation left out), CPU path "
-        f"`{record['cpu_path']}`, build `{record['commit'][:10]}`"
-        + (" with uncommitted changes" if "uncommitted" in record["commit"] else "")
-        + f": one run of `{record['command'].strip()}` "
+        f"`{record['cpu_path']}`, {build_text(record)}"
+        f": one run of `{record['command'].strip()}` "
         f"([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)})). "
         "Every plant starts from the same state, so the counts compare the plants' "
         "arithmetic; the rates above also hold their different motions (gravity and drag move the "
@@ -219,6 +226,32 @@ def instructions_section(record: dict | None, source: str | None, out_dir: str, 
             rate, seed_rate = times.get((table["dim"], row["name"])), times.get((table["dim"], "seed"))
             cost = f"{seed_rate / rate:.2f}" if rate and seed_rate else "-"
             lines.append(f"| {row['name']} | {row['p']} | {per:,.0f} | {per / seed:.2f} | {cost} |")
+    return lines + [""]
+
+
+def loaded_section(record: dict | None, source: str | None, out_dir: str) -> list[str]:
+    """The side-by-side tables of a `benches/compare.py --busy K` run (nothing without one)."""
+    if record is None or source is None:
+        return []
+    busy = record["settings"]["busy"]
+    lines = [
+        "## On a loaded host",
+        "",
+        f"`{record['command']}` ([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}), "
+        f"{build_text(record)}, CPU path `{record['cpu_path']}`, {record['machine']['cores']} cores, host load "
+        f"average (1, 5, 15 min) {load_text(record['load_average'])}): the same tables while {busy} other "
+        f"process{'es spin' if busy > 1 else ' spins'} on the cores (`while True: pass`). Each "
+        "implementation's best rate of the interleaved repeats, M agent-steps/s, and regiontrack's multiple "
+        "of it.",
+        "",
+        "| N, dim | " + " | ".join(implementations(record)) + " |",
+        "| --- " * (1 + len(implementations(record))) + "|",
+    ]
+    for table in record["side_by_side"]:
+        rates = table["rates"]
+        lines.append(f"| {table['n']:,}, {table['dim']}-D | " + " | ".join(
+            sig(rates[name] / 1e6) + ("" if name == "regiontrack" else f" ({sig(rates['regiontrack'] / rates[name])}x)")
+            for name in implementations(record)) + " |")
     return lines + [""]
 
 
@@ -272,7 +305,8 @@ def verdict(met: bool | None) -> str:
 
 def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
            plants_source: str | None = None, instructions: dict | None = None,
-           instructions_source: str | None = None) -> str:
+           instructions_source: str | None = None, loaded: dict | None = None,
+           loaded_source: str | None = None) -> str:
     machine, versions, threads = record["machine"], record["versions"], record["threads"]
     rayon = threads["RAYON_NUM_THREADS"] or "unset (one worker per core)"
     memory_text = f", {machine['memory_gib']:g} GiB of memory" if machine.get("memory_gib") else ""
@@ -380,6 +414,7 @@ def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
         f"**{memory['bytes_per_agent']:.0f} B per robot** above the interpreter and its imports (scenario, "
         f"simulation and run), {memory['process_mib']:.0f} MiB for the whole process.",
         "",
+        *loaded_section(loaded, loaded_source, out_dir),
         *before_and_after(record),
         *plants_section(plants, plants_source, out_dir),
         *instructions_section(instructions, instructions_source, out_dir, plants),
@@ -417,10 +452,14 @@ def main() -> int:
     parser.add_argument("--plants", help="a JSON file of benches/plants.py (default: the newest one, if any)")
     parser.add_argument("--instructions",
                         help="a JSON file of benches/plant_instructions.py (default: the newest one, if any)")
+    parser.add_argument("--loaded", help="a JSON file of benches/compare.py --busy (default: the newest one, if any)")
     parser.add_argument("--out", default=DOC, help="the page to write (default docs/performance.md)")
     parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if the page differs")
     args = parser.parse_args()
-    path = os.path.abspath(args.run or newest_run(RESULTS))
+    run = args.run or newest_run(RESULTS)
+    if run is None:
+        raise SystemExit(f"{os.path.relpath(RESULTS)}: no full run of benches/compare.py (run it without --quick)")
+    path = os.path.abspath(run)
     record = load(path)
     source = os.path.relpath(path, ROOT)
     plants_path = os.path.abspath(args.plants) if args.plants else newest_of_kind(RESULTS, PLANTS_KIND)
@@ -430,8 +469,11 @@ def main() -> int:
                    else newest_of_kind(RESULTS, INSTRUCTIONS_KIND))
     counts = None if counts_path is None else load(counts_path, INSTRUCTIONS_FORMAT, INSTRUCTIONS_KIND)
     counts_source = None if counts_path is None else os.path.relpath(counts_path, ROOT)
+    loaded_path = os.path.abspath(args.loaded) if args.loaded else newest_run(RESULTS, loaded=True)
+    loaded = None if loaded_path is None else load(loaded_path)
+    loaded_source = None if loaded_path is None else os.path.relpath(loaded_path, ROOT)
     text = render(record, source, os.path.dirname(os.path.abspath(args.out)), plants, plants_source, counts,
-                  counts_source)
+                  counts_source, loaded, loaded_source)
 
     print(f"{source}: {record['machine']['cpu']}, CPU path {record['cpu_path']}")
     for what, target, value, met in targets(record):

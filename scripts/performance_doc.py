@@ -8,6 +8,7 @@ each of issues 9 and 32's targets.
     python scripts/performance_doc.py --plants P.json # a given benches/plants.py run
     python scripts/performance_doc.py --instructions I.json  # a given benches/plant_instructions.py run
     python scripts/performance_doc.py --loaded L.json # a given compare.py --busy run
+    python scripts/performance_doc.py --other O.json  # a given run on another CPU path
     python scripts/performance_doc.py --check         # exit 1 if docs/performance.md is not what the runs give
 
 Every number in docs/performance.md comes from the JSON file, so the page cannot drift from a run: to
@@ -105,15 +106,17 @@ def before_and_after(record: dict) -> list[str]:
     return lines
 
 
-def newest_run(folder: str, loaded: bool = False) -> str | None:
+def newest_run(folder: str, loaded: bool = False, other_than: str | None = None) -> str | None:
     """The full (not --quick) run of benches/compare.py with the latest date in `folder`: of the quiet
-    runs, or with `loaded` of the --busy runs (None if there is none)."""
+    runs, or with `loaded` of the --busy runs; with `other_than` (a CPU path), only runs on another
+    CPU path (None if there is none)."""
     runs = []
     for path in glob.glob(os.path.join(folder, "*.json")):
         with open(path) as fh:
             record = json.load(fh)
         settings = record.get("settings", {})
-        if "kind" not in record and not settings.get("quick", True) and bool(settings.get("busy", 0)) == loaded:
+        if ("kind" not in record and not settings.get("quick", True) and bool(settings.get("busy", 0)) == loaded
+                and record.get("cpu_path") != other_than):
             runs.append((record["date"], path))
     return max(runs)[1] if runs else None
 
@@ -229,30 +232,64 @@ def instructions_section(record: dict | None, source: str | None, out_dir: str, 
     return lines + [""]
 
 
-def loaded_section(record: dict | None, source: str | None, out_dir: str) -> list[str]:
-    """The side-by-side tables of a `benches/compare.py --busy K` run (nothing without one)."""
-    if record is None or source is None:
-        return []
-    busy = record["settings"]["busy"]
-    lines = [
-        "## On a loaded host",
-        "",
-        f"`{record['command']}` ([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}), "
-        f"{build_text(record)}, CPU path `{record['cpu_path']}`, {record['machine']['cores']} cores, host load "
-        f"average (1, 5, 15 min) {load_text(record['load_average'])}): the same tables while {busy} other "
-        f"process{'es spin' if busy > 1 else ' spins'} on the cores (`while True: pass`). Each "
-        "implementation's best rate of the interleaved repeats, M agent-steps/s, and regiontrack's multiple "
-        "of it.",
-        "",
-        "| N, dim | " + " | ".join(implementations(record)) + " |",
-        "| --- " * (1 + len(implementations(record))) + "|",
-    ]
+def rates_table(record: dict) -> list[str]:
+    """Each side-by-side table of `record` as one row: every implementation's best rate, M
+    agent-steps/s, and regiontrack's multiple of it."""
+    lines = ["| N, dim | " + " | ".join(implementations(record)) + " |",
+             "| --- " * (1 + len(implementations(record))) + "|"]
     for table in record["side_by_side"]:
         rates = table["rates"]
         lines.append(f"| {table['n']:,}, {table['dim']}-D | " + " | ".join(
             sig(rates[name] / 1e6) + ("" if name == "regiontrack" else f" ({sig(rates['regiontrack'] / rates[name])}x)")
             for name in implementations(record)) + " |")
-    return lines + [""]
+    return lines
+
+
+def run_text(record: dict, source: str, out_dir: str) -> str:
+    """`record`'s command, file, build, machine and host load, for a section that shows another run."""
+    return (f"`{record['command']}` ([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}), "
+            f"{build_text(record)}, {record['machine']['cpu']}, CPU path `{record['cpu_path']}`, "
+            f"{record['machine']['cores']} cores, host load average (1, 5, 15 min) "
+            f"{load_text(record['load_average'])})")
+
+
+def loaded_section(record: dict | None, source: str | None, out_dir: str) -> list[str]:
+    """The side-by-side tables of a `benches/compare.py --busy K` run (nothing without one)."""
+    if record is None or source is None:
+        return []
+    busy = record["settings"]["busy"]
+    return [
+        "## On a loaded host",
+        "",
+        f"{run_text(record, source, out_dir)}: the same tables while {busy} other "
+        f"process{'es spin' if busy > 1 else ' spins'} on the cores (`while True: pass`). Each "
+        "implementation's best rate of the interleaved repeats, M agent-steps/s, and regiontrack's multiple "
+        "of it.",
+        "",
+        *rates_table(record),
+        "",
+    ]
+
+
+def other_path_section(record: dict | None, source: str | None, out_dir: str) -> list[str]:
+    """The side-by-side tables of the newest quiet run on another CPU path (nothing without one)."""
+    if record is None or source is None:
+        return []
+    return [
+        f"## On the {record['cpu_path']} path",
+        "",
+        f"{run_text(record, source, out_dir)}: the same tables on a machine whose CPU path is "
+        f"`{record['cpu_path']}`. Each implementation's best rate of the interleaved repeats, M "
+        "agent-steps/s, and regiontrack's multiple of it; its targets are below.",
+        "",
+        *rates_table(record),
+        "",
+    ]
+
+
+def targets_table(record: dict) -> list[str]:
+    lines = ["| quantity | target | this run | |", "| --- | --- | --- | --- |"]
+    return lines + [f"| {what} | {target} | {value} | {verdict(met)} |" for what, target, value, met in targets(record)]
 
 
 def sig(value: float, digits: int = 3) -> str:
@@ -306,7 +343,8 @@ def verdict(met: bool | None) -> str:
 def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
            plants_source: str | None = None, instructions: dict | None = None,
            instructions_source: str | None = None, loaded: dict | None = None,
-           loaded_source: str | None = None) -> str:
+           loaded_source: str | None = None, other: dict | None = None,
+           other_source: str | None = None) -> str:
     machine, versions, threads = record["machine"], record["versions"], record["threads"]
     rayon = threads["RAYON_NUM_THREADS"] or "unset (one worker per core)"
     memory_text = f", {machine['memory_gib']:g} GiB of memory" if machine.get("memory_gib") else ""
@@ -414,19 +452,18 @@ def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
         f"**{memory['bytes_per_agent']:.0f} B per robot** above the interpreter and its imports (scenario, "
         f"simulation and run), {memory['process_mib']:.0f} MiB for the whole process.",
         "",
+        *other_path_section(other, other_source, out_dir),
         *loaded_section(loaded, loaded_source, out_dir),
         *before_and_after(record),
         *plants_section(plants, plants_source, out_dir),
         *instructions_section(instructions, instructions_source, out_dir, plants),
         "## Issues 9 and 32's targets",
         "",
-        "| quantity | target | this run | |",
-        "| --- | --- | --- | --- |",
-    ]
-    for what, target, value, met in targets(record):
-        lines.append(f"| {what} | {target} | {value} | {verdict(met)} |")
-    lines += [
+        *([f"The run above ({machine['cpu']}, CPU path `{record['cpu_path']}`):", ""] if other else []),
+        *targets_table(record),
         "",
+        *([f"The run on the {other['cpu_path']} path ({other['machine']['cpu']}):", "", *targets_table(other), ""]
+          if other else []),
         "The rates of a shared host move from run to run, and the scaling rows (their sizes are timed one",
         "after the other, not interleaved) move the most; a target near its edge can be met in one run and",
         "missed in the next.",
@@ -453,6 +490,8 @@ def main() -> int:
     parser.add_argument("--instructions",
                         help="a JSON file of benches/plant_instructions.py (default: the newest one, if any)")
     parser.add_argument("--loaded", help="a JSON file of benches/compare.py --busy (default: the newest one, if any)")
+    parser.add_argument("--other", help="a JSON file of benches/compare.py on another CPU path "
+                        "(default: the newest quiet one, if any)")
     parser.add_argument("--out", default=DOC, help="the page to write (default docs/performance.md)")
     parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if the page differs")
     args = parser.parse_args()
@@ -472,12 +511,17 @@ def main() -> int:
     loaded_path = os.path.abspath(args.loaded) if args.loaded else newest_run(RESULTS, loaded=True)
     loaded = None if loaded_path is None else load(loaded_path)
     loaded_source = None if loaded_path is None else os.path.relpath(loaded_path, ROOT)
+    other_path = os.path.abspath(args.other) if args.other else newest_run(RESULTS, other_than=record["cpu_path"])
+    other = None if other_path is None else load(other_path)
+    other_source = None if other_path is None else os.path.relpath(other_path, ROOT)
     text = render(record, source, os.path.dirname(os.path.abspath(args.out)), plants, plants_source, counts,
-                  counts_source, loaded, loaded_source)
+                  counts_source, loaded, loaded_source, other, other_source)
 
-    print(f"{source}: {record['machine']['cpu']}, CPU path {record['cpu_path']}")
-    for what, target, value, met in targets(record):
-        print(f"  {what}: {value} (target {target}): {verdict(met).strip('*')}")
+    for shown, shown_source in ((record, source), (other, other_source)):
+        if shown is not None:
+            print(f"{shown_source}: {shown['machine']['cpu']}, CPU path {shown['cpu_path']}")
+            for what, target, value, met in targets(shown):
+                print(f"  {what}: {value} (target {target}): {verdict(met).strip('*')}")
     if args.check:
         try:
             with open(args.out) as fh:

@@ -18,6 +18,7 @@ standard library.
 from __future__ import annotations
 
 import argparse
+import functools
 import glob
 import json
 import os
@@ -106,14 +107,22 @@ def before_and_after(record: dict) -> list[str]:
     return lines
 
 
+@functools.cache
+def results_in(folder: str) -> tuple[tuple[str, dict], ...]:
+    """(path, record) of every JSON file in `folder`, read once however many runs are looked up."""
+    found = []
+    for path in sorted(glob.glob(os.path.join(folder, "*.json"))):
+        with open(path) as fh:
+            found.append((path, json.load(fh)))
+    return tuple(found)
+
+
 def newest_run(folder: str, loaded: bool = False, other_than: str | None = None) -> str | None:
     """The full (not --quick) run of benches/compare.py with the latest date in `folder`: of the quiet
     runs, or with `loaded` of the --busy runs; with `other_than` (a CPU path), only runs on another
     CPU path (None if there is none)."""
     runs = []
-    for path in glob.glob(os.path.join(folder, "*.json")):
-        with open(path) as fh:
-            record = json.load(fh)
+    for path, record in results_in(folder):
         settings = record.get("settings", {})
         if ("kind" not in record and not settings.get("quick", True) and bool(settings.get("busy", 0)) == loaded
                 and record.get("cpu_path") != other_than):
@@ -124,12 +133,7 @@ def newest_run(folder: str, loaded: bool = False, other_than: str | None = None)
 def newest_of_kind(folder: str, kind: str) -> str | None:
     """The run of the given kind (benches/plants.py's, benches/plant_instructions.py's) with the latest
     date in `folder`, or None."""
-    runs = []
-    for path in glob.glob(os.path.join(folder, "*.json")):
-        with open(path) as fh:
-            record = json.load(fh)
-        if record.get("kind") == kind:
-            runs.append((record["date"], path))
+    runs = [(record["date"], path) for path, record in results_in(folder) if record.get("kind") == kind]
     return max(runs)[1] if runs else None
 
 
@@ -140,6 +144,22 @@ def load(path: str, fmt: int = FORMAT, kind: str | None = None) -> dict:
         raise SystemExit(f"{path}: results format {record.get('format')!r} of kind {record.get('kind')!r}, this "
                          f"script reads format {fmt} of kind {kind!r} here")
     return record
+
+
+def read(path: str, fmt: int = FORMAT, kind: str | None = None) -> tuple[dict, str]:
+    """The run in the file `path` ([`load`]) and that file relative to the repository."""
+    path = os.path.abspath(path)
+    return load(path, fmt, kind), os.path.relpath(path, ROOT)
+
+
+def optional(path: str | None, fmt: int = FORMAT, kind: str | None = None) -> tuple[dict | None, str | None]:
+    """[`read`] of `path`, or (None, None) without one."""
+    return (None, None) if path is None else read(path, fmt, kind)
+
+
+def link(source: str, out_dir: str) -> str:
+    """A Markdown link to `source` (relative to the repository) from a page in `out_dir`."""
+    return f"[`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)})"
 
 
 #: The clocks of benches/plants.py's rates, in words.
@@ -168,7 +188,7 @@ def plants_section(record: dict | None, source: str | None, out_dir: str) -> lis
         f"{settings['n']:,}, {settings['steps']} RK4 steps at dt = {settings['dt']:g}, best of "
         f"{settings['repeats']} interleaved runs, each in its own process, agent-steps per second of "
         f"{CLOCKS.get(settings.get('clock', 'wall'), settings.get('clock'))}: one run of `{record['command']}`",
-        f"([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}), {build_text(record)}"
+        f"({link(source, out_dir)}, {build_text(record)}"
         f", CPU path `{record['cpu_path']}`, host load average (1, 5, 15 min) "
         f"{load_text(record['load_average'])}). p is the number of theta's parameters; the plants (d the "
         "dimension):",
@@ -215,7 +235,7 @@ def instructions_section(record: dict | None, source: str | None, out_dir: str, 
         f"{short}-step RK4 run (set-up and the first evaluation left out), CPU path "
         f"`{record['cpu_path']}`, {build_text(record)}"
         f": one run of `{record['command'].strip()}` "
-        f"([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)})). "
+        f"({link(source, out_dir)}). "
         "Every plant starts from the same state, so the counts compare the plants' "
         "arithmetic; the rates above also hold their different motions (gravity and drag move the "
         "robots differently, with other neighbours and list rebuilds) and the host's noise.",
@@ -247,7 +267,7 @@ def rates_table(record: dict) -> list[str]:
 
 def run_text(record: dict, source: str, out_dir: str) -> str:
     """`record`'s command, file, build, machine and host load, for a section that shows another run."""
-    return (f"`{record['command']}` ([`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}), "
+    return (f"`{record['command']}` ({link(source, out_dir)}, "
             f"{build_text(record)}, {record['machine']['cpu']}, CPU path `{record['cpu_path']}`, "
             f"{record['machine']['cores']} cores, host load average (1, 5, 15 min) "
             f"{load_text(record['load_average'])})")
@@ -356,7 +376,7 @@ def render(record: dict, source: str, out_dir: str, plants: dict | None = None,
         "     python scripts/performance_doc.py, and commit them. -->",
         "",
         f"The numbers on this page are one run of `{record['command']}`, read from",
-        f"[`{source}`]({os.path.relpath(os.path.join(ROOT, source), out_dir)}) by",
+        f"{link(source, out_dir)} by",
         "`scripts/performance_doc.py`" + (f"; the command took {record['wall_seconds'] / 60:.1f} min"
                                            if "wall_seconds" in record else "")
         + ". How the engine reaches them is in [engine.md](engine.md).",
@@ -498,22 +518,12 @@ def main() -> int:
     run = args.run or newest_run(RESULTS)
     if run is None:
         raise SystemExit(f"{os.path.relpath(RESULTS)}: no full run of benches/compare.py (run it without --quick)")
-    path = os.path.abspath(run)
-    record = load(path)
-    source = os.path.relpath(path, ROOT)
-    plants_path = os.path.abspath(args.plants) if args.plants else newest_of_kind(RESULTS, PLANTS_KIND)
-    plants = None if plants_path is None else load(plants_path, PLANTS_FORMAT, PLANTS_KIND)
-    plants_source = None if plants_path is None else os.path.relpath(plants_path, ROOT)
-    counts_path = (os.path.abspath(args.instructions) if args.instructions
-                   else newest_of_kind(RESULTS, INSTRUCTIONS_KIND))
-    counts = None if counts_path is None else load(counts_path, INSTRUCTIONS_FORMAT, INSTRUCTIONS_KIND)
-    counts_source = None if counts_path is None else os.path.relpath(counts_path, ROOT)
-    loaded_path = os.path.abspath(args.loaded) if args.loaded else newest_run(RESULTS, loaded=True)
-    loaded = None if loaded_path is None else load(loaded_path)
-    loaded_source = None if loaded_path is None else os.path.relpath(loaded_path, ROOT)
-    other_path = os.path.abspath(args.other) if args.other else newest_run(RESULTS, other_than=record["cpu_path"])
-    other = None if other_path is None else load(other_path)
-    other_source = None if other_path is None else os.path.relpath(other_path, ROOT)
+    record, source = read(run)
+    plants, plants_source = optional(args.plants or newest_of_kind(RESULTS, PLANTS_KIND), PLANTS_FORMAT, PLANTS_KIND)
+    counts, counts_source = optional(args.instructions or newest_of_kind(RESULTS, INSTRUCTIONS_KIND),
+                                     INSTRUCTIONS_FORMAT, INSTRUCTIONS_KIND)
+    loaded, loaded_source = optional(args.loaded or newest_run(RESULTS, loaded=True))
+    other, other_source = optional(args.other or newest_run(RESULTS, other_than=record["cpu_path"]))
     text = render(record, source, os.path.dirname(os.path.abspath(args.out)), plants, plants_source, counts,
                   counts_source, loaded, loaded_source, other, other_source)
 
